@@ -1,0 +1,333 @@
+"""TOML configuration of a simulation: loading, validation, overrides, and model objects.
+
+Units are SI (m, kg, N, s, Hz, N/m, N s/m, Pa) except angles, which are given in degrees in keys
+ending in ``_deg``, and the outer-race defect position, given as a clock position (``clock``,
+12 = top, 3 = +x, 6 = bottom). Every section and key is listed in SCHEMA; unknown keys, wrong
+types and impossible values raise ConfigError with the file, the key and what is allowed.
+See docs/config.md for the key-by-key reference.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import tomli_w
+import tomllib
+
+from .defects import PROFILES, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
+from .geometry import BearingGeometry, bearing
+from .integrator import OperatingPoint
+from .model import SystemParameters
+
+FAULTS = ("healthy", "outer", "inner", "ball", "compound")
+"""Fault names: compound = ball + outer race (the reference paper's case)."""
+FAULT_DEFECTS = {
+    "healthy": (),
+    "outer": ("outer",),
+    "inner": ("inner",),
+    "ball": ("ball",),
+    "compound": ("ball", "outer"),
+}
+
+
+class ConfigError(ValueError):
+    """A configuration is malformed or names an impossible setup."""
+
+
+_GEOMETRY_KEYS = {
+    "n_balls": int,
+    "ball_diameter": float,
+    "pitch_diameter": float,
+    "contact_angle_deg": float,
+    "inner_groove_curvature": float,
+    "outer_groove_curvature": float,
+    "radial_clearance": float,
+    "youngs_modulus": float,
+    "poisson_ratio": float,
+}
+
+SCHEMA: dict[str, dict[str, type]] = {
+    "bearing": {"name": str, "hertz_constant": float, **_GEOMETRY_KEYS},
+    "system": {
+        "shaft_mass": float,
+        "pedestal_mass": float,
+        "shaft_stiffness": float,
+        "pedestal_stiffness": float,
+        "shaft_damping": float,
+        "pedestal_damping": float,
+        "contact_damping": float,
+    },
+    "operating": {
+        "rpm": float,
+        "load": float,
+        "unbalance": float,
+        "unbalance_phase_deg": float,
+        "misalignment": float,
+        "misalignment_phase_deg": float,
+    },
+    "defects.outer": {"width": float, "depth": float, "clock": float, "profile": str},
+    "defects.inner": {"width": float, "depth": float, "angle_deg": float, "profile": str},
+    "defects.ball": {
+        "diameter": float,
+        "depth": float,
+        "ball": int,
+        "angle_deg": float,
+        "profile": str,
+    },
+    "simulation": {
+        "fs": float,
+        "duration": float,
+        "settle": float,
+        "max_step": float,
+        "cage_angle_deg": float,
+        "channels": list,
+    },
+}
+"""Allowed keys per section and their types (int values are accepted where float is)."""
+
+DEFAULTS: dict[str, dict] = {
+    "bearing": {"name": "ER-16K"},
+    "system": {},
+    "operating": {"rpm": 1750.0, "load": 50.0},
+    "defects.outer": {"width": 1.2e-3, "depth": 0.25e-3, "clock": 6.0, "profile": "rectangular"},
+    "defects.inner": {
+        "width": 1.2e-3,
+        "depth": 0.25e-3,
+        "angle_deg": 0.0,
+        "profile": "rectangular",
+    },
+    "defects.ball": {
+        "diameter": 1.2e-3,
+        "depth": 0.2e-3,
+        "ball": 0,
+        "angle_deg": 0.0,
+        "profile": "rectangular",
+    },
+    "simulation": {
+        "fs": 25600.0,
+        "duration": 1.0,
+        "settle": 0.2,
+        "max_step": 1e-5,
+        "cage_angle_deg": 0.0,
+        "channels": ["x", "y"],
+    },
+}
+
+CHANNELS = ("x", "y")
+
+
+def _flatten(document: dict, source: str) -> dict[str, dict]:
+    """Nested TOML tables -> {'section' or 'section.sub': {key: value}}."""
+    sections: dict[str, dict] = {}
+    for name, table in document.items():
+        if not isinstance(table, dict):
+            raise ConfigError(
+                f"{source}: top-level key {name!r} must be a [section]; "
+                f"allowed sections: {', '.join(SCHEMA)}"
+            )
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        if scalars or name in SCHEMA:
+            sections[name] = scalars
+        for sub, subtable in table.items():
+            if isinstance(subtable, dict):
+                sections[f"{name}.{sub}"] = subtable
+    return sections
+
+
+def _check_value(section: str, key: str, value, source: str):
+    expected = SCHEMA[section][key]
+    if expected is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, expected) or isinstance(value, bool):
+        raise ConfigError(
+            f"{source}: {section}.{key} must be of type {expected.__name__}, got {value!r}"
+        )
+    if expected is float and not math.isfinite(value):
+        raise ConfigError(f"{source}: {section}.{key} must be finite, got {value!r}")
+    return value
+
+
+def validate(sections: dict[str, dict], source: str = "config") -> dict[str, dict]:
+    """Check section and key names and value types; returns a copy with ints promoted."""
+    checked: dict[str, dict] = {}
+    for section, table in sections.items():
+        if section not in SCHEMA:
+            raise ConfigError(
+                f"{source}: unknown section [{section}]; allowed: {', '.join(SCHEMA)}"
+            )
+        checked[section] = {}
+        for key, value in table.items():
+            if key not in SCHEMA[section]:
+                raise ConfigError(
+                    f"{source}: unknown key {section}.{key}; allowed: {', '.join(SCHEMA[section])}"
+                )
+            checked[section][key] = _check_value(section, key, value, source)
+    return checked
+
+
+def _merge(base: dict[str, dict], extra: dict[str, dict]) -> dict[str, dict]:
+    merged = copy.deepcopy(base)
+    for section, table in extra.items():
+        merged.setdefault(section, {}).update(table)
+    return merged
+
+
+def parse_override(text: str) -> tuple[str, str, object]:
+    """'section.key=value' (value in TOML syntax; bare words are taken as strings)."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    path, raw = (part.strip() for part in text.split("=", 1))
+    if "." not in path:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    section, key = path.rsplit(".", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return section, key, value
+
+
+def load_config(path: str | Path | None = None, overrides=()) -> dict[str, dict]:
+    """Read a TOML config (or only the defaults if `path` is None), apply `overrides`
+    ('section.key=value'), validate, and return the resolved sections."""
+    source = str(path) if path is not None else "defaults"
+    sections: dict[str, dict] = {}
+    if path is not None:
+        try:
+            text = Path(path).read_text()
+        except OSError as error:
+            raise ConfigError(f"{source}: cannot read config: {error.strerror}") from None
+        try:
+            sections = _flatten(tomllib.loads(text), source)
+        except tomllib.TOMLDecodeError as error:
+            raise ConfigError(f"{source}: malformed TOML: {error}") from None
+    for override in overrides:
+        section, key, value = parse_override(override)
+        sections.setdefault(section, {})[key] = value
+    return _merge(DEFAULTS, validate(sections, source))
+
+
+def to_toml(sections: dict[str, dict]) -> str:
+    """Resolved sections -> TOML text (nested tables for dotted section names)."""
+    document: dict = {}
+    for section, table in sections.items():
+        node = document
+        for part in section.split("."):
+            node = node.setdefault(part, {})
+        node.update(table)
+    return tomli_w.dumps(document)
+
+
+@dataclass(frozen=True)
+class SimulationSetup:
+    """Everything `integrator.simulate` needs, built from a config and a fault name."""
+
+    geometry: BearingGeometry
+    operating: OperatingPoint
+    defects: tuple
+    system: SystemParameters
+    options: dict  # keyword arguments of simulate()
+    channels: tuple[str, ...]
+    fault: str
+
+
+def _geometry(table: dict) -> BearingGeometry:
+    """A catalogue bearing (bearing.name) with any geometry key overriding it, or a fully
+    user-defined bearing when n_balls, ball_diameter and pitch_diameter are all given."""
+    fields = {k: v for k, v in table.items() if k in _GEOMETRY_KEYS}
+    if "contact_angle_deg" in fields:
+        fields["contact_angle"] = math.radians(fields.pop("contact_angle_deg"))
+    if all(k in fields for k in ("n_balls", "ball_diameter", "pitch_diameter")):
+        return BearingGeometry(name=table.get("name", "custom"), **fields)
+    try:
+        base = bearing(table.get("name", ""))
+    except KeyError as error:
+        raise ValueError(
+            f"bearing.name: {error.args[0]} (or give n_balls, ball_diameter and "
+            f"pitch_diameter for a user-defined bearing)"
+        ) from None
+    return BearingGeometry(**{**base.to_dict(), **fields})
+
+
+def build_setup(sections: dict[str, dict], fault: str, source: str = "config") -> SimulationSetup:
+    """Model objects for `fault` (one of FAULTS) from resolved config sections; physical
+    impossibilities (negative load, a defect wider than the ball, ...) raise ConfigError."""
+    if fault not in FAULTS:
+        raise ConfigError(f"unknown fault {fault!r}; allowed: {', '.join(FAULTS)}")
+    try:
+        geometry = _geometry(sections["bearing"])
+        system = SystemParameters(**sections.get("system", {}))
+        op = sections["operating"]
+        operating = OperatingPoint(op["rpm"], op["load"])
+        defects = tuple(
+            _defect(kind, sections[f"defects.{kind}"], geometry) for kind in FAULT_DEFECTS[fault]
+        )
+        sim = sections["simulation"]
+        channels = tuple(sim["channels"])
+        if (
+            not channels
+            or any(c not in CHANNELS for c in channels)
+            or len(set(channels)) != len(channels)
+        ):
+            raise ValueError(
+                f"simulation.channels must be a non-empty list of distinct "
+                f"{', '.join(CHANNELS)}, got {sim['channels']!r}"
+            )
+        for key in ("fs", "duration", "max_step"):
+            if not sim[key] > 0:
+                raise ValueError(f"simulation.{key} must be > 0, got {sim[key]!r}")
+        if not sim["settle"] >= 0:
+            raise ValueError(f"simulation.settle must be >= 0 s, got {sim['settle']!r}")
+        options = {
+            "duration": sim["duration"],
+            "fs": sim["fs"],
+            "settle": sim["settle"],
+            "max_step": sim["max_step"],
+            "cage_angle0": math.radians(sim["cage_angle_deg"]),
+            "hertz_constant": _hertz(sections["bearing"]),
+            "unbalance": op.get("unbalance", 0.0),
+            "unbalance_phase": math.radians(op.get("unbalance_phase_deg", 0.0)),
+            "misalignment": op.get("misalignment", 0.0),
+            "misalignment_phase": math.radians(op.get("misalignment_phase_deg", 0.0)),
+        }
+    except ValueError as error:
+        raise ConfigError(f"{source}: {error}") from None
+    return SimulationSetup(geometry, operating, defects, system, options, channels, fault)
+
+
+def _hertz(table: dict):
+    value = table.get("hertz_constant")
+    if value is not None and not value > 0:
+        raise ValueError(f"bearing.hertz_constant must be > 0 N/m^1.5, got {value!r}")
+    return value
+
+
+def _defect(kind: str, table: dict, geometry: BearingGeometry):
+    if table.get("profile", "rectangular") not in PROFILES:
+        raise ValueError(
+            f"defects.{kind}.profile must be one of {', '.join(PROFILES)}, got {table['profile']!r}"
+        )
+    try:
+        if kind == "outer":
+            defect = OuterRaceDefect(
+                table["width"], table["depth"], clock_to_angle(table["clock"]), table["profile"]
+            )
+        elif kind == "inner":
+            defect = InnerRaceDefect(
+                table["width"], table["depth"], math.radians(table["angle_deg"]), table["profile"]
+            )
+        else:
+            defect = BallDefect(
+                table["diameter"],
+                table["depth"],
+                table["ball"],
+                math.radians(table["angle_deg"]),
+                table["profile"],
+            )
+        defect.pack(geometry)  # validates sizes against the bearing
+    except ValueError as error:
+        raise ValueError(f"defects.{kind}: {error}") from None
+    return defect

@@ -1,0 +1,306 @@
+"""Fixed-step RK4 integration of the bearing model, from static equilibrium to a sampled
+accelerometer signal.
+
+The model is integrated at an internal rate M x fs (M an integer, so the internal step is
+dt = 1/(M fs) <= `max_step`), the pedestal acceleration (m/s^2, what a housing accelerometer
+sees) is taken at every internal step, low-pass filtered and decimated by M with a polyphase
+FIR (Kaiser window, stop-band below -80 dB above the output Nyquist frequency), and the first
+`settle` seconds are discarded. The default internal step comes from the convergence study in
+tests/test_convergence.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import optimize, signal
+
+from ._jit import kernel
+from .contact import combined_contact_constant
+from .defects import DEFECT_FIELDS, pack_defects
+from .geometry import BearingGeometry, bsf, cage_frequency, characteristic_frequencies, rpm_to_hz
+from .model import (
+    A_SHAFT,
+    P_CR,
+    P_K,
+    P_KP,
+    P_W,
+    P_XS0,
+    P_YS0,
+    P_Z,
+    Scratch,
+    SystemParameters,
+    angle_increments,
+    contact_forces,
+    derivatives,
+    exact_angles,
+    pack_parameters,
+    place_elements,
+)
+
+DEFAULT_MAX_STEP = 1e-5
+"""Largest internal RK4 step, s (convergence study: tests/test_convergence.py)."""
+ANTIALIAS_WINDOW = ("kaiser", 8.6)
+_FILTER_TAIL = 16  # output samples simulated beyond the end so the FIR tail is not cut off
+
+
+class SimulationError(RuntimeError):
+    """The integration diverged or the static equilibrium could not be found."""
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Shaft speed (rev/min) and radial load carried by the bearing (N, downward)."""
+
+    rpm: float
+    load: float
+
+    def __post_init__(self):
+        if not (self.rpm > 0 and math.isfinite(self.rpm)):
+            raise ValueError(f"operating.rpm must be a finite number > 0, got {self.rpm!r}")
+        if not (self.load > 0 and math.isfinite(self.load)):
+            raise ValueError(f"operating.load must be a finite number > 0 N, got {self.load!r}")
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A simulated accelerometer record.
+
+    acceleration: pedestal acceleration [2, L] (x, y), m/s^2; fs: sampling rate, Hz;
+    frequencies: characteristic defect frequencies at this speed, Hz; dt: internal step, s.
+    """
+
+    acceleration: np.ndarray
+    fs: float
+    dt: float
+    frequencies: dict
+    hertz_constant: float
+    static_state: np.ndarray = field(repr=False)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times, s (0 at the end of the settling period)."""
+        return np.arange(self.acceleration.shape[1]) / self.fs
+
+
+def kinematic_rates(geometry: BearingGeometry, rpm: float) -> dict:
+    """Angular rates (rad/s) of cage, shaft and ball spin at `rpm`."""
+    shaft_hz = rpm_to_hz(rpm)
+    return {
+        "cage_rate": 2 * math.pi * cage_frequency(geometry, shaft_hz),
+        "shaft_rate": 2 * math.pi * shaft_hz,
+        "spin_rate": 2 * math.pi * bsf(geometry, shaft_hz),
+    }
+
+
+def build_parameters(
+    geometry: BearingGeometry,
+    system: SystemParameters,
+    operating: OperatingPoint,
+    *,
+    hertz_constant: float | None = None,
+    cage_angle0: float = 0.0,
+    **excitation,
+) -> np.ndarray:
+    """Packed kernel parameters; `excitation` passes unbalance/misalignment terms through."""
+    stiffness = combined_contact_constant(geometry) if hertz_constant is None else hertz_constant
+    return pack_parameters(
+        system,
+        hertz_constant=stiffness,
+        clearance=geometry.radial_clearance,
+        load=operating.load,
+        n_balls=geometry.n_balls,
+        cage_angle0=cage_angle0,
+        **kinematic_rates(geometry, operating.rpm),
+        **excitation,
+    )
+
+
+def static_equilibrium(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Static state y0 (m, m/s) at t = 0 of the defect-free bearing, and the ball loads (N).
+
+    Solves F_x = 0, F_y = -W for the shaft-pedestal offset, then places the pedestal on its
+    spring (k_p x_p = F_x). The shaft spring k_s is referenced to the solution, so the balls
+    carry all of W. Writes the shaft rest position into `p`."""
+    no_defects = np.zeros((0, DEFECT_FIELDS))
+    w = Scratch(p, no_defects)
+    angles = np.empty((3, 2))
+    exact_angles(0.0, p, angles)
+    place_elements(angles, no_defects, w.pitch_cos, w.pitch_sin, w.ball_cos, w.ball_sin, w.phases)
+    load = p[P_W]
+
+    def forces(offset):
+        return contact_forces(
+            offset[0],
+            offset[1],
+            0.0,
+            0.0,
+            w.ball_cos,
+            w.ball_sin,
+            p,
+            no_defects,
+            w.phases,
+            w.loads,
+        )
+
+    def residual(offset):
+        fx, fy = forces(offset)
+        return [fx / load, fy / load + 1.0]
+
+    max_ball = 4.37 * load / p[P_Z]  # Stribeck's estimate as the starting point
+    guess = [0.0, -(p[P_CR] + (max_ball / p[P_K]) ** (2 / 3))]
+    solution = optimize.root(residual, guess, method="hybr", options={"xtol": 1e-13})
+    if not solution.success or max(abs(v) for v in residual(solution.x)) > 1e-9:
+        raise SimulationError(f"static equilibrium not found for load {load} N: {solution.message}")
+    dx, dy = solution.x
+    fx, fy = forces(solution.x)
+    xp, yp = fx / p[P_KP], fy / p[P_KP]
+    p[P_XS0], p[P_YS0] = xp + dx, yp + dy
+    state = np.array([xp + dx, yp + dy, xp, yp, 0.0, 0.0, 0.0, 0.0])
+    return state, w.loads.copy()
+
+
+_RESYNC = 1023  # re-evaluate the angles exactly every 1024 steps, against rounding drift
+
+
+@kernel
+def integrate_rk4(y0, p, defects, pitch_cos, pitch_sin, dt, n_steps):
+    """Classical RK4 from y0 at t = 0; returns the pedestal acceleration [n_steps, 2] (m/s^2)
+    at t = i dt and the index of the first non-finite step (-1 if none). pitch_cos/sin: cos/sin
+    of the ball pitch angles 2 pi j / Z.
+
+    The cage, shaft and spin angles at t + dt/2 and t + dt are advanced by rotation (addition
+    theorem) and the balls placed once per distinct stage time, so a step costs no
+    trigonometric call."""
+    n = 8  # state size, a literal so the stage loops unroll
+    n_balls = pitch_cos.shape[0]
+    accel = np.empty((n_steps, 2))
+    y = y0.copy()
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    stage = np.empty(n)
+    ball_cos = np.empty(n_balls)
+    ball_sin = np.empty(n_balls)
+    loads = np.empty(n_balls)
+    phases = np.empty((defects.shape[0], 2))
+    angles = np.empty((3, 2))
+    half_turn = np.empty((3, 2))
+    half = 0.5 * dt
+    angle_increments(p, half, half_turn)
+    for i in range(n_steps):
+        if (i & _RESYNC) == 0:
+            exact_angles(i * dt, p, angles)
+            if not np.all(np.isfinite(y)):
+                return accel, i
+        place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases)
+        shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
+        derivatives(y, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k1)
+        for m in range(n):
+            stage[m] = y[m] + half * k1[m]
+        _advance(angles, half_turn)
+        place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases)
+        shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
+        derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k2)
+        for m in range(n):
+            stage[m] = y[m] + half * k2[m]
+        derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k3)
+        for m in range(n):
+            stage[m] = y[m] + dt * k3[m]
+        _advance(angles, half_turn)
+        place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases)
+        shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
+        derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k4)
+        accel[i, 0] = k1[6]
+        accel[i, 1] = k1[7]
+        for m in range(n):
+            y[m] += dt / 6.0 * (k1[m] + 2.0 * (k2[m] + k3[m]) + k4[m])
+    if not np.all(np.isfinite(y)):
+        return accel, n_steps - 1
+    return accel, -1
+
+
+@kernel
+def _advance(angles, increment):
+    """Advance each (cos, sin) row of `angles` by the matching row of `increment`."""
+    for row in range(angles.shape[0]):
+        c, s = angles[row, 0], angles[row, 1]
+        dc, ds = increment[row, 0], increment[row, 1]
+        angles[row, 0] = c * dc - s * ds
+        angles[row, 1] = s * dc + c * ds
+
+
+def internal_factor(fs: float, max_step: float) -> int:
+    """Integer oversampling factor M so that dt = 1/(M fs) <= max_step."""
+    return max(1, math.ceil(1.0 / (fs * max_step) - 1e-9))
+
+
+def decimate(samples: np.ndarray, factor: int) -> np.ndarray:
+    """Anti-aliased decimation by an integer factor along the last axis (polyphase FIR)."""
+    if factor == 1:
+        return samples
+    return signal.resample_poly(samples, 1, factor, axis=-1, window=ANTIALIAS_WINDOW)
+
+
+def simulate(
+    geometry: BearingGeometry,
+    operating: OperatingPoint,
+    defects=(),
+    system: SystemParameters | None = None,
+    *,
+    duration: float = 1.0,
+    fs: float = 25_600.0,
+    settle: float = 0.2,
+    max_step: float = DEFAULT_MAX_STEP,
+    hertz_constant: float | None = None,
+    cage_angle0: float = 0.0,
+    **excitation,
+) -> Simulation:
+    """Simulate `duration` seconds (after `settle` s) of pedestal acceleration sampled at `fs` Hz.
+
+    defects: any sequence of OuterRaceDefect / InnerRaceDefect / BallDefect (combined by sum);
+    hertz_constant: overrides the Hamrock-Brewe K, N/m^1.5; cage_angle0: cage angle at t = 0,
+    rad; excitation: unbalance, unbalance_phase, misalignment, misalignment_phase (N, rad).
+    """
+    if not duration > 0 or not fs > 0 or not settle >= 0 or not max_step > 0:
+        raise ValueError(
+            f"need duration > 0 s, fs > 0 Hz, settle >= 0 s and max_step > 0 s; got "
+            f"duration={duration!r}, fs={fs!r}, settle={settle!r}, max_step={max_step!r}"
+        )
+    system = SystemParameters() if system is None else system
+    table = pack_defects(defects, geometry)
+    p = build_parameters(
+        geometry,
+        system,
+        operating,
+        hertz_constant=hertz_constant,
+        cage_angle0=cage_angle0,
+        **excitation,
+    )
+    y0, _ = static_equilibrium(p)
+    factor = internal_factor(fs, max_step)
+    dt = 1.0 / (factor * fs)
+    n_settle = round(settle * fs)
+    n_out = round(duration * fs)
+    n_steps = (n_settle + n_out + _FILTER_TAIL) * factor
+    scratch = Scratch(p, table)
+    accel, bad_step = integrate_rk4(y0, p, table, scratch.pitch_cos, scratch.pitch_sin, dt, n_steps)
+    if bad_step >= 0:
+        raise SimulationError(
+            f"non-finite state at t = {bad_step * dt:.6g} s (dt = {dt:.3g} s) for "
+            f"{geometry.name} at {operating.rpm} rpm, {operating.load} N, "
+            f"K = {p[P_K]:.4g} N/m^1.5, "
+            f"clearance {geometry.radial_clearance:.3g} m, {system}, defects {list(defects)}"
+        )
+    sampled = decimate(accel.T, factor)[:, n_settle : n_settle + n_out]
+    return Simulation(
+        acceleration=np.ascontiguousarray(sampled),
+        fs=float(fs),
+        dt=dt,
+        frequencies=characteristic_frequencies(geometry, rpm_to_hz(operating.rpm)),
+        hertz_constant=float(p[P_K]),
+        static_state=y0,
+    )

@@ -1,0 +1,301 @@
+"""Equations of motion of the 4-DOF shaft + pedestal bearing model.
+
+Degrees of freedom (m, y up): shaft / inner race x_s, y_s; pedestal / outer race x_p, y_p.
+
+    m_s x_s'' + c_s x_s' + k_s (x_s - x_s0) + F_x = U_x(t)
+    m_s y_s'' + c_s y_s' + k_s (y_s - y_s0) + F_y = U_y(t) - W
+    m_p x_p'' + c_p x_p' + k_p x_p - F_x = 0
+    m_p y_p'' + c_p y_p' + k_p y_p - F_y = 0
+
+    F_x = sum_j Q_j cos(theta_j),  F_y = sum_j Q_j sin(theta_j),  Q_j = K delta_j^1.5 (delta_j > 0)
+    delta_j = (x_s - x_p) cos(theta_j) + (y_s - y_p) sin(theta_j) - c_r - H_j(t)
+    theta_j = theta_0 + 2 pi j / Z + omega_cage t
+
+(reference paper, eqs. 18-21). W is the radial load carried by this bearing, N. Displacements are
+measured from the static equilibrium of the unloaded pedestal. The optional shaft support spring
+k_s acts about the shaft's static position (x_s0, y_s0), so it carries none of the static load:
+the balls carry all of W (load share 100 %) whatever k_s is. U(t) is an optional shaft-rate
+excitation: a rotating unbalance force at 1x and a misalignment force at 2x shaft speed.
+An optional contact damping c_c adds c_c d(delta_j)/dt to each loaded ball (Q_j >= 0).
+
+The hot functions are numba-compiled and work on plain float64 arrays; `pack_parameters` builds
+the parameter vector they read.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ._jit import kernel
+from .defects import (
+    BALL_INDEX,
+    BALL_KIND,
+    BALL_RADIUS,
+    COS_HALF_WIDTH,
+    COS_POSITION,
+    DEPTH,
+    INNER_KIND,
+    INNER_RADIUS,
+    KIND,
+    OUTER_KIND,
+    OUTER_RADIUS,
+    PROFILE,
+    SIN_HALF_WIDTH,
+    SIN_POSITION,
+    defect_drop,
+)
+
+
+@dataclass(frozen=True)
+class SystemParameters:
+    """Lumped masses (kg), stiffnesses (N/m) and dampings (N s/m) of the shaft-pedestal system.
+
+    Defaults: pedestal values and shaft damping from the 4-DOF shaft-pedestal literature for this
+    rig class (see configs/paper_er16k.toml for sources); shaft mass: half the 5.1 kg rotor disk
+    of the reference rig, carried by each bearing; k_s = 0 (the shaft is held by the bearing).
+    """
+
+    shaft_mass: float = 1.0
+    pedestal_mass: float = 12.638
+    shaft_stiffness: float = 0.0
+    pedestal_stiffness: float = 15.1e6
+    shaft_damping: float = 1376.8
+    pedestal_damping: float = 2210.7
+    contact_damping: float = 0.0
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            positive = name in ("shaft_mass", "pedestal_mass", "pedestal_stiffness")
+            if not (value > 0 if positive else value >= 0) or not math.isfinite(value):
+                bound = "> 0" if positive else ">= 0"
+                raise ValueError(f"system.{name} must be finite and {bound}, got {value!r}")
+
+
+# Indices into the packed parameter vector.
+(
+    P_MS,
+    P_MP,
+    P_KS,
+    P_KP,
+    P_CS,
+    P_CP,
+    P_CC,
+    P_K,
+    P_CR,
+    P_W,
+    P_Z,
+    P_W_CAGE,
+    P_W_SHAFT,
+    P_W_SPIN,
+    P_THETA0,
+    P_XS0,
+    P_YS0,
+    P_UNBALANCE_C,
+    P_UNBALANCE_S,
+    P_MISALIGN_C,
+    P_MISALIGN_S,
+) = range(21)
+N_PARAMETERS = 21
+
+
+def pack_parameters(
+    system: SystemParameters,
+    *,
+    hertz_constant: float,
+    clearance: float,
+    load: float,
+    n_balls: int,
+    cage_rate: float,
+    shaft_rate: float,
+    spin_rate: float,
+    cage_angle0: float = 0.0,
+    shaft_rest=(0.0, 0.0),
+    unbalance: float = 0.0,
+    unbalance_phase: float = 0.0,
+    misalignment: float = 0.0,
+    misalignment_phase: float = 0.0,
+) -> np.ndarray:
+    """Parameter vector of the numba kernel. Rates in rad/s, forces in N, angles in rad."""
+    p = np.zeros(N_PARAMETERS)
+    p[P_MS], p[P_MP] = system.shaft_mass, system.pedestal_mass
+    p[P_KS], p[P_KP] = system.shaft_stiffness, system.pedestal_stiffness
+    p[P_CS], p[P_CP], p[P_CC] = (
+        system.shaft_damping,
+        system.pedestal_damping,
+        system.contact_damping,
+    )
+    p[P_K], p[P_CR], p[P_W], p[P_Z] = hertz_constant, clearance, load, n_balls
+    p[P_W_CAGE], p[P_W_SHAFT], p[P_W_SPIN] = cage_rate, shaft_rate, spin_rate
+    p[P_THETA0] = cage_angle0
+    p[P_XS0], p[P_YS0] = shaft_rest
+    # Rotating forces at shaft angle 0, as (cos, sin) components of amplitude x phase.
+    p[P_UNBALANCE_C] = unbalance * math.cos(unbalance_phase)
+    p[P_UNBALANCE_S] = unbalance * math.sin(unbalance_phase)
+    p[P_MISALIGN_C] = misalignment * math.cos(misalignment_phase)
+    p[P_MISALIGN_S] = misalignment * math.sin(misalignment_phase)
+    return p
+
+
+# Rows of the angle array: the kernel sees time only through these rotating angles.
+A_CAGE, A_SHAFT, A_SPIN = range(3)
+
+
+class Scratch:
+    """Work arrays of the kernel for one bearing and defect table.
+
+    pitch_cos, pitch_sin: cos/sin of each ball's pitch angle 2 pi j / Z (constant);
+    ball_cos, ball_sin: cos/sin of the ball angles theta_j at the current instant;
+    phases: [n_defects, 2] cos/sin of each defect's current angle;
+    loads: ball loads Q_j, N, of the last force evaluation.
+    """
+
+    def __init__(self, p: np.ndarray, defects: np.ndarray):
+        n_balls = int(p[P_Z])
+        pitch = 2 * np.pi * np.arange(n_balls) / n_balls
+        self.pitch_cos, self.pitch_sin = np.cos(pitch), np.sin(pitch)
+        self.ball_cos, self.ball_sin = np.zeros(n_balls), np.zeros(n_balls)
+        self.phases = np.zeros((defects.shape[0], 2))
+        self.loads = np.zeros(n_balls)
+
+
+@kernel
+def exact_angles(t, p, angles):
+    """(cos, sin) of the cage angle theta_0 + omega_cage t, the shaft angle omega_shaft t and
+    the ball spin angle omega_spin t (rad) at time t (s) into `angles` [3, 2]."""
+    cage = p[P_THETA0] + p[P_W_CAGE] * t
+    shaft = p[P_W_SHAFT] * t
+    spin = p[P_W_SPIN] * t
+    angles[A_CAGE, 0], angles[A_CAGE, 1] = math.cos(cage), math.sin(cage)
+    angles[A_SHAFT, 0], angles[A_SHAFT, 1] = math.cos(shaft), math.sin(shaft)
+    angles[A_SPIN, 0], angles[A_SPIN, 1] = math.cos(spin), math.sin(spin)
+
+
+@kernel
+def angle_increments(p, step, increment):
+    """(cos, sin) of the angles swept by cage, shaft and ball spin in `step` seconds."""
+    for row, rate in ((A_CAGE, p[P_W_CAGE]), (A_SHAFT, p[P_W_SHAFT]), (A_SPIN, p[P_W_SPIN])):
+        increment[row, 0] = math.cos(rate * step)
+        increment[row, 1] = math.sin(rate * step)
+
+
+@kernel
+def place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases):
+    """Ball angles theta_j = cage + 2 pi j / Z and defect angles (a fixed outer-race position,
+    an inner-race position turning with the shaft, a pit angle turning at the ball spin rate)
+    as (cos, sin) pairs, from the cage/shaft/spin `angles`."""
+    c0, s0 = angles[A_CAGE, 0], angles[A_CAGE, 1]
+    for j in range(pitch_cos.shape[0]):
+        ball_cos[j] = c0 * pitch_cos[j] - s0 * pitch_sin[j]
+        ball_sin[j] = s0 * pitch_cos[j] + c0 * pitch_sin[j]
+    for k in range(defects.shape[0]):
+        kind = defects[k, KIND]
+        cp, sp = defects[k, COS_POSITION], defects[k, SIN_POSITION]
+        if kind == OUTER_KIND:
+            phases[k, 0], phases[k, 1] = cp, sp
+            continue
+        moving = A_SHAFT if kind == INNER_KIND else A_SPIN
+        c, s = angles[moving, 0], angles[moving, 1]
+        phases[k, 0] = c * cp - s * sp
+        phases[k, 1] = s * cp + c * sp
+
+
+@kernel
+def _edge_distance(defects, k, radius, abs_sin_offset):
+    """Distance (m) of the contact from the nearer edge of defect k: the half chord for the
+    rectangular profile, shrinking to 0 at the edges for the smoothed one."""
+    half_chord = radius * defects[k, SIN_HALF_WIDTH]
+    if defects[k, PROFILE] == 0.0:
+        return half_chord
+    return half_chord - radius * abs_sin_offset
+
+
+@kernel
+def excitation(ball, cos_ball, sin_ball, defects, phases):
+    """Total time-varying displacement H_j(t) (m) of ball `ball` at angle theta_j, summed over
+    all defects (a compound fault is the sum on the faulty ball). Defect angles at t are read
+    from `phases` (see place_elements). Indexes the table element-wise: row views would cost
+    reference counting in the hot loop."""
+    total = 0.0
+    for k in range(defects.shape[0]):
+        kind = defects[k, KIND]
+        cos_def = phases[k, 0]
+        sin_def = phases[k, 1]
+        r = defects[k, BALL_RADIUS]
+        depth = defects[k, DEPTH]
+        if kind == BALL_KIND:
+            # The pit faces the outer race near spin angle 0 and the inner race near pi.
+            if ball != int(defects[k, BALL_INDEX]) or abs(cos_def) <= defects[k, COS_HALF_WIDTH]:
+                continue
+            edge = _edge_distance(defects, k, r, abs(sin_def))
+            if cos_def > 0.0:
+                total += defect_drop(edge, r, defects[k, OUTER_RADIUS], True, depth)
+            else:
+                total += defect_drop(edge, r, defects[k, INNER_RADIUS], False, depth)
+        elif cos_ball * cos_def + sin_ball * sin_def > defects[k, COS_HALF_WIDTH]:
+            outer = kind == OUTER_KIND
+            race = defects[k, OUTER_RADIUS] if outer else defects[k, INNER_RADIUS]
+            offset = abs(sin_ball * cos_def - cos_ball * sin_def)
+            total += defect_drop(_edge_distance(defects, k, race, offset), r, race, outer, depth)
+    return total
+
+
+@kernel
+def contact_forces(dx, dy, dvx, dvy, ball_cos, ball_sin, p, defects, phases, loads):
+    """Resultant ball force (F_x, F_y), N, for relative displacement (dx, dy) = shaft - pedestal
+    (m) and relative velocity (dvx, dvy) (m/s), with the balls and defects placed by
+    `place_elements`; the ball loads Q_j (N) go to `loads`."""
+    clearance, stiffness, damping = p[P_CR], p[P_K], p[P_CC]
+    has_defects = defects.shape[0] > 0
+    fx = 0.0
+    fy = 0.0
+    for j in range(ball_cos.shape[0]):
+        c = ball_cos[j]
+        s = ball_sin[j]
+        delta = dx * c + dy * s - clearance
+        # H >= 0 only lowers delta: balls outside the load zone need no defect lookup.
+        if has_defects and delta > 0.0:
+            delta -= excitation(j, c, s, defects, phases)
+        delta = max(delta, 0.0)
+        q = stiffness * delta * math.sqrt(delta)
+        if damping > 0.0 and delta > 0.0:
+            q = max(0.0, q + damping * (dvx * c + dvy * s))
+        loads[j] = q
+        fx += q * c
+        fy += q * s
+    return fx, fy
+
+
+@kernel
+def derivatives(y, shaft_cos, shaft_sin, ball_cos, ball_sin, p, defects, phases, loads, out):
+    """State derivative of y = [x_s, y_s, x_p, y_p, x_s', y_s', x_p', y_p'] (SI) into `out`, at
+    the instant where the shaft angle has (cos, sin) = (shaft_cos, shaft_sin) and balls and
+    defects are placed by `place_elements`."""
+    fx, fy = contact_forces(
+        y[0] - y[2],
+        y[1] - y[3],
+        y[4] - y[6],
+        y[5] - y[7],
+        ball_cos,
+        ball_sin,
+        p,
+        defects,
+        phases,
+        loads,
+    )
+    # Shaft-rate forces: unbalance at 1x, misalignment at 2x, phases stored as (cos, sin) parts.
+    c, s = shaft_cos, shaft_sin
+    c2, s2 = c * c - s * s, 2.0 * c * s
+    ux = p[P_UNBALANCE_C] * c - p[P_UNBALANCE_S] * s + p[P_MISALIGN_C] * c2 - p[P_MISALIGN_S] * s2
+    uy = p[P_UNBALANCE_S] * c + p[P_UNBALANCE_C] * s + p[P_MISALIGN_S] * c2 + p[P_MISALIGN_C] * s2
+    ms, mp = p[P_MS], p[P_MP]
+    out[0] = y[4]
+    out[1] = y[5]
+    out[2] = y[6]
+    out[3] = y[7]
+    out[4] = (ux - p[P_CS] * y[4] - p[P_KS] * (y[0] - p[P_XS0]) - fx) / ms
+    out[5] = (uy - p[P_W] - p[P_CS] * y[5] - p[P_KS] * (y[1] - p[P_YS0]) - fy) / ms
+    out[6] = (fx - p[P_CP] * y[6] - p[P_KP] * y[2]) / mp
+    out[7] = (fy - p[P_CP] * y[7] - p[P_KP] * y[3]) / mp

@@ -1,0 +1,1 @@
+"""bearingsim diagnosis: learning, evaluation, transfer and real-data import."""
