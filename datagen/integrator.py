@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import signal
 
 from ._jit import kernel
 from .contact import combined_contact_constant
@@ -131,8 +131,11 @@ def static_equilibrium(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     place_elements(angles, no_defects, w.pitch_cos, w.pitch_sin, w.ball_cos, w.ball_sin, w.phases)
     load = p[P_W]
 
-    def forces(offset):
-        return contact_forces(
+    normals = np.stack([w.ball_cos, w.ball_sin])
+
+    def gradient(offset):
+        """(F_x, F_y + W) / W: the contact forces from the kernel, balanced against the load."""
+        fx, fy = contact_forces(
             offset[0],
             offset[1],
             0.0,
@@ -144,18 +147,54 @@ def static_equilibrium(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             w.phases,
             w.loads,
         )
+        return np.array([fx, fy + load]) / load
 
-    def residual(offset):
-        fx, fy = forces(offset)
-        return [fx / load, fy / load + 1.0]
+    def deflections(offset):
+        return np.clip(offset @ normals - p[P_CR], 0.0, None)
 
-    max_ball = 4.37 * load / p[P_Z]  # Stribeck's estimate as the starting point
-    guess = [0.0, -(p[P_CR] + (max_ball / p[P_K]) ** (2 / 3))]
-    solution = optimize.root(residual, guess, method="hybr", options={"xtol": 1e-13})
-    if not solution.success or max(abs(v) for v in residual(solution.x)) > 1e-9:
-        raise SimulationError(f"static equilibrium not found for load {load} N: {solution.message}")
-    dx, dy = solution.x
-    fx, fy = forces(solution.x)
+    def potential(offset):
+        """Elastic energy of the contacts plus the work of the load, / W (m): convex, and its
+        gradient is `gradient`, so its minimum is the equilibrium."""
+        return 0.4 * p[P_K] * np.sum(deflections(offset) ** 2.5) / load + offset[1]
+
+    def hessian(offset):
+        """Contact stiffness sum over loaded balls of 1.5 K sqrt(delta) n n^T, / W (1/m)."""
+        return (normals * 1.5 * p[P_K] * np.sqrt(deflections(offset))) @ normals.T / load
+
+    # Damped Newton on the convex potential from Stribeck's estimate (Q_max ~ 4.37 W/Z), the
+    # lowest ball at t = 0 put in contact. The damping term lets a single loaded ball roll
+    # the shaft sideways until a second one takes load (the Hessian is singular there).
+    max_ball = 4.37 * load / p[P_Z]
+    lowest = max(-w.ball_sin.min(), 0.5)
+    scale = p[P_CR] + (max_ball / p[P_K]) ** (2 / 3)
+    offset = np.array([0.0, -scale / lowest])
+    for _ in range(200):
+        slope = gradient(offset)
+        if np.abs(slope).max() < 1e-12:
+            break
+        curvature = hessian(offset)
+        stiffest = np.linalg.eigvalsh(curvature).max()
+        if stiffest == 0.0:  # no ball in contact: move towards the load by one deflection
+            step = -slope * scale
+        else:
+            softest = np.linalg.eigvalsh(curvature).min()
+            damping = 1e-3 * stiffest if softest < 1e-6 * stiffest else 0.0
+            step = -np.linalg.solve(curvature + damping * np.eye(2), slope)
+        # Keep a step that reduces the imbalance; otherwise backtrack on the potential (Armijo).
+        if np.abs(gradient(offset + step)).max() >= np.abs(slope).max():
+            start = potential(offset)
+            for _ in range(60):
+                if potential(offset + step) <= start + 1e-4 * slope @ step:
+                    break
+                step /= 2
+        offset = offset + step
+    error = np.abs(gradient(offset)).max()
+    if not error < 1e-9:
+        raise SimulationError(
+            f"static equilibrium not found for load {load} N (residual {error:.2e} of W)"
+        )
+    dx, dy = offset
+    fx, fy = gradient(offset) * load - np.array([0.0, load])
     xp, yp = fx / p[P_KP], fy / p[P_KP]
     p[P_XS0], p[P_YS0] = xp + dx, yp + dy
     state = np.array([xp + dx, yp + dy, xp, yp, 0.0, 0.0, 0.0, 0.0])

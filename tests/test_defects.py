@@ -1,0 +1,103 @@
+"""Defect geometry and the time-varying displacement it imposes on the balls."""
+
+import math
+
+import numpy as np
+import pytest
+
+from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect, pack_defects
+from datagen.integrator import SimulationError, simulate
+from datagen.model import A_CAGE, A_SHAFT, A_SPIN, excitation, place_elements
+
+
+def test_outer_race_drop_follows_the_issue_formula(er16k):
+    b, r, ro = 1.2e-3, er16k.ball_radius, er16k.outer_raceway_radius
+    expected = r - math.sqrt(r**2 - (b / 2) ** 2) - (ro - math.sqrt(ro**2 - (b / 2) ** 2))
+    assert OuterRaceDefect(b, 0.25e-3).max_drop(er16k) == pytest.approx(expected)
+    assert expected == pytest.approx(37.8e-6, rel=0.01)  # the paper's spall: ball bridges it
+    assert OuterRaceDefect(b, 10e-6).max_drop(er16k) == pytest.approx(10e-6)  # depth caps it
+
+
+def test_inner_race_is_convex_so_the_ball_sinks_deeper(er16k):
+    b, r, ri = 1.2e-3, er16k.ball_radius, er16k.inner_raceway_radius
+    expected = r - math.sqrt(r**2 - (b / 2) ** 2) + (ri - math.sqrt(ri**2 - (b / 2) ** 2))
+    inner = InnerRaceDefect(b, 0.25e-3).max_drop(er16k)
+    assert inner == pytest.approx(expected)
+    assert inner > OuterRaceDefect(b, 0.25e-3).max_drop(er16k)
+
+
+def test_angular_extent_is_the_chord_on_the_raceway(er16k):
+    outer = OuterRaceDefect(1.2e-3, 0.25e-3)
+    assert 2 * er16k.outer_raceway_radius * math.sin(outer.half_angle(er16k)) == pytest.approx(
+        1.2e-3
+    )
+    pit = BallDefect(1.2e-3)
+    assert er16k.ball_diameter * math.sin(pit.half_angle(er16k)) == pytest.approx(1.2e-3)
+
+
+@pytest.mark.parametrize(
+    "defect",
+    [OuterRaceDefect(8e-3, 1e-4), InnerRaceDefect(8e-3, 1e-4), BallDefect(8e-3)],
+)
+def test_defect_wider_than_the_ball_is_rejected(er16k, defect):
+    with pytest.raises(ValueError, match="smaller than the ball diameter"):
+        pack_defects([defect], er16k)
+
+
+def test_unknown_profile_and_ball_index_are_rejected(er16k):
+    with pytest.raises(ValueError, match="rectangular, smoothed"):
+        pack_defects([OuterRaceDefect(1e-3, 1e-4, profile="sine")], er16k)
+    with pytest.raises(ValueError, match="0..8"):
+        pack_defects([BallDefect(1e-3, ball=9)], er16k)
+
+
+def _race_drop_along(er16k, defect, offsets):
+    """H of ball 0 as it sits at the given angular offsets (rad) from the defect centre."""
+    table = pack_defects([defect], er16k)
+    angles = np.zeros((3, 2))
+    angles[A_SHAFT] = angles[A_SPIN] = (1.0, 0.0)
+    n = er16k.n_balls
+    pitch = 2 * np.pi * np.arange(n) / n
+    cos_b, sin_b, phases = np.zeros(n), np.zeros(n), np.zeros((1, 2))
+    drops = []
+    for offset in offsets:
+        ball_angle = defect.angle + offset
+        angles[A_CAGE] = (math.cos(ball_angle), math.sin(ball_angle))
+        place_elements(angles, table, np.cos(pitch), np.sin(pitch), cos_b, sin_b, phases)
+        drops.append(excitation(0, cos_b[0], sin_b[0], table, phases))
+    return np.array(drops)
+
+
+def test_rectangular_profile_is_a_step_over_the_defect(er16k):
+    defect = OuterRaceDefect(1.2e-3, 0.25e-3)
+    half = defect.half_angle(er16k)
+    offsets = np.array([-1.01, -0.99, -0.5, 0.0, 0.5, 0.99, 1.01]) * half
+    drops = _race_drop_along(er16k, defect, offsets)
+    expected = defect.max_drop(er16k) * np.array([0, 1, 1, 1, 1, 1, 0])
+    np.testing.assert_allclose(drops, expected, rtol=1e-9, atol=1e-15)
+
+
+def test_smoothed_profile_rises_from_the_edges_to_the_full_drop(er16k):
+    defect = OuterRaceDefect(1.2e-3, 0.25e-3, profile="smoothed")
+    half = defect.half_angle(er16k)
+    offsets = np.linspace(-0.999, 0.999, 41) * half
+    drops = _race_drop_along(er16k, defect, offsets)
+    assert drops[20] == pytest.approx(defect.max_drop(er16k), rel=1e-6)
+    assert drops[0] < 0.01 * drops[20] and drops[-1] < 0.01 * drops[20]
+    assert np.all(np.diff(drops[:21]) > 0) and np.all(np.diff(drops[20:]) < 0)
+
+
+def test_a_ball_pit_strikes_twice_per_ball_revolution(er16k, paper_point):
+    # One pit, two impact sites: the fault line is at 2 x BSF, not at BSF.
+    from datagen.signals import amplitude_at, envelope_spectrum
+
+    run = simulate(er16k, paper_point, [BallDefect(1.2e-3)], duration=1.0, fs=25600.0)
+    freqs, amps = envelope_spectrum(run.acceleration[1], run.fs)
+    at_bsf = amplitude_at(freqs, amps, run.frequencies["bsf"])
+    at_twice = amplitude_at(freqs, amps, run.frequencies["ball"])
+    assert at_twice > 5 * at_bsf
+
+
+def test_divergence_raises_a_simulation_error_naming_the_parameters(er16k, paper_point):
+    with pytest.raises(SimulationError, match="non-finite state.*ER-16K.*1750"):
+        simulate(er16k, paper_point, duration=0.05, fs=2000.0, max_step=1e-3, hertz_constant=1e13)
