@@ -54,8 +54,9 @@ class SystemParameters:
     """Lumped masses (kg), stiffnesses (N/m) and dampings (N s/m) of the shaft-pedestal system.
 
     Defaults: pedestal values and shaft damping from the 4-DOF shaft-pedestal literature for this
-    rig class (see configs/paper_er16k.toml for sources); shaft mass: half the 5.1 kg rotor disk
-    of the reference rig, carried by each bearing; k_s = 0 (the shaft is held by the bearing).
+    rig class; shaft mass: the effective mass moving with the inner race at the contact
+    frequencies, about 1 kg on the reference rig (docs/physics.md, configs/paper_er16k.toml);
+    k_s = 0 (the shaft is held by the bearing).
     """
 
     shaft_mass: float = 1.0
