@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import copy
 import math
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import tomli_w
-import tomllib
 
 from .defects import PROFILES, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
 from .geometry import BearingGeometry, bearing
-from .integrator import OperatingPoint
+from .integrator import OperatingPoint, Simulation, simulate
 from .model import SystemParameters
 
 FAULTS = ("healthy", "outer", "inner", "ball", "compound")
@@ -91,7 +91,14 @@ SCHEMA: dict[str, dict[str, type]] = {
 DEFAULTS: dict[str, dict] = {
     "bearing": {"name": "ER-16K"},
     "system": {},
-    "operating": {"rpm": 1750.0, "load": 50.0},
+    "operating": {
+        "rpm": 1750.0,
+        "load": 50.0,
+        "unbalance": 0.0,
+        "unbalance_phase_deg": 0.0,
+        "misalignment": 0.0,
+        "misalignment_phase_deg": 0.0,
+    },
     "defects.outer": {"width": 1.2e-3, "depth": 0.25e-3, "clock": 6.0, "profile": "rectangular"},
     "defects.inner": {
         "width": 1.2e-3,
@@ -176,7 +183,8 @@ def _merge(base: dict[str, dict], extra: dict[str, dict]) -> dict[str, dict]:
 
 
 def parse_override(text: str) -> tuple[str, str, object]:
-    """'section.key=value' (value in TOML syntax; bare words are taken as strings)."""
+    """'section.key=value': the value in TOML syntax; a bare word, or any value of a text key
+    (such as bearing.name=6204), is taken as text."""
     if "=" not in text:
         raise ConfigError(f"--set {text!r}: expected section.key=value")
     path, raw = (part.strip() for part in text.split("=", 1))
@@ -186,6 +194,8 @@ def parse_override(text: str) -> tuple[str, str, object]:
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
+        value = raw
+    if SCHEMA.get(section, {}).get(key) is str and not isinstance(value, str):
         value = raw
     return section, key, value
 
@@ -207,6 +217,8 @@ def load_config(path: str | Path | None = None, overrides=()) -> dict[str, dict]
     for override in overrides:
         section, key, value = parse_override(override)
         sections.setdefault(section, {})[key] = value
+    if overrides and path is None:
+        source = "--set"
     return _merge(DEFAULTS, validate(sections, source))
 
 
@@ -232,6 +244,10 @@ class SimulationSetup:
     options: dict  # keyword arguments of simulate()
     channels: tuple[str, ...]
     fault: str
+
+    def run(self) -> Simulation:
+        """Simulate this setup."""
+        return simulate(self.geometry, self.operating, self.defects, self.system, **self.options)
 
 
 def _geometry(table: dict) -> BearingGeometry:
@@ -288,10 +304,10 @@ def build_setup(sections: dict[str, dict], fault: str, source: str = "config") -
             "max_step": sim["max_step"],
             "cage_angle0": math.radians(sim["cage_angle_deg"]),
             "hertz_constant": _hertz(sections["bearing"]),
-            "unbalance": op.get("unbalance", 0.0),
-            "unbalance_phase": math.radians(op.get("unbalance_phase_deg", 0.0)),
-            "misalignment": op.get("misalignment", 0.0),
-            "misalignment_phase": math.radians(op.get("misalignment_phase_deg", 0.0)),
+            "unbalance": op["unbalance"],
+            "unbalance_phase": math.radians(op["unbalance_phase_deg"]),
+            "misalignment": op["misalignment"],
+            "misalignment_phase": math.radians(op["misalignment_phase_deg"]),
         }
     except ValueError as error:
         raise ConfigError(f"{source}: {error}") from None

@@ -13,8 +13,6 @@ The signal is the vertical pedestal acceleration (channel y), m/s^2. Entry point
 from __future__ import annotations
 
 import copy
-import os
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +22,8 @@ from matplotlib.figure import Figure
 from scipy import signal as sps
 
 from .config import build_setup, load_config
-from .integrator import Simulation, simulate
+from .integrator import Simulation
+from .io import atomic_output
 from .signals import amplitude_at, amplitude_spectrum, envelope, envelope_spectrum
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper_er16k.toml"
@@ -114,8 +113,7 @@ def _varied(sections: dict, entries: tuple[str, ...], value: float) -> dict:
 
 def simulate_fault(sections: dict, fault: str) -> Simulation:
     """Simulate `fault` (one of config.FAULTS) with the resolved config `sections`."""
-    setup = build_setup(sections, fault)
-    return simulate(setup.geometry, setup.operating, setup.defects, setup.system, **setup.options)
+    return build_setup(sections, fault).run()
 
 
 def peak_frequency(freqs: np.ndarray, amplitudes: np.ndarray, near: float) -> float:
@@ -225,16 +223,9 @@ def is_increasing(values: np.ndarray) -> bool:
 
 
 def _write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
-    """Write `path` through a temporary file in its folder and os.replace, so a reader never
-    sees a half-written file."""
-    # A plain open() (not mkstemp, whose files are private) keeps the usual permissions.
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
+    """Write `path` through io.atomic_output: a reader never sees a half-written file."""
+    with atomic_output(path) as temporary:
         write(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
     return path
 
 

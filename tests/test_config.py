@@ -30,6 +30,7 @@ def test_overrides_use_toml_syntax_and_bare_words():
         "profile",
         "smoothed",
     )
+    assert parse_override("bearing.name=6204") == ("bearing", "name", "6204")  # a text key
     config = load_config(None, ["operating.rpm=1800", "simulation.channels=['y']"])
     assert config["operating"]["rpm"] == 1800.0 and isinstance(config["operating"]["rpm"], float)
     assert build_setup(config, "healthy").channels == ("y",)

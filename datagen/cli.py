@@ -1,0 +1,233 @@
+"""The ``datagen`` command line.
+
+COMMANDS lists one function per subcommand; each adds its subparser and sets ``run``, the
+handler that takes the parsed arguments and returns the exit status. Input errors
+(bad options, config or model values) are reported as one line on stderr with exit status 2;
+a failed integration or an unwritable output gives status 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import CHANNELS, FAULT_DEFECTS, FAULTS, build_setup, load_config, to_toml
+from .integrator import SimulationError
+from .io import write_dataset
+
+SHORTCUTS = {
+    "rpm": "operating.rpm",
+    "load": "operating.load",
+    "duration": "simulation.duration",
+    "fs": "simulation.fs",
+}
+"""Options that stand for --set of a config key (so they share its validation)."""
+DEFECT_SIZE_KEYS = ("width", "diameter", "depth")  # defect-section keys recorded as conditions, m
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported on one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    # Raise instead of printing usage and exiting, so every input error gets the same one-line
+    # report from main().
+    def error(self, message):
+        raise UsageError(message)
+
+
+@contextmanager
+def _input_errors() -> Iterator[None]:
+    """Report the config's and the model's ValueErrors (ConfigError included) as input errors."""
+    try:
+        yield
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def _check_directory_exists(path: Path, option: str) -> None:
+    if not path.resolve().parent.is_dir():
+        raise UsageError(f"{option} {str(path)!r}: directory {str(path.parent)!r} does not exist")
+
+
+def _config_option(parser: argparse.ArgumentParser, default: str) -> None:
+    parser.add_argument(
+        "--config",
+        type=Path,
+        metavar="TOML",
+        help=f"configuration file (docs/config.md); {default}",
+    )
+
+
+def run_conditions(sections: dict[str, dict], fault: str) -> dict[str, tuple[float, str]]:
+    """Operating conditions of one run: speed, load and the sizes of the active defects."""
+    conditions = {
+        "rpm": (sections["operating"]["rpm"], "rpm"),
+        "load_n": (sections["operating"]["load"], "N"),
+    }
+    for kind in FAULT_DEFECTS[fault]:
+        for key, value in sections[f"defects.{kind}"].items():
+            if key in DEFECT_SIZE_KEYS:
+                conditions[f"{kind}_{key}"] = (value, "m")
+    return conditions
+
+
+def config_attrs(sections: dict[str, dict]) -> dict[str, object]:
+    """Every resolved config parameter as 'section.key' -> value."""
+    return {
+        f"{section}.{key}": value
+        for section, table in sections.items()
+        for key, value in table.items()
+    }
+
+
+def _add_simulate(commands) -> None:
+    parser = commands.add_parser(
+        "simulate",
+        help="simulate one run and write it as a dataset file",
+        description="Simulate one run of the bearing model and write it as an HDF5 dataset "
+        "(one sample). Config values: the built-in defaults, replaced by those of the --config "
+        "file, then by the --set overrides in order, then by the shortcut options.",
+    )
+    _config_option(parser, "default: the built-in defaults")
+    parser.add_argument(
+        "--fault",
+        required=True,
+        metavar="{" + ",".join(FAULTS) + "}",
+        help="defect case (compound = ball + outer race)",
+    )
+    for name, key in SHORTCUTS.items():
+        parser.add_argument(f"--{name}", metavar="VALUE", help=f"shortcut for --set {key}=VALUE")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override a config value (TOML syntax; bare words are strings); repeatable",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="output HDF5 file")
+    parser.add_argument("--plot", type=Path, help="also write a PNG overview of the run")
+    parser.set_defaults(run=_simulate)
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    overrides = args.overrides + [
+        f"{key}={getattr(args, name)}"
+        for name, key in SHORTCUTS.items()
+        if getattr(args, name) is not None
+    ]
+    outputs = [("--out", args.out)] + ([("--plot", args.plot)] if args.plot else [])
+    for option, path in outputs:
+        _check_directory_exists(path, option)
+    if args.plot and args.plot.resolve() == args.out.resolve():
+        raise UsageError(f"--plot and --out name the same file {str(args.out)!r}")
+    source = str(args.config) if args.config is not None else "defaults"
+    with _input_errors():
+        sections = load_config(args.config, overrides)
+        setup = build_setup(sections, args.fault, source)
+        simulation = setup.run()
+    rows = [CHANNELS.index(name) for name in setup.channels]
+    signals = simulation.acceleration[rows]
+    write_dataset(
+        args.out,
+        signals[np.newaxis],
+        fs=simulation.fs,
+        labels=[FAULTS.index(setup.fault)],
+        label_names=FAULTS,
+        channels=setup.channels,
+        conditions={
+            name: (np.array([value]), units)
+            for name, (value, units) in run_conditions(sections, setup.fault).items()
+        },
+        config_toml=to_toml(sections),
+        bearing=setup.geometry,
+        seed=None,  # the model is deterministic
+        extra_attrs={
+            **config_attrs(sections),
+            "hertz_constant": simulation.hertz_constant,
+            "dt": simulation.dt,
+            **{f"freq_{name}": value for name, value in simulation.frequencies.items()},
+        },
+    )
+    written = [str(args.out)]
+    if args.plot:
+        from .plots import plot_run  # matplotlib only when a plot is asked for
+
+        op = setup.operating
+        title = f"{setup.fault}: {setup.geometry.name}, {op.rpm:g} rpm, {op.load:g} N"
+        plot_run(simulation, args.plot, title=title)
+        written.append(str(args.plot))
+    rms = ", ".join(
+        f"{name} {np.sqrt(np.mean(row**2)):.4g}"
+        for name, row in zip(setup.channels, signals, strict=True)
+    )
+    seconds = signals.shape[1] / simulation.fs
+    print(
+        f"wrote {' + '.join(written)}: fault {setup.fault}, {setup.operating.rpm:g} rpm, "
+        f"{setup.operating.load:g} N, fs {simulation.fs:g} Hz, {seconds:g} s, rms {rms} m/s^2"
+    )
+    return 0
+
+
+def _add_paper(commands) -> None:
+    parser = commands.add_parser(
+        "paper",
+        help="regenerate the reference paper's figures",
+        description="Simulate the reference paper's cases and write its figures.",
+    )
+    _config_option(parser, "default: the paper's case (configs/paper_er16k.toml)")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.set_defaults(run=_paper)
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from . import paper  # heavy: simulates and plots many cases
+
+    with _input_errors():
+        written = paper.generate(args.out, args.config)
+    for path in written:
+        print(path)
+    return 0
+
+
+COMMANDS = (_add_simulate, _add_paper)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="datagen",
+        description="Simulate ball-bearing vibration with localized defects (bearingsim).",
+    )
+    parser.add_argument("--version", action="version", version=f"bearingsim {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+    for add_command in COMMANDS:
+        add_command(commands)
+    commands.metavar = "{" + ",".join(commands.choices) + "}"  # names them in "required" errors
+    return parser
+
+
+def _report(error: Exception, status: int) -> int:
+    message = " ".join(str(error).splitlines())
+    print(f"datagen: error: {message}", file=sys.stderr)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.run(args)
+    except UsageError as error:
+        return _report(error, 2)
+    except (SimulationError, OSError) as error:
+        return _report(error, 1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
