@@ -45,8 +45,9 @@ PROFILES = ("rectangular", "smoothed")
     BALL_RADIUS,
     OUTER_RADIUS,
     INNER_RADIUS,
-) = range(11)
-DEFECT_FIELDS = 11
+    POSITION,
+) = range(12)
+DEFECT_FIELDS = 12
 OUTER_KIND, INNER_KIND, BALL_KIND = 0.0, 1.0, 2.0
 
 
@@ -217,6 +218,7 @@ def _row(kind, half_angle, depth, position, profile, ball, geometry):
     row[COS_HALF_WIDTH], row[SIN_HALF_WIDTH] = math.cos(half_angle), math.sin(half_angle)
     row[DEPTH] = depth
     row[COS_POSITION], row[SIN_POSITION] = math.cos(position), math.sin(position)
+    row[POSITION] = position
     row[PROFILE] = PROFILES.index(profile)
     row[BALL_INDEX] = ball
     row[BALL_RADIUS] = geometry.ball_radius

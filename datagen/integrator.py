@@ -23,6 +23,7 @@ from .defects import DEFECT_FIELDS, pack_defects
 from .geometry import BearingGeometry, bsf, cage_frequency, characteristic_frequencies, rpm_to_hz
 from .model import (
     A_SHAFT,
+    A_SPIN,
     P_CR,
     P_K,
     P_KP,
@@ -32,13 +33,13 @@ from .model import (
     P_Z,
     Scratch,
     SystemParameters,
-    angle_increments,
     contact_forces,
     derivatives,
     exact_angles,
     pack_parameters,
     place_elements,
 )
+from .motion import angle_track, strike_table
 
 DEFAULT_MAX_STEP = 1e-5
 """Largest internal RK4 step, s (convergence study: tests/test_convergence.py)."""
@@ -128,7 +129,17 @@ def static_equilibrium(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     w = Scratch(p, no_defects)
     angles = np.empty((3, 2))
     exact_angles(0.0, p, angles)
-    place_elements(angles, no_defects, w.pitch_cos, w.pitch_sin, w.ball_cos, w.ball_sin, w.phases)
+    place_elements(
+        angles,
+        0.0,
+        no_defects,
+        np.ones((0, 1)),
+        w.pitch_cos,
+        w.pitch_sin,
+        w.ball_cos,
+        w.ball_sin,
+        w.phases,
+    )
     load = p[P_W]
 
     normals = np.stack([w.ball_cos, w.ball_sin])
@@ -205,14 +216,17 @@ _RESYNC = 1023  # re-evaluate the angles exactly every 1024 steps, against round
 
 
 @kernel
-def integrate_rk4(y0, p, defects, pitch_cos, pitch_sin, dt, n_steps):
+def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_steps):
     """Classical RK4 from y0 at t = 0; returns the pedestal acceleration [n_steps, 2] (m/s^2)
-    at t = i dt and the index of the first non-finite step (-1 if none). pitch_cos/sin: cos/sin
-    of the ball pitch angles 2 pi j / Z.
+    at t = i dt and the index of the first non-finite step (-1 if none).
 
-    The cage, shaft and spin angles at t + dt/2 and t + dt are advanced by rotation (addition
-    theorem) and the balls placed once per distinct stage time, so a step costs no
-    trigonometric call."""
+    track: cage, shaft and spin angles at every half step (motion.angle_track); strikes: per
+    defect and ball revolution, 1 where a ball pit meets the races (ones for race defects);
+    pitch_cos/sin: cos/sin of the ball pitch angles 2 pi j / Z.
+
+    Between exact evaluations every 1024 steps, the angles are advanced by rotation through
+    the (small) track increments, and balls and defects are placed once per distinct stage
+    time, so a step costs no trigonometric call."""
     n = 8  # state size, a literal so the stage loops unroll
     n_balls = pitch_cos.shape[0]
     accel = np.empty((n_steps, 2))
@@ -225,23 +239,44 @@ def integrate_rk4(y0, p, defects, pitch_cos, pitch_sin, dt, n_steps):
     ball_cos = np.empty(n_balls)
     ball_sin = np.empty(n_balls)
     loads = np.empty(n_balls)
-    phases = np.empty((defects.shape[0], 2))
+    phases = np.empty((defects.shape[0], 3))
     angles = np.empty((3, 2))
-    half_turn = np.empty((3, 2))
     half = 0.5 * dt
-    angle_increments(p, half, half_turn)
     for i in range(n_steps):
+        start = 2 * i
         if (i & _RESYNC) == 0:
-            exact_angles(i * dt, p, angles)
+            for row in range(3):
+                angles[row, 0] = math.cos(track[start, row])
+                angles[row, 1] = math.sin(track[start, row])
             if not np.all(np.isfinite(y)):
                 return accel, i
-        place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases)
+        place_elements(
+            angles,
+            track[start, A_SPIN],
+            defects,
+            strikes,
+            pitch_cos,
+            pitch_sin,
+            ball_cos,
+            ball_sin,
+            phases,
+        )
         shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
         derivatives(y, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k1)
         for m in range(n):
             stage[m] = y[m] + half * k1[m]
-        _advance(angles, half_turn)
-        place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases)
+        _advance(angles, track, start)
+        place_elements(
+            angles,
+            track[start + 1, A_SPIN],
+            defects,
+            strikes,
+            pitch_cos,
+            pitch_sin,
+            ball_cos,
+            ball_sin,
+            phases,
+        )
         shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
         derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k2)
         for m in range(n):
@@ -249,8 +284,18 @@ def integrate_rk4(y0, p, defects, pitch_cos, pitch_sin, dt, n_steps):
         derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k3)
         for m in range(n):
             stage[m] = y[m] + dt * k3[m]
-        _advance(angles, half_turn)
-        place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases)
+        _advance(angles, track, start + 1)
+        place_elements(
+            angles,
+            track[start + 2, A_SPIN],
+            defects,
+            strikes,
+            pitch_cos,
+            pitch_sin,
+            ball_cos,
+            ball_sin,
+            phases,
+        )
         shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
         derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k4)
         accel[i, 0] = k1[6]
@@ -263,11 +308,15 @@ def integrate_rk4(y0, p, defects, pitch_cos, pitch_sin, dt, n_steps):
 
 
 @kernel
-def _advance(angles, increment):
-    """Advance each (cos, sin) row of `angles` by the matching row of `increment`."""
-    for row in range(angles.shape[0]):
+def _advance(angles, track, k):
+    """Rotate each (cos, sin) row of `angles` from track point k to k + 1. The increments are
+    small (< 0.01 rad), so a 5th-order Taylor series gives cos/sin to machine precision."""
+    for row in range(3):
+        x = track[k + 1, row] - track[k, row]
+        x2 = x * x
+        dc = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0))
+        ds = x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0)))
         c, s = angles[row, 0], angles[row, 1]
-        dc, ds = increment[row, 0], increment[row, 1]
         angles[row, 0] = c * dc - s * ds
         angles[row, 1] = s * dc + c * ds
 
@@ -296,13 +345,20 @@ def simulate(
     max_step: float = DEFAULT_MAX_STEP,
     hertz_constant: float | None = None,
     cage_angle0: float = 0.0,
+    speed_ratio=None,
+    cage_offset=None,
+    ball_strikes=None,
     **excitation,
 ) -> Simulation:
     """Simulate `duration` seconds (after `settle` s) of pedestal acceleration sampled at `fs` Hz.
 
     defects: any sequence of OuterRaceDefect / InnerRaceDefect / BallDefect (combined by sum);
     hertz_constant: overrides the Hamrock-Brewe K, N/m^1.5; cage_angle0: cage angle at t = 0,
-    rad; excitation: unbalance, unbalance_phase, misalignment, misalignment_phase (N, rad).
+    rad; speed_ratio, cage_offset: optional functions of the time grid (s, from t = 0 at the
+    start of settling) giving the shaft speed / nominal speed and the cage slip jitter (rad),
+    see motion.angle_track; ball_strikes: optional 0/1 per ball revolution, whether a pit meets
+    the races (see motion.strike_table); excitation: unbalance, unbalance_phase, misalignment,
+    misalignment_phase (N, rad).
     """
     if not duration > 0 or not fs > 0 or not settle >= 0 or not max_step > 0:
         raise ValueError(
@@ -326,7 +382,18 @@ def simulate(
     n_out = round(duration * fs)
     n_steps = (n_settle + n_out + _FILTER_TAIL) * factor
     scratch = Scratch(p, table)
-    accel, bad_step = integrate_rk4(y0, p, table, scratch.pitch_cos, scratch.pitch_sin, dt, n_steps)
+    times = np.arange(2 * n_steps + 1) * (dt / 2)
+    track = angle_track(
+        p,
+        dt,
+        n_steps,
+        None if speed_ratio is None else speed_ratio(times),
+        None if cage_offset is None else cage_offset(times),
+    )
+    strikes = strike_table(table, track, ball_strikes)
+    accel, bad_step = integrate_rk4(
+        y0, p, table, strikes, scratch.pitch_cos, scratch.pitch_sin, track, dt, n_steps
+    )
     if bad_step >= 0:
         raise SimulationError(
             f"non-finite state at t = {bad_step * dt:.6g} s (dt = {dt:.3g} s) for "

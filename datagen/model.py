@@ -42,6 +42,7 @@ from .defects import (
     KIND,
     OUTER_KIND,
     OUTER_RADIUS,
+    POSITION,
     PROFILE,
     SIN_HALF_WIDTH,
     SIN_POSITION,
@@ -149,7 +150,8 @@ class Scratch:
 
     pitch_cos, pitch_sin: cos/sin of each ball's pitch angle 2 pi j / Z (constant);
     ball_cos, ball_sin: cos/sin of the ball angles theta_j at the current instant;
-    phases: [n_defects, 2] cos/sin of each defect's current angle;
+    phases: [n_defects, 3] cos/sin of each defect's current angle, and 1 where the defect can
+    strike now (0 for a ball pit that misses the races during this ball revolution);
     loads: ball loads Q_j, N, of the last force evaluation.
     """
 
@@ -158,7 +160,7 @@ class Scratch:
         pitch = 2 * np.pi * np.arange(n_balls) / n_balls
         self.pitch_cos, self.pitch_sin = np.cos(pitch), np.sin(pitch)
         self.ball_cos, self.ball_sin = np.zeros(n_balls), np.zeros(n_balls)
-        self.phases = np.zeros((defects.shape[0], 2))
+        self.phases = np.zeros((defects.shape[0], 3))
         self.loads = np.zeros(n_balls)
 
 
@@ -175,18 +177,17 @@ def exact_angles(t, p, angles):
 
 
 @kernel
-def angle_increments(p, step, increment):
-    """(cos, sin) of the angles swept by cage, shaft and ball spin in `step` seconds."""
-    for row, rate in ((A_CAGE, p[P_W_CAGE]), (A_SHAFT, p[P_W_SHAFT]), (A_SPIN, p[P_W_SPIN])):
-        increment[row, 0] = math.cos(rate * step)
-        increment[row, 1] = math.sin(rate * step)
-
-
-@kernel
-def place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, phases):
+def place_elements(
+    angles, spin_angle, defects, strikes, pitch_cos, pitch_sin, ball_cos, ball_sin, phases
+):
     """Ball angles theta_j = cage + 2 pi j / Z and defect angles (a fixed outer-race position,
     an inner-race position turning with the shaft, a pit angle turning at the ball spin rate)
-    as (cos, sin) pairs, from the cage/shaft/spin `angles`."""
+    as (cos, sin) pairs, from the cage/shaft/spin `angles`.
+
+    A ball pit strikes only in the ball revolutions marked 1 in strikes[k, n] (n counts
+    revolutions of the pit from angle -pi/2, so that one revolution holds its outer-race
+    strike at 0 and its inner-race strike at pi); `spin_angle` is the absolute spin angle,
+    rad. A spin axis that wanders keeps a real pit off the races on some turns."""
     c0, s0 = angles[A_CAGE, 0], angles[A_CAGE, 1]
     for j in range(pitch_cos.shape[0]):
         ball_cos[j] = c0 * pitch_cos[j] - s0 * pitch_sin[j]
@@ -194,6 +195,7 @@ def place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, ph
     for k in range(defects.shape[0]):
         kind = defects[k, KIND]
         cp, sp = defects[k, COS_POSITION], defects[k, SIN_POSITION]
+        phases[k, 2] = 1.0
         if kind == OUTER_KIND:
             phases[k, 0], phases[k, 1] = cp, sp
             continue
@@ -201,6 +203,10 @@ def place_elements(angles, defects, pitch_cos, pitch_sin, ball_cos, ball_sin, ph
         c, s = angles[moving, 0], angles[moving, 1]
         phases[k, 0] = c * cp - s * sp
         phases[k, 1] = s * cp + c * sp
+        if kind == BALL_KIND:
+            turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / (2.0 * math.pi)
+            revolution = min(max(int(math.floor(turn)), 0), strikes.shape[1] - 1)
+            phases[k, 2] = strikes[k, revolution]
 
 
 @kernel
@@ -228,7 +234,11 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
         depth = defects[k, DEPTH]
         if kind == BALL_KIND:
             # The pit faces the outer race near spin angle 0 and the inner race near pi.
-            if ball != int(defects[k, BALL_INDEX]) or abs(cos_def) <= defects[k, COS_HALF_WIDTH]:
+            if (
+                ball != int(defects[k, BALL_INDEX])
+                or phases[k, 2] == 0.0
+                or abs(cos_def) <= defects[k, COS_HALF_WIDTH]
+            ):
                 continue
             edge = _edge_distance(defects, k, r, abs(sin_def))
             if cos_def > 0.0:
