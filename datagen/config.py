@@ -85,8 +85,46 @@ SCHEMA: dict[str, dict[str, type]] = {
         "cage_angle_deg": float,
         "channels": list,
     },
+    "dataset": {
+        "samples": int,
+        "seed": int,
+        "classes": list,
+        "class_weights": list,
+        "randomize": bool,
+        "batch": int,
+    },
+    "randomize": {
+        "rpm": list,
+        "load": list,
+        "speed_fluctuation": list,
+        "speed_fluctuation_kind": str,
+        "speed_fluctuation_frequency": list,
+        "outer_width": list,
+        "outer_depth": list,
+        "outer_clock_spread": float,
+        "inner_width": list,
+        "inner_depth": list,
+        "ball_diameter": list,
+        "ball_depth": list,
+        "ball_strike_probability": list,
+        "profile": str,
+        "clearance": list,
+        "system_tolerance": float,
+        "slip": list,
+        "slip_correlation": float,
+        "resonances": list,
+        "resonance_frequency": list,
+        "resonance_damping": list,
+        "resonance_gain": list,
+        "unbalance": list,
+        "misalignment": list,
+        "snr_db": list,
+        "noise_colour": list,
+        "sensor_gain": list,
+    },
 }
-"""Allowed keys per section and their types (int values are accepted where float is)."""
+"""Allowed keys per section and their types (int values are accepted where float is). The
+`dataset` and `randomize` sections drive `datagen generate` (datagen/generator.py)."""
 
 DEFAULTS: dict[str, dict] = {
     "bearing": {"name": "ER-16K"},
@@ -121,6 +159,43 @@ DEFAULTS: dict[str, dict] = {
         "cage_angle_deg": 0.0,
         "channels": ["x", "y"],
     },
+    "dataset": {
+        "samples": 100,
+        "seed": 0,
+        "classes": ["healthy", "inner", "outer", "ball", "compound"],
+        "randomize": True,
+        "batch": 32,
+    },
+    # Ranges [low, high] drawn uniformly per sample; see docs/config.md for their meaning.
+    "randomize": {
+        "rpm": [1500.0, 1900.0],
+        "load": [20.0, 150.0],
+        "speed_fluctuation": [0.0, 0.003],
+        "speed_fluctuation_kind": "sine",
+        "speed_fluctuation_frequency": [0.2, 5.0],
+        "outer_width": [0.1e-3, 1.5e-3],
+        "outer_depth": [0.05e-3, 0.3e-3],
+        "outer_clock_spread": 1.0,
+        "inner_width": [0.1e-3, 1.5e-3],
+        "inner_depth": [0.05e-3, 0.3e-3],
+        "ball_diameter": [0.1e-3, 1.5e-3],
+        "ball_depth": [0.05e-3, 0.3e-3],
+        "ball_strike_probability": [0.1, 1.0],
+        "profile": "rectangular",
+        "clearance": [2e-6, 10e-6],
+        "system_tolerance": 0.1,
+        "slip": [0.01, 0.02],
+        "slip_correlation": 1.0,
+        "resonances": [1, 3],
+        "resonance_frequency": [1500.0, 5000.0],
+        "resonance_damping": [0.02, 0.08],
+        "resonance_gain": [0.5, 3.0],
+        "unbalance": [0.0, 0.2],
+        "misalignment": [0.0, 0.1],
+        "snr_db": [-5.0, 20.0],
+        "noise_colour": [0.0, 1.0],
+        "sensor_gain": [0.8, 1.25],
+    },
 }
 
 CHANNELS = ("x", "y")
@@ -148,7 +223,7 @@ def _check_value(section: str, key: str, value, source: str):
     expected = SCHEMA[section][key]
     if expected is float and isinstance(value, int) and not isinstance(value, bool):
         value = float(value)
-    if not isinstance(value, expected) or isinstance(value, bool):
+    if not isinstance(value, expected) or (isinstance(value, bool) and expected is not bool):
         raise ConfigError(
             f"{source}: {section}.{key} must be of type {expected.__name__}, got {value!r}"
         )

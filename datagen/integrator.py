@@ -39,7 +39,7 @@ from .model import (
     pack_parameters,
     place_elements,
 )
-from .motion import angle_track, strike_table
+from .motion import Motion, angle_track, strike_table
 
 DEFAULT_MAX_STEP = 1e-5
 """Largest internal RK4 step, s (convergence study: tests/test_convergence.py)."""
@@ -345,20 +345,16 @@ def simulate(
     max_step: float = DEFAULT_MAX_STEP,
     hertz_constant: float | None = None,
     cage_angle0: float = 0.0,
-    speed_ratio=None,
-    cage_offset=None,
-    ball_strikes=None,
+    motion: Motion | None = None,
     **excitation,
 ) -> Simulation:
     """Simulate `duration` seconds (after `settle` s) of pedestal acceleration sampled at `fs` Hz.
 
     defects: any sequence of OuterRaceDefect / InnerRaceDefect / BallDefect (combined by sum);
     hertz_constant: overrides the Hamrock-Brewe K, N/m^1.5; cage_angle0: cage angle at t = 0,
-    rad; speed_ratio, cage_offset: optional functions of the time grid (s, from t = 0 at the
-    start of settling) giving the shaft speed / nominal speed and the cage slip jitter (rad),
-    see motion.angle_track; ball_strikes: optional 0/1 per ball revolution, whether a pit meets
-    the races (see motion.strike_table); excitation: unbalance, unbalance_phase, misalignment,
-    misalignment_phase (N, rad).
+    rad; motion: speed fluctuation, cage slip and intermittent pit strikes (motion.Motion, from
+    t = 0 at the start of settling; steady rolling when None); excitation: unbalance,
+    unbalance_phase, misalignment, misalignment_phase (N, rad).
     """
     if not duration > 0 or not fs > 0 or not settle >= 0 or not max_step > 0:
         raise ValueError(
@@ -382,15 +378,8 @@ def simulate(
     n_out = round(duration * fs)
     n_steps = (n_settle + n_out + _FILTER_TAIL) * factor
     scratch = Scratch(p, table)
-    times = np.arange(2 * n_steps + 1) * (dt / 2)
-    track = angle_track(
-        p,
-        dt,
-        n_steps,
-        None if speed_ratio is None else speed_ratio(times),
-        None if cage_offset is None else cage_offset(times),
-    )
-    strikes = strike_table(table, track, ball_strikes)
+    track = angle_track(p, dt, n_steps, motion)
+    strikes = strike_table(table, track, None if motion is None else motion.ball_strikes)
     accel, bad_step = integrate_rk4(
         y0, p, table, strikes, scratch.pitch_cos, scratch.pitch_sin, track, dt, n_steps
     )

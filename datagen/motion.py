@@ -20,46 +20,84 @@ every fault line into a hump within a second (Randall & Antoni, MSSP 25 (2011) 4
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
 
+from ._jit import kernel
 from .defects import BALL_KIND, KIND, POSITION
 from .model import A_CAGE, A_SHAFT, A_SPIN, P_THETA0, P_W_CAGE, P_W_SHAFT, P_W_SPIN
 
 
-def angle_track(
-    p: np.ndarray,
-    dt: float,
-    n_steps: int,
-    speed_ratio: np.ndarray | None = None,
-    cage_offset: np.ndarray | None = None,
-) -> np.ndarray:
-    """Cage, shaft and spin angles (rad) at t_k = k dt/2, k = 0..2 n_steps, shape
-    [2 n_steps + 1, 3] (columns A_CAGE, A_SHAFT, A_SPIN).
+@dataclass(frozen=True)
+class Motion:
+    """Departures from steady rolling, each on a coarse time grid from t = 0 (start of settling)
+    with spacing `step` (s), linearly interpolated to the RK4 stage times: `speed_ratio`
+    (instantaneous shaft speed / nominal), `cage_offset` (cage slip jitter j(t), rad); and
+    `ball_strikes` (0/1 per ball revolution: whether a pit meets the races). None = steady."""
 
-    speed_ratio: instantaneous shaft speed / nominal speed on the same grid (default 1);
-    cage_offset: cage phase jitter j(t_k), rad (default 0)."""
-    n_points = 2 * n_steps + 1
-    times = np.arange(n_points) * (dt / 2)
-    if speed_ratio is None:
-        shaft = p[P_W_SHAFT] * times
-    else:
-        speed = p[P_W_SHAFT] * np.asarray(speed_ratio, dtype=float)
-        if speed.shape != (n_points,):
-            raise ValueError(f"speed_ratio must have {n_points} points, got {speed.shape}")
-        increments = 0.5 * (speed[1:] + speed[:-1]) * (dt / 2)  # trapezoidal integral
-        shaft = np.concatenate(([0.0], np.cumsum(increments)))
-    track = np.empty((n_points, 3))
-    track[:, A_SHAFT] = shaft
-    track[:, A_CAGE] = p[P_THETA0] + p[P_W_CAGE] / p[P_W_SHAFT] * shaft
-    track[:, A_SPIN] = p[P_W_SPIN] / p[P_W_SHAFT] * shaft
-    if cage_offset is not None:
-        offset = np.asarray(cage_offset, dtype=float)
-        if offset.shape != (n_points,):
-            raise ValueError(f"cage_offset must have {n_points} points, got {offset.shape}")
-        track[:, A_CAGE] += offset
+    step: float = 1.0
+    speed_ratio: np.ndarray | None = None
+    cage_offset: np.ndarray | None = None
+    ball_strikes: np.ndarray | None = None
+
+
+_NO_SERIES = np.zeros(0)
+
+
+def angle_track(p: np.ndarray, dt: float, n_steps: int, motion: Motion | None = None):
+    """Cage, shaft and spin angles (rad) at t_k = k dt/2, k = 0..2 n_steps, shape
+    [2 n_steps + 1, 3] (columns A_CAGE, A_SHAFT, A_SPIN)."""
+    motion = motion or Motion()
+    span = n_steps * dt
+    series = []
+    for name in ("speed_ratio", "cage_offset"):
+        values = getattr(motion, name)
+        if values is None:
+            series.append(_NO_SERIES)
+            continue
+        values = np.ascontiguousarray(values, dtype=float)
+        if values.ndim != 1 or (values.size - 1) * motion.step < span:
+            raise ValueError(
+                f"motion.{name} must cover {span:.6g} s at {motion.step:.6g} s spacing, "
+                f"got {values.shape} points"
+            )
+        series.append(values)
+    track = np.empty((2 * n_steps + 1, 3))
+    _fill_track(p, dt, series[0], series[1], motion.step, track)
     return track
+
+
+@kernel
+def _interpolate(series, position):
+    """Linear interpolation of `series` at fractional index `position`."""
+    k = min(int(position), series.shape[0] - 2)
+    fraction = position - k
+    return series[k] + fraction * (series[k + 1] - series[k])
+
+
+@kernel
+def _fill_track(p, dt, speed_ratio, cage_offset, step, track):
+    """Integrate the shaft angle (trapezoidal rule on the half-step grid) and derive the cage and
+    spin angles through the pure-rolling ratios."""
+    half = 0.5 * dt
+    cage_ratio = p[P_W_CAGE] / p[P_W_SHAFT]
+    spin_ratio = p[P_W_SPIN] / p[P_W_SHAFT]
+    has_speed = speed_ratio.shape[0] > 0
+    has_offset = cage_offset.shape[0] > 0
+    shaft = 0.0
+    previous = _interpolate(speed_ratio, 0.0) if has_speed else 1.0
+    for k in range(track.shape[0]):
+        t = k * half
+        if k > 0:
+            current = _interpolate(speed_ratio, t / step) if has_speed else 1.0
+            shaft += 0.5 * (previous + current) * p[P_W_SHAFT] * half
+            previous = current
+        jitter = _interpolate(cage_offset, t / step) if has_offset else 0.0
+        track[k, A_CAGE] = p[P_THETA0] + cage_ratio * shaft + jitter
+        track[k, A_SHAFT] = shaft
+        track[k, A_SPIN] = spin_ratio * shaft
 
 
 def ornstein_uhlenbeck(

@@ -58,12 +58,15 @@ def _race_drop_along(er16k, defect, offsets):
     angles[A_SHAFT] = angles[A_SPIN] = (1.0, 0.0)
     n = er16k.n_balls
     pitch = 2 * np.pi * np.arange(n) / n
-    cos_b, sin_b, phases = np.zeros(n), np.zeros(n), np.zeros((1, 2))
+    cos_b, sin_b, phases = np.zeros(n), np.zeros(n), np.zeros((1, 3))
     drops = []
     for offset in offsets:
         ball_angle = defect.angle + offset
         angles[A_CAGE] = (math.cos(ball_angle), math.sin(ball_angle))
-        place_elements(angles, table, np.cos(pitch), np.sin(pitch), cos_b, sin_b, phases)
+        strikes = np.ones((1, 1))
+        place_elements(
+            angles, 0.0, table, strikes, np.cos(pitch), np.sin(pitch), cos_b, sin_b, phases
+        )
         drops.append(excitation(0, cos_b[0], sin_b[0], table, phases))
     return np.array(drops)
 

@@ -1,0 +1,496 @@
+"""Randomized, labelled samples: sample i is a pure function of (config, seed, i).
+
+Each sample draws its class and its operating point, defect, system, slip, shaft-rate forces,
+transmission path and noise from the ranges of the `[randomize]` config section, simulates the
+4-DOF model (integrator.simulate) and passes the pedestal acceleration through the housing and
+sensor (sensor.py). Its random stream is `SeedSequence(seed, spawn_key=(i,))`, so a dataset is
+bit-identical whatever the number of workers, batches or shards, and any one sample can be
+regenerated alone.
+
+With `dataset.randomize = false` every sample uses the nominal `[operating]`, `[defects.*]` and
+`[system]` values; only the initial cage, inner-race and pit angles vary (uniform), and there is
+no slip, transmission path or noise.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import CHANNELS, SCHEMA, ConfigError, SimulationSetup, build_setup
+from .contact import combined_contact_constant
+from .defects import BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
+from .geometry import BearingGeometry, bsf, cage_frequency, rpm_to_hz
+from .integrator import OperatingPoint, simulate
+from .model import SystemParameters
+from .motion import Motion, ornstein_uhlenbeck
+from .sensor import add_noise, transmission_path
+
+DEFECT_KINDS = ("inner", "outer", "ball")
+CLASS_ALIASES = {"healthy": (), "compound": ("ball", "outer")}
+MAX_RESONANCES = 3
+FLUCTUATION_KINDS = ("none", "sine", "random_walk")
+
+# Every per-sample quantity stored under conditions/ (NaN where it does not apply), with units.
+CONDITION_UNITS: dict[str, str] = {
+    "rpm": "rpm",
+    "load_n": "N",
+    "speed_fluctuation": "1",
+    "speed_fluctuation_frequency": "Hz",
+    "outer_width": "m",
+    "outer_depth": "m",
+    "outer_angle_deg": "deg",
+    "inner_width": "m",
+    "inner_depth": "m",
+    "inner_angle_deg": "deg",
+    "ball_diameter": "m",
+    "ball_depth": "m",
+    "ball_angle_deg": "deg",
+    "ball_strike_probability": "1",
+    "cage_angle_deg": "deg",
+    "clearance": "m",
+    "hertz_constant": "N/m^1.5",
+    "shaft_mass": "kg",
+    "pedestal_mass": "kg",
+    "pedestal_stiffness": "N/m",
+    "shaft_damping": "N s/m",
+    "pedestal_damping": "N s/m",
+    "slip": "1",
+    "unbalance_n": "N",
+    "misalignment_n": "N",
+    "n_resonances": "1",
+    **{f"resonance_frequency_{k}": "Hz" for k in range(1, MAX_RESONANCES + 1)},
+    **{f"resonance_damping_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
+    **{f"resonance_gain_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
+    "snr_db": "dB",
+    "noise_colour": "1",
+    "sensor_gain": "1",
+}
+
+
+def class_defects(name: str) -> tuple[str, ...]:
+    """Defect kinds of a class name: 'healthy', 'inner', 'outer', 'ball', 'compound' (= ball +
+    outer, the reference paper's case) or a '+'-joined combination such as 'inner+outer'."""
+    if name in CLASS_ALIASES:
+        return CLASS_ALIASES[name]
+    kinds = tuple(name.split("+"))
+    if not kinds or any(k not in DEFECT_KINDS for k in kinds) or len(set(kinds)) != len(kinds):
+        raise ValueError(
+            f"dataset.classes: unknown class {name!r}; allowed: healthy, compound, "
+            f"{', '.join(DEFECT_KINDS)} or distinct kinds joined by '+' (e.g. 'inner+outer')"
+        )
+    return kinds
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """The validated `[dataset]` and `[randomize]` sections plus the nominal setup."""
+
+    sections: dict
+    classes: tuple[str, ...]
+    weights: np.ndarray
+    randomize: dict
+    enabled: bool
+    nominal: SimulationSetup
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.nominal.channels
+
+    @property
+    def fs(self) -> float:
+        return self.nominal.options["fs"]
+
+    @property
+    def length(self) -> int:
+        return round(self.nominal.options["duration"] * self.fs)
+
+
+def _check_range(key: str, value, integer=False) -> tuple[float, float]:
+    if (
+        not isinstance(value, list)
+        or len(value) != 2
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        or not all(math.isfinite(v) for v in value)
+    ):
+        raise ValueError(f"randomize.{key} must be a range [low, high] of numbers, got {value!r}")
+    low, high = value
+    if low > high:
+        raise ValueError(f"randomize.{key} is inverted: low {low} > high {high}")
+    if integer and not all(float(v).is_integer() for v in value):
+        raise ValueError(f"randomize.{key} must hold integers, got {value!r}")
+    return float(low), float(high)
+
+
+def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
+    """Validate the generator sections of a resolved config (see config.SCHEMA)."""
+    try:
+        nominal = build_setup(sections, "healthy", source)
+        dataset = sections["dataset"]
+        classes = tuple(dataset["classes"])
+        if not classes or len(set(classes)) != len(classes):
+            raise ValueError(f"dataset.classes must be distinct class names, got {classes!r}")
+        for name in classes:
+            if not isinstance(name, str):
+                raise ValueError(f"dataset.classes must hold names, got {name!r}")
+            class_defects(name)
+        weights = np.asarray(dataset.get("class_weights", [1.0] * len(classes)), dtype=float)
+        if weights.shape != (len(classes),) or np.any(weights < 0) or not weights.sum() > 0:
+            raise ValueError(
+                f"dataset.class_weights must be {len(classes)} non-negative numbers, not all 0, "
+                f"got {dataset.get('class_weights')!r}"
+            )
+        if not dataset["samples"] > 0:
+            raise ValueError(f"dataset.samples must be > 0, got {dataset['samples']!r}")
+        if not dataset["batch"] > 0:
+            raise ValueError(f"dataset.batch must be > 0, got {dataset['batch']!r}")
+        randomize = _validated_ranges(sections["randomize"], nominal)
+    except ValueError as error:
+        if isinstance(error, ConfigError):
+            raise
+        raise ConfigError(f"{source}: {error}") from None
+    return DatasetSpec(
+        sections, classes, weights / weights.sum(), randomize, dataset["randomize"], nominal
+    )
+
+
+def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
+    ball_diameter = nominal.geometry.ball_diameter
+    nyquist = nominal.options["fs"] / 2
+    ranges = {}
+    positive = {
+        "rpm",
+        "load",
+        "outer_width",
+        "outer_depth",
+        "inner_width",
+        "inner_depth",
+        "ball_diameter",
+        "ball_depth",
+        "resonance_frequency",
+        "resonance_damping",
+        "sensor_gain",
+    }
+    for key, value in table.items():
+        if SCHEMA["randomize"][key] is list:
+            ranges[key] = _check_range(key, value, integer=key == "resonances")
+            if key in positive and ranges[key][0] <= 0:
+                raise ValueError(f"randomize.{key} must be > 0, got {value!r}")
+            if key != "snr_db" and ranges[key][0] < 0:
+                raise ValueError(f"randomize.{key} must be >= 0, got {value!r}")
+        else:
+            ranges[key] = value
+    for key in ("outer_width", "inner_width", "ball_diameter"):
+        if ranges[key][1] >= ball_diameter:
+            raise ValueError(
+                f"randomize.{key} reaches {ranges[key][1]} m, not smaller than the ball "
+                f"diameter {ball_diameter} m (an impossible defect)"
+            )
+    for key in ("ball_strike_probability", "noise_colour"):
+        if ranges[key][1] > 1:
+            raise ValueError(f"randomize.{key} must lie in [0, 1], got {table[key]!r}")
+    if ranges["resonances"][1] > MAX_RESONANCES:
+        raise ValueError(
+            f"randomize.resonances must lie in [0, {MAX_RESONANCES}], got {table['resonances']!r}"
+        )
+    if ranges["resonance_frequency"][1] >= nyquist:
+        raise ValueError(
+            f"randomize.resonance_frequency must stay below fs/2 = {nyquist} Hz, "
+            f"got {table['resonance_frequency']!r}"
+        )
+    if ranges["speed_fluctuation_kind"] not in FLUCTUATION_KINDS:
+        raise ValueError(
+            f"randomize.speed_fluctuation_kind must be one of {', '.join(FLUCTUATION_KINDS)}, "
+            f"got {ranges['speed_fluctuation_kind']!r}"
+        )
+    if not 0 <= ranges["system_tolerance"] < 1:
+        raise ValueError(
+            f"randomize.system_tolerance must be in [0, 1), got {ranges['system_tolerance']!r}"
+        )
+    if not ranges["slip_correlation"] > 0:
+        raise ValueError(
+            f"randomize.slip_correlation must be > 0, got {ranges['slip_correlation']!r}"
+        )
+    if not 0 <= ranges["outer_clock_spread"] <= 6:
+        raise ValueError(
+            f"randomize.outer_clock_spread must be in [0, 6] hours, "
+            f"got {ranges['outer_clock_spread']!r}"
+        )
+    return ranges
+
+
+def sample_rng(seed: int, index: int) -> np.random.Generator:
+    """The random stream of sample `index`: independent of every other sample's."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One generated sample: label index, signal float32 [C, L] (m/s^2), drawn conditions."""
+
+    label: int
+    signal: np.ndarray
+    conditions: dict
+
+
+def generate_sample(spec: DatasetSpec, seed: int, index: int) -> Sample:
+    """Sample `index` of the dataset (config, seed): draw, simulate, pass through the sensor."""
+    rng = sample_rng(seed, index)
+    label = int(rng.choice(len(spec.classes), p=spec.weights))
+    kinds = class_defects(spec.classes[label])
+    draw = _draw(spec, rng) if spec.enabled else _nominal(spec, rng)
+    setup, conditions, motion = _setup(spec, kinds, draw)
+    simulation = setup.run() if motion is None else _run_with_motion(setup, motion)
+    rows = [CHANNELS.index(name) for name in spec.channels]
+    signal = simulation.acceleration[rows]
+    if spec.enabled:
+        n = int(draw["n_resonances"])
+        signal = transmission_path(
+            signal,
+            spec.fs,
+            [draw[f"resonance_frequency_{k}"] for k in range(1, n + 1)],
+            [draw[f"resonance_damping_{k}"] for k in range(1, n + 1)],
+            [draw[f"resonance_gain_{k}"] for k in range(1, n + 1)],
+        )
+        signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
+        signal = signal * draw["sensor_gain"]
+    return Sample(label, signal.astype(np.float32), conditions)
+
+
+def generate_samples(spec: DatasetSpec, seed: int, indices, workers: int = 1) -> list[Sample]:
+    """Samples for `indices`, in order; `workers` threads (the compiled kernel releases the GIL)."""
+    indices = list(indices)
+    if workers <= 1:
+        return [generate_sample(spec, seed, i) for i in indices]
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(lambda i: generate_sample(spec, seed, i), indices))
+
+
+def _uniform(rng: np.random.Generator, bounds) -> float:
+    low, high = bounds
+    return float(rng.uniform(low, high)) if high > low else float(low)
+
+
+def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
+    """Every randomized quantity, drawn in a fixed order whatever the class."""
+    r = spec.randomize
+    tolerance = r["system_tolerance"]
+
+    def scaled(nominal: float) -> float:
+        return nominal * (1 + _uniform(rng, (-tolerance, tolerance)))
+
+    nominal_system = spec.nominal.system
+    draw = {
+        "rpm": _uniform(rng, r["rpm"]),
+        "load_n": _uniform(rng, r["load"]),
+        "speed_fluctuation": _uniform(rng, r["speed_fluctuation"]),
+        "speed_fluctuation_frequency": _uniform(rng, r["speed_fluctuation_frequency"]),
+        "speed_fluctuation_phase": _uniform(rng, (0, 2 * math.pi)),
+        "outer_width": _uniform(rng, r["outer_width"]),
+        "outer_depth": _uniform(rng, r["outer_depth"]),
+        "outer_clock": 6.0 + _uniform(rng, (-r["outer_clock_spread"], r["outer_clock_spread"])),
+        "inner_width": _uniform(rng, r["inner_width"]),
+        "inner_depth": _uniform(rng, r["inner_depth"]),
+        "inner_angle_deg": _uniform(rng, (0, 360)),
+        "ball_diameter": _uniform(rng, r["ball_diameter"]),
+        "ball_depth": _uniform(rng, r["ball_depth"]),
+        "ball_angle_deg": _uniform(rng, (0, 360)),
+        "ball_strike_probability": _uniform(rng, r["ball_strike_probability"]),
+        "cage_angle_deg": _uniform(rng, (0, 360)),
+        "clearance": _uniform(rng, r["clearance"]),
+        "hertz_constant": scaled(_hertz(spec)),
+        "shaft_mass": scaled(nominal_system.shaft_mass),
+        "pedestal_mass": scaled(nominal_system.pedestal_mass),
+        "pedestal_stiffness": scaled(nominal_system.pedestal_stiffness),
+        "shaft_damping": scaled(nominal_system.shaft_damping),
+        "pedestal_damping": scaled(nominal_system.pedestal_damping),
+        "slip": _uniform(rng, r["slip"]),
+        "slip_correlation": r["slip_correlation"],
+        "unbalance_fraction": _uniform(rng, r["unbalance"]),
+        "unbalance_phase": _uniform(rng, (0, 2 * math.pi)),
+        "misalignment_fraction": _uniform(rng, r["misalignment"]),
+        "misalignment_phase": _uniform(rng, (0, 2 * math.pi)),
+        "n_resonances": float(rng.integers(r["resonances"][0], r["resonances"][1] + 1)),
+        "snr_db": _uniform(rng, r["snr_db"]),
+        "noise_colour": _uniform(rng, r["noise_colour"]),
+        "sensor_gain": _uniform(rng, r["sensor_gain"]),
+        "motion_seed": int(rng.integers(2**63)),
+    }
+    for k in range(1, MAX_RESONANCES + 1):
+        draw[f"resonance_frequency_{k}"] = _uniform(rng, r["resonance_frequency"])
+        draw[f"resonance_damping_{k}"] = _uniform(rng, r["resonance_damping"])
+        draw[f"resonance_gain_{k}"] = _uniform(rng, r["resonance_gain"])
+    return draw
+
+
+def _hertz(spec: DatasetSpec) -> float:
+    """Nominal Hertz constant: the config's override or the bearing's Hamrock-Brewe value."""
+    return spec.nominal.options["hertz_constant"] or combined_contact_constant(
+        spec.nominal.geometry
+    )
+
+
+def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
+    """Nominal conditions; only the initial angles vary."""
+    s = spec.sections
+    system = spec.nominal.system
+    draw = {
+        "rpm": s["operating"]["rpm"],
+        "load_n": s["operating"]["load"],
+        "outer_width": s["defects.outer"]["width"],
+        "outer_depth": s["defects.outer"]["depth"],
+        "outer_clock": s["defects.outer"]["clock"],
+        "inner_width": s["defects.inner"]["width"],
+        "inner_depth": s["defects.inner"]["depth"],
+        "inner_angle_deg": _uniform(rng, (0, 360)),
+        "ball_diameter": s["defects.ball"]["diameter"],
+        "ball_depth": s["defects.ball"]["depth"],
+        "ball_angle_deg": _uniform(rng, (0, 360)),
+        "cage_angle_deg": _uniform(rng, (0, 360)),
+        "clearance": spec.nominal.geometry.radial_clearance,
+        "hertz_constant": _hertz(spec),
+        "shaft_mass": system.shaft_mass,
+        "pedestal_mass": system.pedestal_mass,
+        "pedestal_stiffness": system.pedestal_stiffness,
+        "shaft_damping": system.shaft_damping,
+        "pedestal_damping": system.pedestal_damping,
+    }
+    return draw
+
+
+def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
+    """Model objects, stored conditions and slip/speed/strike motion for one sample."""
+    nominal = spec.nominal
+    profile = spec.randomize["profile"] if spec.enabled else "rectangular"
+    geometry = BearingGeometry(
+        **{**nominal.geometry.to_dict(), "radial_clearance": draw["clearance"]}
+    )
+    system = SystemParameters(
+        **{
+            **nominal.system.__dict__,
+            **{
+                k: draw[k]
+                for k in (
+                    "shaft_mass",
+                    "pedestal_mass",
+                    "pedestal_stiffness",
+                    "shaft_damping",
+                    "pedestal_damping",
+                )
+            },
+        }
+    )
+    defects = []
+    if "outer" in kinds:
+        defects.append(
+            OuterRaceDefect(
+                draw["outer_width"],
+                draw["outer_depth"],
+                clock_to_angle(draw["outer_clock"]),
+                profile,
+            )
+        )
+    if "inner" in kinds:
+        defects.append(
+            InnerRaceDefect(
+                draw["inner_width"],
+                draw["inner_depth"],
+                math.radians(draw["inner_angle_deg"]),
+                profile,
+            )
+        )
+    if "ball" in kinds:
+        defects.append(
+            BallDefect(
+                draw["ball_diameter"],
+                draw["ball_depth"],
+                0,
+                math.radians(draw["ball_angle_deg"]),
+                profile,
+            )
+        )
+    load = draw["load_n"]
+    options = {
+        **nominal.options,
+        "hertz_constant": draw["hertz_constant"],
+        "cage_angle0": math.radians(draw["cage_angle_deg"]),
+        "unbalance": load * draw.get("unbalance_fraction", 0.0),
+        "unbalance_phase": draw.get("unbalance_phase", 0.0),
+        "misalignment": load * draw.get("misalignment_fraction", 0.0),
+        "misalignment_phase": draw.get("misalignment_phase", 0.0),
+    }
+    setup = SimulationSetup(
+        geometry,
+        OperatingPoint(draw["rpm"], load),
+        tuple(defects),
+        system,
+        options,
+        nominal.channels,
+        "+".join(kinds) or "healthy",
+    )
+    conditions = {name: np.nan for name in CONDITION_UNITS}
+    for name in CONDITION_UNITS:
+        if name in draw:
+            conditions[name] = float(draw[name])
+    conditions["unbalance_n"] = options["unbalance"]
+    conditions["misalignment_n"] = options["misalignment"]
+    conditions["outer_angle_deg"] = math.degrees(clock_to_angle(draw["outer_clock"]))
+    for kind in DEFECT_KINDS:  # defect quantities only where the class has that defect
+        if kind not in kinds:
+            for name in conditions:
+                if name.startswith(f"{kind}_"):
+                    conditions[name] = np.nan
+    if "ball" not in kinds:
+        conditions["ball_strike_probability"] = np.nan
+    if not spec.enabled:
+        return setup, conditions, None
+    n = int(draw["n_resonances"])
+    for k in range(n + 1, MAX_RESONANCES + 1):
+        for name in ("frequency", "damping", "gain"):
+            conditions[f"resonance_{name}_{k}"] = np.nan
+    if spec.randomize["speed_fluctuation_kind"] == "none":
+        conditions["speed_fluctuation"] = 0.0
+        conditions["speed_fluctuation_frequency"] = np.nan
+    return setup, conditions, (draw, spec.randomize["speed_fluctuation_kind"])
+
+
+def _run_with_motion(setup: SimulationSetup, motion):
+    """Simulate with speed fluctuation, bounded cage slip and intermittent pit strikes."""
+    draw, fluctuation_kind = motion
+    rng = np.random.default_rng(draw["motion_seed"])
+    geometry, operating = setup.geometry, setup.operating
+    shaft_hz = rpm_to_hz(operating.rpm)
+    amplitude = draw["speed_fluctuation"]
+    frequency = draw["speed_fluctuation_frequency"]
+    # Slip: cage phase jitter with std `slip` of a ball-passage period (2 pi / Z of cage angle),
+    # correlated over `slip_correlation` passages at nominal speed; both processes are slow
+    # against the RK4 step, so a grid of 1/16 of the shortest time scale suffices.
+    passage_time = 1 / (geometry.n_balls * cage_frequency(geometry, shaft_hz))
+    correlation = draw["slip_correlation"] * passage_time
+    step = min(correlation, 1 / frequency) / 16
+    span = setup.options["settle"] + setup.options["duration"] + 1.0
+    times = np.arange(int(span / step) + 2) * step
+    if fluctuation_kind == "sine":
+        speed = 1 + amplitude * np.sin(
+            2 * math.pi * frequency * times + draw["speed_fluctuation_phase"]
+        )
+    elif fluctuation_kind == "random_walk":  # bounded: mean-reverting, correlation 1/frequency
+        speed = 1 + ornstein_uhlenbeck(rng, times.size, step, amplitude, 1 / frequency)
+    else:
+        speed = None
+    jitter = ornstein_uhlenbeck(
+        rng, times.size, step, draw["slip"] * 2 * math.pi / geometry.n_balls, correlation
+    )
+    revolutions = int(bsf(geometry, shaft_hz) * (1 + 5 * amplitude) * span) + 16
+    strikes = (rng.random(revolutions) < draw["ball_strike_probability"]).astype(float)
+    return simulate(
+        geometry,
+        operating,
+        setup.defects,
+        setup.system,
+        **setup.options,
+        motion=Motion(step, speed, jitter, strikes),
+    )
