@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -104,14 +105,7 @@ def _add_simulate(commands) -> None:
     )
     for name, key in SHORTCUTS.items():
         parser.add_argument(f"--{name}", metavar="VALUE", help=f"shortcut for --set {key}=VALUE")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.KEY=VALUE",
-        help="override a config value (TOML syntax; bare words are strings); repeatable",
-    )
+    _overrides_option(parser)
     parser.add_argument("--out", type=Path, required=True, help="output HDF5 file")
     parser.add_argument("--plot", type=Path, help="also write a PNG overview of the run")
     parser.set_defaults(run=_simulate)
@@ -197,7 +191,124 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = (_add_simulate, _add_paper)
+def _overrides_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override a config value (TOML syntax; bare words are strings); repeatable",
+    )
+
+
+def _add_generate(commands) -> None:
+    parser = commands.add_parser(
+        "generate",
+        help="generate a labelled, randomized dataset",
+        description="Generate a labelled dataset of randomized samples (docs/schema.md). "
+        "Sample i depends only on the config, the seed and i.",
+    )
+    _config_option(parser, "default: the built-in defaults (configs/default.toml)")
+    parser.add_argument("--out", type=Path, required=True, help="output HDF5 file")
+    parser.add_argument("--samples", type=int, help="shortcut for --set dataset.samples=N")
+    parser.add_argument("--seed", type=int, help="shortcut for --set dataset.seed=S")
+    parser.add_argument("--workers", type=int, help="threads (default: all cores)")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue an interrupted run of the same config"
+    )
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
+    where.add_argument(
+        "--dask", choices=["local"], help="run on a local Dask cluster (one worker per core)"
+    )
+    _overrides_option(parser)
+    parser.set_defaults(run=_generate)
+
+
+def _progress_bar(total: int, initial: int = 0):
+    """A tqdm bar on a terminal (samples/s and ETA), nothing otherwise."""
+    if not sys.stderr.isatty():
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, initial=initial, unit="sample", dynamic_ncols=True)
+    return (lambda done, _total: bar.update(done - bar.n)), bar.close
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from .dataset import default_workers, write_on_dask, write_range
+    from .generator import dataset_spec
+
+    overrides = list(args.overrides)
+    if args.samples is not None:
+        overrides.append(f"dataset.samples={args.samples}")
+    if args.seed is not None:
+        overrides.append(f"dataset.seed={args.seed}")
+    workers = args.workers if args.workers is not None else default_workers()
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    _check_directory_exists(args.out, "--out")
+    source = str(args.config) if args.config is not None else "defaults"
+    with _input_errors():
+        spec = dataset_spec(load_config(args.config, overrides), source)
+    dataset = spec.sections["dataset"]
+    n_samples, seed = dataset["samples"], dataset["seed"]
+    started = time.perf_counter()
+    progress, close = _progress_bar(n_samples)
+    try:
+        if args.scheduler or args.dask:
+            from dask.distributed import Client, LocalCluster
+
+            if args.scheduler:
+                client = Client(args.scheduler)
+            else:
+                client = Client(LocalCluster(n_workers=workers, threads_per_worker=1))
+            with client:
+                write_on_dask(spec, args.out, seed, client, progress=progress)
+        else:
+            write_range(
+                spec,
+                args.out,
+                seed,
+                0,
+                n_samples,
+                workers=workers,
+                resume=args.resume,
+                progress=progress,
+            )
+    finally:
+        close()
+    elapsed = time.perf_counter() - started
+    print(
+        f"wrote {args.out}: {n_samples} samples x {len(spec.channels)} channels x "
+        f"{spec.length} points at {spec.fs:g} Hz, classes {', '.join(spec.classes)}, seed {seed}, "
+        f"{elapsed:.1f} s ({n_samples / elapsed:.1f} samples/s)"
+    )
+    return 0
+
+
+def _add_inspect(commands) -> None:
+    parser = commands.add_parser(
+        "inspect",
+        help="summarize a dataset file",
+        description="Print counts per class, condition ranges, fs, length and size of a dataset.",
+    )
+    parser.add_argument("file", type=Path, help="HDF5 dataset file")
+    parser.set_defaults(run=_inspect)
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from .io import DatasetError, summarize
+
+    try:
+        print(summarize(args.file))
+    except DatasetError as error:
+        raise UsageError(str(error)) from None
+    return 0
+
+
+COMMANDS = (_add_simulate, _add_generate, _add_inspect, _add_paper)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -42,11 +42,13 @@ class DatasetError(ValueError):
 class Dataset:
     """Contents of a dataset file.
 
-    signals: [N, C, L] float32, m/s^2; labels: [N] int32, index into label_names;
+    signals: [N, C, L] float32, m/s^2 (None when not loaded); shape: (N, C, L);
+    labels: [N] int32, index into label_names;
     conditions: name -> ([N] values, units); attrs: every root attribute as plain Python
     values (extra attributes of the writer included)."""
 
-    signals: np.ndarray
+    signals: np.ndarray | None
+    shape: tuple[int, int, int]
     labels: np.ndarray
     fs: float
     channels: list[str]
@@ -125,22 +127,134 @@ def write_dataset(
     if clashes:
         raise ValueError(f"extra_attrs may not set the schema's attributes {sorted(clashes)}")
 
-    path = Path(path)
-    with atomic_output(path) as temporary, h5py.File(temporary, "x") as file:
+    writer = DatasetWriter(
+        path,
+        n_samples=n_samples,
+        channels=channels,
+        length=signals.shape[2],
+        fs=fs,
+        label_names=label_names,
+        condition_units={name: units for name, (_, units) in conditions.items()},
+        config_toml=config_toml,
+        bearing=bearing,
+        seed=seed,
+        extra_attrs=extra_attrs,
+    )
+    try:
+        writer.write(0, signals, labels, {name: v for name, (v, _) in conditions.items()})
+    except BaseException:
+        writer.discard()
+        raise
+    return writer.finish()
+
+
+class DatasetWriter:
+    """Incremental, resumable writer of the dataset layout.
+
+    Rows go into a partial file ``.<name>.partial`` next to `path`, whose root attribute
+    ``completed_samples`` counts the rows written so far (always a prefix, flushed after every
+    write). `finish` marks the file complete and renames it to `path`; a run that is killed
+    leaves only the partial file, which `resume=True` continues if it was made by the same
+    config and seed (otherwise it is replaced)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        n_samples: int,
+        channels,
+        length: int,
+        fs: float,
+        label_names,
+        condition_units: dict[str, str],
+        config_toml: str,
+        bearing: BearingGeometry,
+        seed: int | None = None,
+        extra_attrs: dict | None = None,
+        resume: bool = False,
+    ):
+        self.path = Path(path)
+        self.partial = self.path.with_name(f".{self.path.name}.partial")
+        self.n_samples = n_samples
+        identity = {"config": config_toml, "seed": -1 if seed is None else int(seed)}
+        self.file = None
+        if resume and self.partial.exists():
+            self.file = self._reopen(identity, n_samples, len(channels), length)
+        if self.file is None:
+            self.partial.unlink(missing_ok=True)
+            self.file = h5py.File(self.partial, "w")
+            try:
+                self._create(
+                    n_samples,
+                    list(channels),
+                    length,
+                    fs,
+                    list(label_names),
+                    condition_units,
+                    config_toml,
+                    bearing,
+                    seed,
+                    extra_attrs or {},
+                )
+            except BaseException:
+                self.discard()
+                raise
+            self.file.attrs["completed_samples"] = 0
+            self.file.attrs["run_seed"] = identity["seed"]
+            self.file.flush()
+
+    @property
+    def completed(self) -> int:
+        """Rows written so far (the next write starts here)."""
+        return int(self.file.attrs["completed_samples"])
+
+    def _reopen(self, identity: dict, n_samples: int, n_channels: int, length: int):
+        """The partial file if it belongs to this run, else None (it will be replaced)."""
+        try:
+            file = h5py.File(self.partial, "r+")
+        except OSError:  # truncated by a kill mid-write: start afresh
+            return None
+        same = (
+            file.attrs.get("config") == identity["config"]
+            and int(file.attrs.get("run_seed", -2)) == identity["seed"]
+            and file["signals"].shape == (n_samples, n_channels, length)
+        )
+        if same:
+            return file
+        file.close()
+        return None
+
+    def _create(
+        self,
+        n_samples,
+        channels,
+        length,
+        fs,
+        label_names,
+        condition_units,
+        config_toml,
+        bearing,
+        seed,
+        extra_attrs,
+    ):
+        file = self.file
         data = file.create_dataset(
             "signals",
-            data=signals,
-            chunks=(1, n_channels, signals.shape[2]),
+            shape=(n_samples, len(channels), length),
+            dtype=np.float32,
+            chunks=(1, len(channels), length),
             compression="gzip",
             shuffle=True,  # byte-shuffling roughly doubles gzip's ratio on float32 samples
         )
         data.attrs["units"] = SIGNAL_UNITS
         data.attrs["fs"] = float(fs)
         data.attrs["channels"] = channels
-        file.create_dataset("labels", data=labels.astype(np.int32))
+        file.create_dataset("labels", shape=(n_samples,), dtype=np.int32, fillvalue=-1)
         group = file.create_group("conditions")
-        for name, (values, units) in conditions.items():
-            group.create_dataset(name, data=np.asarray(values)).attrs["units"] = units
+        for name, units in condition_units.items():
+            group.create_dataset(
+                name, shape=(n_samples,), dtype=np.float64, fillvalue=np.nan
+            ).attrs["units"] = units
         file.attrs["schema_version"] = SCHEMA_VERSION
         file.attrs["generator"] = f"bearingsim {__version__}"
         file.attrs["config"] = config_toml
@@ -151,7 +265,39 @@ def write_dataset(
         file.attrs["label_names"] = label_names
         for name, value in extra_attrs.items():
             _set_attr(file.attrs, name, value)
-    return path
+
+    def write(self, start: int, signals, labels, conditions: dict[str, np.ndarray]) -> None:
+        """Rows start..start + B: signals [B, C, L], labels [B], conditions name -> [B]."""
+        if start != self.completed:
+            raise ValueError(
+                f"rows must be written in order: expected {self.completed}, got {start}"
+            )
+        stop = start + len(labels)
+        self.file["signals"][start:stop] = np.asarray(signals, dtype=np.float32)
+        self.file["labels"][start:stop] = np.asarray(labels, dtype=np.int32)
+        for name, values in conditions.items():
+            self.file["conditions"][name][start:stop] = values
+        self.file.attrs["completed_samples"] = stop
+        self.file.flush()
+
+    def finish(self) -> Path:
+        """Mark the file complete and give it its final name."""
+        if self.completed != self.n_samples:
+            raise ValueError(f"{self.completed} of {self.n_samples} samples written")
+        del self.file.attrs["completed_samples"]
+        del self.file.attrs["run_seed"]
+        self.file.close()
+        os.replace(self.partial, self.path)
+        return self.path
+
+    def close(self) -> None:
+        """Close without finishing: the partial file stays for a later resume."""
+        self.file.close()
+
+    def discard(self) -> None:
+        """Close and delete the partial file."""
+        self.file.close()
+        self.partial.unlink(missing_ok=True)
 
 
 def _plain(value):
@@ -179,8 +325,9 @@ def _attr(node, name: str, where: str):
     return _plain(node.attrs[name])
 
 
-def read_dataset(path: str | Path) -> Dataset:
-    """Read and validate a dataset file; DatasetError names the file and the bad field."""
+def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
+    """Read and validate a dataset file; DatasetError names the file and the bad field. With
+    `load_signals` False, `signals` is None (everything else is read)."""
     where = str(path)
     try:
         file = h5py.File(path, "r")
@@ -229,7 +376,8 @@ def read_dataset(path: str | Path) -> Dataset:
         except (TypeError, ValueError) as error:
             raise DatasetError(f"{where}: attribute 'bearing' is not a bearing: {error}") from None
         return Dataset(
-            signals=signals[()],
+            signals=signals[()] if load_signals else None,
+            shape=signals.shape,
             labels=labels,
             fs=float(_attr(signals, "fs", where)),
             channels=channels,
@@ -240,3 +388,27 @@ def read_dataset(path: str | Path) -> Dataset:
             seed=attrs.get("seed"),
             attrs=attrs,
         )
+
+
+def summarize(path: str | Path) -> str:
+    """Human-readable summary of a dataset file: counts per class, condition ranges, fs,
+    length and size on disk (signals are not loaded)."""
+    data = read_dataset(path, load_signals=False)
+    n_samples, n_channels, length = data.shape
+    size = Path(path).stat().st_size
+    lines = [
+        f"{path}: {n_samples} samples x {n_channels} channels ({', '.join(data.channels)}) x "
+        f"{length} points at {data.fs:g} Hz ({length / data.fs:g} s), {size / 1e6:.1f} MB",
+        f"generator {data.attrs['generator']}, schema {data.attrs['schema_version']}, "
+        f"seed {data.seed}, created {data.attrs['created']}, bearing {data.bearing.name}",
+        "classes:",
+    ]
+    counts = np.bincount(data.labels, minlength=len(data.label_names))
+    for index, (name, count) in enumerate(zip(data.label_names, counts, strict=True)):
+        lines.append(f"  {index} {name:<14} {count:>7}")
+    lines.append("conditions (min .. max over the samples where they apply):")
+    for name, (values, units) in sorted(data.conditions.items()):
+        finite = values[np.isfinite(values)]
+        span = f"{finite.min():.6g} .. {finite.max():.6g}" if finite.size else "n/a"
+        lines.append(f"  {name:<28} {span:>28} {units}")
+    return "\n".join(lines)

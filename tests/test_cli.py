@@ -248,7 +248,7 @@ def test_help_lists_the_subcommands(capsys):
     help_text = capsys.readouterr().out
     assert "simulate" in help_text and "paper" in help_text
     assert main([]) == 2
-    assert "simulate,paper" in capsys.readouterr().err
+    assert "simulate,generate,inspect,paper" in capsys.readouterr().err
 
 
 def test_installed_console_script(tmp_path):
