@@ -321,6 +321,43 @@ def _advance(angles, track, k):
         angles[row, 1] = s * dc + c * ds
 
 
+@dataclass(frozen=True)
+class SampleGrid:
+    """The internal and output sample grids of one record: `factor` internal RK4 steps per
+    output sample at `fs` Hz, `n_settle` output samples discarded, `n_out` kept, and a short
+    FIR tail simulated beyond the end so the anti-aliasing filter is not cut off."""
+
+    fs: float
+    factor: int
+    n_settle: int
+    n_out: int
+
+    @classmethod
+    def for_record(cls, fs: float, duration: float, settle: float, max_step: float):
+        """The grid of a `duration` s record after `settle` s, RK4 step <= `max_step` s."""
+        return cls(fs, internal_factor(fs, max_step), round(settle * fs), round(duration * fs))
+
+    @property
+    def dt(self) -> float:
+        """Internal RK4 step, s."""
+        return 1.0 / (self.factor * self.fs)
+
+    @property
+    def n_steps(self) -> int:
+        """Internal steps integrated, settling and FIR tail included."""
+        return (self.n_settle + self.n_out + _FILTER_TAIL) * self.factor
+
+    @property
+    def times(self) -> np.ndarray:
+        """Internal sample times t = i dt, s (from the start of settling)."""
+        return np.arange(self.n_steps) * self.dt
+
+    def record(self, internal: np.ndarray) -> np.ndarray:
+        """Internal-rate samples [..., n_steps] -> the anti-aliased record [..., n_out]."""
+        sampled = decimate(internal, self.factor)[..., self.n_settle : self.n_settle + self.n_out]
+        return np.ascontiguousarray(sampled)
+
+
 def internal_factor(fs: float, max_step: float) -> int:
     """Integer oversampling factor M so that dt = 1/(M fs) <= max_step."""
     return max(1, math.ceil(1.0 / (fs * max_step) - 1e-9))
@@ -372,11 +409,8 @@ def simulate(
         **excitation,
     )
     y0, _ = static_equilibrium(p)
-    factor = internal_factor(fs, max_step)
-    dt = 1.0 / (factor * fs)
-    n_settle = round(settle * fs)
-    n_out = round(duration * fs)
-    n_steps = (n_settle + n_out + _FILTER_TAIL) * factor
+    grid = SampleGrid.for_record(fs, duration, settle, max_step)
+    dt, n_steps = grid.dt, grid.n_steps
     scratch = Scratch(p, table)
     track = angle_track(p, dt, n_steps, motion)
     strikes = strike_table(table, track, None if motion is None else motion.ball_strikes)
@@ -390,9 +424,8 @@ def simulate(
             f"K = {p[P_K]:.4g} N/m^1.5, "
             f"clearance {geometry.radial_clearance:.3g} m, {system}, defects {list(defects)}"
         )
-    sampled = decimate(accel.T, factor)[:, n_settle : n_settle + n_out]
     return Simulation(
-        acceleration=np.ascontiguousarray(sampled),
+        acceleration=grid.record(accel.T),
         fs=float(fs),
         dt=dt,
         frequencies=characteristic_frequencies(geometry, rpm_to_hz(operating.rpm)),

@@ -16,7 +16,9 @@ measured from the static equilibrium of the unloaded pedestal. The optional shaf
 k_s acts about the shaft's static position (x_s0, y_s0), so it carries none of the static load:
 the balls carry all of W (load share 100 %) whatever k_s is. U(t) is an optional shaft-rate
 excitation: a rotating unbalance force at 1x and a misalignment force at 2x shaft speed.
-An optional contact damping c_c adds c_c d(delta_j)/dt to each loaded ball (Q_j >= 0).
+An optional contact damping c_c adds c_c times the relative shaft-pedestal velocity along
+ball j's contact normal to each loaded ball's force (Q_j >= 0; the rotation of the normal and
+dH_j/dt are neglected).
 
 The hot functions are numba-compiled and work on plain float64 arrays; `pack_parameters` builds
 the parameter vector they read.

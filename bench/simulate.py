@@ -1,0 +1,130 @@
+"""Simulation speed of the numba RK4 path, per fault type, against the scipy reference.
+
+    python bench/simulate.py [--repeats N] [--reference-repeats N]
+
+Runs pinned to one CPU core with one numba thread, on the reference paper's case of
+configs/paper_er16k.toml (ER-16K, 1750 rpm, 50 N, 1.2 mm defects, fs = 25.6 kHz) at the default
+internal step; the RK4 path on the config's record (2 s after 0.2 s settling), the reference
+(datagen.reference) on a 0.1 s record in the same process. "Simulated seconds" count all
+integrated model time (settling, record and FIR tail); a run's wall time is the whole
+`simulate()` call, static equilibrium and decimation included; rates are medians of the repeats,
+which are interleaved over the fault types.
+Prints a markdown table, the machine and the command.
+"""
+
+import argparse
+import os
+import platform
+import shlex
+import statistics
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import numba
+
+from datagen.config import FAULTS, build_setup, load_config
+from datagen.integrator import DEFAULT_MAX_STEP, SampleGrid, simulate
+from datagen.reference import simulate_reference
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper_er16k.toml"
+# From t = 0 through the pitted ball's first pass of the load zone (about 61-69 ms).
+REFERENCE_RECORD = {"duration": 0.1, "settle": 0.0}
+TARGET_RATE = 20.0  # simulated s per wall-clock s per core
+TARGET_SPEEDUP = 500.0
+
+
+def simulated_seconds(fs: float, duration: float, settle: float) -> float:
+    """Model time integrated for a record (settling + record + FIR tail), s."""
+    grid = SampleGrid.for_record(fs, duration, settle, DEFAULT_MAX_STEP)
+    return grid.n_steps * grid.dt
+
+
+def median_wall_times(repeats: int, calls: dict) -> dict:
+    """Median wall-clock time (s) of each zero-argument call in `calls`, over `repeats` rounds
+    that run every call once, so that load from other processes spreads over all of them."""
+    times = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def cpu_model() -> str:
+    with open("/proc/cpuinfo") as cpuinfo:
+        for line in cpuinfo:
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7, help="runs per case (numba path)")
+    parser.add_argument("--reference-repeats", type=int, default=3, help="runs per case (scipy)")
+    args = parser.parse_args()
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    numba.set_num_threads(1)
+
+    config = load_config(CONFIG)
+    setups = {fault: build_setup(config, fault, str(CONFIG)) for fault in FAULTS}
+    options = setups["healthy"].options
+    fs, record = options["fs"], {key: options[key] for key in ("duration", "settle")}
+
+    def run(solver, setup, record):
+        options = {**setup.options, **record, "max_step": DEFAULT_MAX_STEP}
+        return solver(setup.geometry, setup.operating, setup.defects, setup.system, **options)
+
+    run(simulate, setups["compound"], {"duration": 0.01, "settle": 0.0})  # JIT warm-up
+
+    numba_walls = median_wall_times(
+        args.repeats,
+        {fault: partial(run, simulate, setup, record) for fault, setup in setups.items()},
+    )
+    reference_walls = median_wall_times(
+        args.reference_repeats,
+        {
+            fault: partial(run, simulate_reference, setup, REFERENCE_RECORD)
+            for fault, setup in setups.items()
+        },
+    )
+    rows = []
+    for fault in setups:
+        numba_rate = simulated_seconds(fs, **record) / numba_walls[fault]
+        reference_rate = simulated_seconds(fs, **REFERENCE_RECORD) / reference_walls[fault]
+        rows.append((fault, numba_rate, reference_rate, numba_rate / reference_rate))
+
+    print(
+        "| fault | RK4 (numba), simulated s / s | reference (scipy DOP853), simulated s / s "
+        "| speed-up |"
+    )
+    print("|---|---:|---:|---:|")
+    for fault, numba_rate, reference_rate, speedup in rows:
+        print(f"| {fault} | {numba_rate:.1f} | {reference_rate:.4f} | {speedup:,.0f}x |")
+    slowest = min(row[1] for row in rows)
+    least = min(row[3] for row in rows)
+    print()
+    print(
+        f"Targets: >= {TARGET_RATE:g} simulated s / s per core (slowest: {slowest:.1f}, "
+        f"{'met' if slowest >= TARGET_RATE else 'NOT met'}); >= {TARGET_SPEEDUP:g}x the "
+        f"reference (least: {least:,.0f}x, {'met' if least >= TARGET_SPEEDUP else 'NOT met'})."
+    )
+    print(
+        f"Machine: {cpu_model()}, {os.cpu_count()} cores (run pinned to 1 core, "
+        f"{numba.get_num_threads()} numba thread); Python {platform.python_version()}, "
+        f"numba {numba.__version__}."
+    )
+    print(
+        f"Case: {CONFIG.name}, fs = {fs:g} Hz, internal step <= {DEFAULT_MAX_STEP:g} s; RK4 "
+        f"record {record['duration']:g} s after {record['settle']:g} s settling, reference "
+        f"record {REFERENCE_RECORD['duration']:g} s from t = 0; medians of {args.repeats} (RK4) "
+        f"and {args.reference_repeats} (reference) runs."
+    )
+    print(f"Command: python {shlex.join(sys.argv)}")
+
+
+if __name__ == "__main__":
+    main()
