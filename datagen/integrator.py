@@ -22,12 +22,16 @@ from .contact import combined_contact_constant
 from .defects import DEFECT_FIELDS, pack_defects
 from .geometry import BearingGeometry, bsf, cage_frequency, characteristic_frequencies, rpm_to_hz
 from .model import (
+    A_CAGE,
     A_SHAFT,
     A_SPIN,
     P_CR,
     P_K,
     P_KP,
     P_W,
+    P_W_CAGE,
+    P_W_SHAFT,
+    P_W_SPIN,
     P_XS0,
     P_YS0,
     P_Z,
@@ -220,13 +224,15 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
     """Classical RK4 from y0 at t = 0; returns the pedestal acceleration [n_steps, 2] (m/s^2)
     at t = i dt and the index of the first non-finite step (-1 if none).
 
-    track: cage, shaft and spin angles at every half step (motion.angle_track); strikes: per
-    defect and ball revolution, 1 where a ball pit meets the races (ones for race defects);
-    pitch_cos/sin: cos/sin of the ball pitch angles 2 pi j / Z.
+    track: cage, shaft and spin angles at every half step (motion.angle_track), or empty for
+    steady rolling at the rates in `p`; strikes: per defect and ball revolution, 1 where a ball
+    pit meets the races (ones for race defects); pitch_cos/sin: cos/sin of the ball pitch
+    angles 2 pi j / Z.
 
     Between exact evaluations every 1024 steps, the angles are advanced by rotation through
-    the (small) track increments, and balls and defects are placed once per distinct stage
-    time, so a step costs no trigonometric call."""
+    the (small) track increments, or the constant half-step increments of steady rolling, and
+    balls and defects are placed once per distinct stage time, so a step costs no
+    trigonometric call."""
     n = 8  # state size, a literal so the stage loops unroll
     n_balls = pitch_cos.shape[0]
     accel = np.empty((n_steps, 2))
@@ -242,17 +248,24 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
     phases = np.empty((defects.shape[0], 3))
     angles = np.empty((3, 2))
     half = 0.5 * dt
+    steady = track.shape[0] == 0
+    half_turn = np.empty((3, 2))
+    for row, rate in ((A_CAGE, p[P_W_CAGE]), (A_SHAFT, p[P_W_SHAFT]), (A_SPIN, p[P_W_SPIN])):
+        half_turn[row, 0], half_turn[row, 1] = math.cos(rate * half), math.sin(rate * half)
     for i in range(n_steps):
         start = 2 * i
         if (i & _RESYNC) == 0:
-            for row in range(3):
-                angles[row, 0] = math.cos(track[start, row])
-                angles[row, 1] = math.sin(track[start, row])
+            if steady:
+                exact_angles(i * dt, p, angles)
+            else:
+                for row in range(3):
+                    angles[row, 0] = math.cos(track[start, row])
+                    angles[row, 1] = math.sin(track[start, row])
             if not np.all(np.isfinite(y)):
                 return accel, i
         place_elements(
             angles,
-            track[start, A_SPIN],
+            _spin(track, p, start, half),
             defects,
             strikes,
             pitch_cos,
@@ -265,10 +278,10 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
         derivatives(y, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k1)
         for m in range(n):
             stage[m] = y[m] + half * k1[m]
-        _advance(angles, track, start)
+        _advance(angles, track, start, half_turn)
         place_elements(
             angles,
-            track[start + 1, A_SPIN],
+            _spin(track, p, start + 1, half),
             defects,
             strikes,
             pitch_cos,
@@ -284,10 +297,10 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
         derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k3)
         for m in range(n):
             stage[m] = y[m] + dt * k3[m]
-        _advance(angles, track, start + 1)
+        _advance(angles, track, start + 1, half_turn)
         place_elements(
             angles,
-            track[start + 2, A_SPIN],
+            _spin(track, p, start + 2, half),
             defects,
             strikes,
             pitch_cos,
@@ -308,14 +321,24 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
 
 
 @kernel
-def _advance(angles, track, k):
-    """Rotate each (cos, sin) row of `angles` from track point k to k + 1. The increments are
-    small (< 0.01 rad), so a 5th-order Taylor series gives cos/sin to machine precision."""
+def _spin(track, p, k, half):
+    """Absolute ball spin angle (rad) at half step k."""
+    return track[k, A_SPIN] if track.shape[0] > 0 else p[P_W_SPIN] * k * half
+
+
+@kernel
+def _advance(angles, track, k, half_turn):
+    """Rotate each (cos, sin) row of `angles` from half step k to k + 1: by the constant
+    `half_turn` in steady rolling, else by the track increment, which is small (< 0.01 rad),
+    so a 5th-order Taylor series gives its cos/sin to machine precision."""
     for row in range(3):
-        x = track[k + 1, row] - track[k, row]
-        x2 = x * x
-        dc = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0))
-        ds = x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0)))
+        if track.shape[0] == 0:
+            dc, ds = half_turn[row, 0], half_turn[row, 1]
+        else:
+            x = track[k + 1, row] - track[k, row]
+            x2 = x * x
+            dc = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0))
+            ds = x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0)))
         c, s = angles[row, 0], angles[row, 1]
         angles[row, 0] = c * dc - s * ds
         angles[row, 1] = s * dc + c * ds
@@ -412,8 +435,12 @@ def simulate(
     grid = SampleGrid.for_record(fs, duration, settle, max_step)
     dt, n_steps = grid.dt, grid.n_steps
     scratch = Scratch(p, table)
-    track = angle_track(p, dt, n_steps, motion)
-    strikes = strike_table(table, track, None if motion is None else motion.ball_strikes)
+    if motion is None:  # steady rolling: the kernel advances the angles at constant rates
+        track = np.zeros((0, 3))
+        strikes = np.ones((table.shape[0], 1))
+    else:
+        track = angle_track(p, dt, n_steps, motion)
+        strikes = strike_table(table, track, motion.ball_strikes)
     accel, bad_step = integrate_rk4(
         y0, p, table, strikes, scratch.pitch_cos, scratch.pitch_sin, track, dt, n_steps
     )
