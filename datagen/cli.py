@@ -226,14 +226,27 @@ def _add_generate(commands) -> None:
     parser.set_defaults(run=_generate)
 
 
-def _progress_bar(total: int, initial: int = 0):
-    """A tqdm bar on a terminal (samples/s and ETA), nothing otherwise."""
-    if not sys.stderr.isatty():
-        return None, lambda: None
-    from tqdm import tqdm
+class _Progress:
+    """The writers' progress(done, total): keeps `start`, the count the run starts from (> 0
+    where it resumes), and shows a tqdm bar (samples/s and ETA) when stderr is a terminal."""
 
-    bar = tqdm(total=total, initial=initial, unit="sample", dynamic_ncols=True)
-    return (lambda done, _total: bar.update(done - bar.n)), bar.close
+    def __init__(self):
+        self.start = None
+        self.bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.start is None:
+            self.start = done
+            if sys.stderr.isatty():
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=total, initial=done, unit="sample", dynamic_ncols=True)
+        elif self.bar is not None:
+            self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -255,15 +268,15 @@ def _generate(args: argparse.Namespace) -> int:
     dataset = spec.sections["dataset"]
     n_samples, seed = dataset["samples"], dataset["seed"]
     started = time.perf_counter()
-    progress, close = _progress_bar(n_samples)
+    progress = _Progress()
     try:
         if args.scheduler or args.dask:
-            from dask.distributed import Client, LocalCluster
+            from dask.distributed import Client
 
             if args.scheduler:
                 client = Client(args.scheduler)
-            else:
-                client = Client(LocalCluster(n_workers=workers, threads_per_worker=1))
+            else:  # a local cluster of the client's own, closed with it
+                client = Client(n_workers=workers, threads_per_worker=1)
             with client:
                 write_on_dask(spec, args.out, seed, client, progress=progress)
         else:
@@ -278,12 +291,13 @@ def _generate(args: argparse.Namespace) -> int:
                 progress=progress,
             )
     finally:
-        close()
+        progress.close()
     elapsed = time.perf_counter() - started
+    resumed = f", resumed after {progress.start}" if progress.start else ""
     print(
         f"wrote {args.out}: {n_samples} samples x {len(spec.channels)} channels x "
-        f"{spec.length} points at {spec.fs:g} Hz, classes {', '.join(spec.classes)}, seed {seed}, "
-        f"{elapsed:.1f} s ({n_samples / elapsed:.1f} samples/s)"
+        f"{spec.length} points at {spec.fs:g} Hz, classes {', '.join(spec.classes)}, seed {seed}"
+        f"{resumed}, {elapsed:.1f} s ({(n_samples - progress.start) / elapsed:.1f} samples/s)"
     )
     return 0
 

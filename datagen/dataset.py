@@ -11,7 +11,7 @@ then copied in order into the final file.
 from __future__ import annotations
 
 import os
-import time
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -22,7 +22,8 @@ from .generator import CONDITION_UNITS, DatasetSpec, Sample, generate_samples
 from .io import DatasetWriter, read_dataset
 
 Progress = Callable[[int, int], None]
-"""progress(done, total), called after every batch."""
+"""progress(done, total), called when a run starts (done > 0 where it resumes) and after every
+batch."""
 
 
 def default_workers() -> int:
@@ -71,6 +72,8 @@ def write_range(
     writer = _writer(spec, path, count, seed, resume, first)
     batch = spec.sections["dataset"]["batch"]
     try:
+        if progress is not None:
+            progress(writer.completed, count)
         while writer.completed < count:
             start = writer.completed
             indices = range(first + start, first + min(start + batch, count))
@@ -102,6 +105,8 @@ def write_on_dask(
     `<path>.shards/`, then the shards are joined in order into `path` (the shard directory is
     removed). Shard files are complete datasets of their own (attribute `first_index`)."""
     n_samples = spec.sections["dataset"]["samples"]
+    if progress is not None:
+        progress(0, n_samples)
     if n_shards is None:
         n_shards = max(1, min(n_samples, 4 * sum(client.nthreads().values())))
     shard_dir = path.with_name(path.name + ".shards")
@@ -114,8 +119,7 @@ def write_on_dask(
             seed,
             first,
             count,
-            key=f"bearingsim-shard-{path.name}-{first}-{count}-{seed}",
-            pure=False,
+            pure=False,  # a unique key: tasks of other runs on the scheduler are never reused
         )
         for first, count in shard_ranges(n_samples, n_shards)
     ]
@@ -137,19 +141,5 @@ def write_on_dask(
         writer.discard()
         raise
     result = writer.finish()
-    for shard in shards:
-        Path(shard).unlink()
-    shard_dir.rmdir()
+    shutil.rmtree(shard_dir)  # with any leftovers of an interrupted run
     return result
-
-
-class RateMeter:
-    """Samples per second and time to go, for a progress display."""
-
-    def __init__(self):
-        self.start = time.perf_counter()
-
-    def __call__(self, done: int, total: int) -> tuple[float, float]:
-        elapsed = time.perf_counter() - self.start
-        rate = done / elapsed if elapsed > 0 else 0.0
-        return rate, (total - done) / rate if rate > 0 else float("inf")

@@ -22,7 +22,7 @@ import numpy as np
 
 from .config import CHANNELS, SCHEMA, ConfigError, SimulationSetup, build_setup
 from .contact import combined_contact_constant
-from .defects import BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
+from .defects import PROFILES, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
 from .geometry import BearingGeometry, bsf, cage_frequency, rpm_to_hz
 from .integrator import OperatingPoint, simulate
 from .model import SystemParameters
@@ -131,18 +131,29 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         nominal = build_setup(sections, "healthy", source)
         dataset = sections["dataset"]
         classes = tuple(dataset["classes"])
-        if not classes or len(set(classes)) != len(classes):
-            raise ValueError(f"dataset.classes must be distinct class names, got {classes!r}")
         for name in classes:
             if not isinstance(name, str):
                 raise ValueError(f"dataset.classes must hold names, got {name!r}")
             class_defects(name)
-        weights = np.asarray(dataset.get("class_weights", [1.0] * len(classes)), dtype=float)
-        if weights.shape != (len(classes),) or np.any(weights < 0) or not weights.sum() > 0:
+        if not classes or len(set(classes)) != len(classes):
+            raise ValueError(f"dataset.classes must be distinct class names, got {classes!r}")
+        if not dataset["randomize"]:  # the nominal defects, checked against the bearing
+            for kind in DEFECT_KINDS:
+                if any(kind in class_defects(name) for name in classes):
+                    build_setup(sections, kind, source)
+        weights = dataset.get("class_weights", [1.0] * len(classes))
+        if (
+            len(weights) != len(classes)
+            or not all(isinstance(w, int | float) and not isinstance(w, bool) for w in weights)
+            or any(w < 0 for w in weights)
+            or not sum(weights) > 0
+        ):
             raise ValueError(
                 f"dataset.class_weights must be {len(classes)} non-negative numbers, not all 0, "
                 f"got {dataset.get('class_weights')!r}"
             )
+        if not dataset["seed"] >= 0:
+            raise ValueError(f"dataset.seed must be >= 0, got {dataset['seed']!r}")
         if not dataset["samples"] > 0:
             raise ValueError(f"dataset.samples must be > 0, got {dataset['samples']!r}")
         if not dataset["batch"] > 0:
@@ -152,6 +163,7 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         if isinstance(error, ConfigError):
             raise
         raise ConfigError(f"{source}: {error}") from None
+    weights = np.asarray(weights, dtype=float)
     return DatasetSpec(
         sections, classes, weights / weights.sum(), randomize, dataset["randomize"], nominal
     )
@@ -170,6 +182,7 @@ def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
         "inner_depth",
         "ball_diameter",
         "ball_depth",
+        "speed_fluctuation_frequency",
         "resonance_frequency",
         "resonance_damping",
         "sensor_gain",
@@ -200,6 +213,10 @@ def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
         raise ValueError(
             f"randomize.resonance_frequency must stay below fs/2 = {nyquist} Hz, "
             f"got {table['resonance_frequency']!r}"
+        )
+    if ranges["profile"] not in PROFILES:
+        raise ValueError(
+            f"randomize.profile must be one of {', '.join(PROFILES)}, got {ranges['profile']!r}"
         )
     if ranges["speed_fluctuation_kind"] not in FLUCTUATION_KINDS:
         raise ValueError(
@@ -236,8 +253,10 @@ class Sample:
     conditions: dict
 
 
-def generate_sample(spec: DatasetSpec, seed: int, index: int) -> Sample:
-    """Sample `index` of the dataset (config, seed): draw, simulate, pass through the sensor."""
+def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True) -> Sample:
+    """Sample `index` of the dataset (config, seed): draw, simulate, pass through the sensor.
+    With `noise` False the measurement noise is left out and all else is unchanged: the clean
+    signal behind the stored one (the noise is drawn last from the sample's stream)."""
     rng = sample_rng(seed, index)
     label = int(rng.choice(len(spec.classes), p=spec.weights))
     kinds = class_defects(spec.classes[label])
@@ -255,7 +274,8 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int) -> Sample:
             [draw[f"resonance_damping_{k}"] for k in range(1, n + 1)],
             [draw[f"resonance_gain_{k}"] for k in range(1, n + 1)],
         )
-        signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
+        if noise:
+            signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
         signal = signal * draw["sensor_gain"]
     return Sample(label, signal.astype(np.float32), conditions)
 
@@ -323,6 +343,8 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         draw[f"resonance_frequency_{k}"] = _uniform(rng, r["resonance_frequency"])
         draw[f"resonance_damping_{k}"] = _uniform(rng, r["resonance_damping"])
         draw[f"resonance_gain_{k}"] = _uniform(rng, r["resonance_gain"])
+    for force in ("unbalance", "misalignment"):  # drawn as fractions of the load
+        draw[f"{force}_n"] = draw["load_n"] * draw.pop(f"{force}_fraction")
     return draw
 
 
@@ -337,6 +359,7 @@ def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
     """Nominal conditions; only the initial angles vary."""
     s = spec.sections
     system = spec.nominal.system
+    options = spec.nominal.options
     draw = {
         "rpm": s["operating"]["rpm"],
         "load_n": s["operating"]["load"],
@@ -357,6 +380,10 @@ def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         "pedestal_stiffness": system.pedestal_stiffness,
         "shaft_damping": system.shaft_damping,
         "pedestal_damping": system.pedestal_damping,
+        "unbalance_n": options["unbalance"],
+        "unbalance_phase": options["unbalance_phase"],
+        "misalignment_n": options["misalignment"],
+        "misalignment_phase": options["misalignment_phase"],
     }
     return draw
 
@@ -364,7 +391,12 @@ def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
 def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
     """Model objects, stored conditions and slip/speed/strike motion for one sample."""
     nominal = spec.nominal
-    profile = spec.randomize["profile"] if spec.enabled else "rectangular"
+    profiles = {
+        kind: spec.randomize["profile"]
+        if spec.enabled
+        else spec.sections[f"defects.{kind}"]["profile"]
+        for kind in DEFECT_KINDS
+    }
     geometry = BearingGeometry(
         **{**nominal.geometry.to_dict(), "radial_clearance": draw["clearance"]}
     )
@@ -390,7 +422,7 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
                 draw["outer_width"],
                 draw["outer_depth"],
                 clock_to_angle(draw["outer_clock"]),
-                profile,
+                profiles["outer"],
             )
         )
     if "inner" in kinds:
@@ -399,7 +431,7 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
                 draw["inner_width"],
                 draw["inner_depth"],
                 math.radians(draw["inner_angle_deg"]),
-                profile,
+                profiles["inner"],
             )
         )
     if "ball" in kinds:
@@ -409,7 +441,7 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
                 draw["ball_depth"],
                 0,
                 math.radians(draw["ball_angle_deg"]),
-                profile,
+                profiles["ball"],
             )
         )
     load = draw["load_n"]
@@ -417,10 +449,10 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
         **nominal.options,
         "hertz_constant": draw["hertz_constant"],
         "cage_angle0": math.radians(draw["cage_angle_deg"]),
-        "unbalance": load * draw.get("unbalance_fraction", 0.0),
-        "unbalance_phase": draw.get("unbalance_phase", 0.0),
-        "misalignment": load * draw.get("misalignment_fraction", 0.0),
-        "misalignment_phase": draw.get("misalignment_phase", 0.0),
+        "unbalance": draw["unbalance_n"],
+        "unbalance_phase": draw["unbalance_phase"],
+        "misalignment": draw["misalignment_n"],
+        "misalignment_phase": draw["misalignment_phase"],
     }
     setup = SimulationSetup(
         geometry,
@@ -435,9 +467,7 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
     for name in CONDITION_UNITS:
         if name in draw:
             conditions[name] = float(draw[name])
-    conditions["unbalance_n"] = options["unbalance"]
-    conditions["misalignment_n"] = options["misalignment"]
-    conditions["outer_angle_deg"] = math.degrees(clock_to_angle(draw["outer_clock"]))
+    conditions["outer_angle_deg"] = math.degrees(clock_to_angle(draw["outer_clock"])) % 360
     for kind in DEFECT_KINDS:  # defect quantities only where the class has that defect
         if kind not in kinds:
             for name in conditions:

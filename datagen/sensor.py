@@ -45,11 +45,15 @@ def transmission_path(
     dampings,
     gains,
 ) -> np.ndarray:
-    """Direct path plus the resonances (Hz, zeta, g), applied along the last axis."""
-    out = np.array(acceleration, dtype=float, copy=True)
+    """Direct path plus the resonances (Hz, zeta, g), applied along the last axis. Each
+    resonance starts in its steady state for the first input value: the record is a window of
+    a running machine, so the housing must not ring at its start as if struck by a step."""
+    acceleration = np.asarray(acceleration, dtype=float)
+    out = acceleration.copy()
     for frequency, damping, gain in zip(frequencies, dampings, gains, strict=True):
         b, a = resonance_filter(frequency, damping, fs)
-        out += gain * sps.lfilter(b, a, acceleration, axis=-1)
+        initial = sps.lfilter_zi(b, a) * acceleration[..., :1]
+        out += gain * sps.lfilter(b, a, acceleration, axis=-1, zi=initial)[0]
     return out
 
 
