@@ -13,8 +13,10 @@ stage times:
 The kinematic ratios are those of pure rolling (geometry.py), so every defect frequency follows
 the instantaneous shaft speed. Slip is a bounded jitter of the cage phase (an Ornstein-Uhlenbeck
 process): real rolling elements slip by 1-2 % of a ball-passage period, which keeps impacts
-from being exactly periodic without the cumulative drift of a random walk, which would smear
-every fault line into a hump within a second (Randall & Antoni, MSSP 25 (2011) 485, sec. 2.1).
+from being exactly periodic (Randall & Antoni, MSSP 25 (2011) 485, sec. 2.1) without the
+cumulative drift of a random walk. Driven by the same innovations, a walk at 2 % slip drifts by
+about 2.5 rad of BPFO phase in 2 s and smears the 3x-5x fault harmonics into humps, while the
+bounded jitter keeps every line sharp (tests/test_motion.py).
 """
 
 from __future__ import annotations
@@ -34,8 +36,10 @@ from .model import A_CAGE, A_SHAFT, A_SPIN, P_THETA0, P_W_CAGE, P_W_SHAFT, P_W_S
 class Motion:
     """Departures from steady rolling, each on a coarse time grid from t = 0 (start of settling)
     with spacing `step` (s), linearly interpolated to the RK4 stage times: `speed_ratio`
-    (instantaneous shaft speed / nominal), `cage_offset` (cage slip jitter j(t), rad); and
-    `ball_strikes` (0/1 per ball revolution: whether a pit meets the races). None = steady."""
+    (instantaneous shaft speed / nominal, > 0), `cage_offset` (cage slip jitter j(t), rad); and
+    `ball_strikes` (0/1 per ball revolution: whether a pit meets the races). None = steady.
+    A series must reach the end of the simulated span (in integrator.simulate: settle + duration
+    + the anti-alias filter tail of 16 output samples)."""
 
     step: float = 1.0
     speed_ratio: np.ndarray | None = None
@@ -51,22 +55,33 @@ def angle_track(p: np.ndarray, dt: float, n_steps: int, motion: Motion | None = 
     [2 n_steps + 1, 3] (columns A_CAGE, A_SHAFT, A_SPIN)."""
     motion = motion or Motion()
     span = n_steps * dt
-    series = []
-    for name in ("speed_ratio", "cage_offset"):
-        values = getattr(motion, name)
-        if values is None:
-            series.append(_NO_SERIES)
-            continue
-        values = np.ascontiguousarray(values, dtype=float)
-        if values.ndim != 1 or (values.size - 1) * motion.step < span:
-            raise ValueError(
-                f"motion.{name} must cover {span:.6g} s at {motion.step:.6g} s spacing, "
-                f"got {values.shape} points"
-            )
-        series.append(values)
+    series = [_series(motion, name, span) for name in ("speed_ratio", "cage_offset")]
     track = np.empty((2 * n_steps + 1, 3))
     _fill_track(p, dt, series[0], series[1], motion.step, track)
     return track
+
+
+def _series(motion: Motion, name: str, span: float) -> np.ndarray:
+    """The validated series `name` of `motion` as contiguous floats (empty when None)."""
+    values = getattr(motion, name)
+    if values is None:
+        return _NO_SERIES
+    step = motion.step
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"motion.step must be a finite number > 0 s, got {step!r}")
+    values = np.ascontiguousarray(values, dtype=float)
+    # Grid points up to t = span; the relative 1e-12 absorbs the rounding of span / step.
+    needed = math.ceil(span / step * (1 - 1e-12)) + 1
+    if values.ndim != 1 or values.size < needed:
+        raise ValueError(
+            f"motion.{name} must cover the simulated span, {span:.6g} s from t = 0 (settle + "
+            f"duration + filter tail), at {step:.6g} s spacing: needs {needed} points, got "
+            f"shape {values.shape}"
+        )
+    if not np.all(np.isfinite(values)) or (name == "speed_ratio" and not np.all(values > 0)):
+        bound = "finite and > 0" if name == "speed_ratio" else "finite"
+        raise ValueError(f"motion.{name} must be {bound} everywhere")
+    return values
 
 
 @kernel

@@ -1,0 +1,368 @@
+"""Rotation over time (datagen/motion.py) and shaft-rate forces: exact angle tracks, bounded cage
+slip, speed fluctuation, intermittent ball-pit contact, and unbalance / misalignment modulating
+the contact forces, each seen where a diagnostician sees it: in the envelope spectrum."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import find_peaks
+from scipy.special import jv
+
+from datagen.defects import pack_defects
+from datagen.geometry import bsf, cage_frequency, rpm_to_hz
+from datagen.integrator import build_parameters, simulate
+from datagen.model import (
+    A_CAGE,
+    A_SHAFT,
+    A_SPIN,
+    P_W_CAGE,
+    P_W_SHAFT,
+    P_W_SPIN,
+    SystemParameters,
+)
+from datagen.motion import Motion, angle_track, ornstein_uhlenbeck, strike_table
+from datagen.signals import (
+    amplitude_at,
+    amplitude_spectrum,
+    envelope,
+    envelope_spectrum,
+    line_prominence,
+)
+
+from .conftest import FAULT_CASES, PAPER_BALL
+
+FS = 25600.0
+RUN = {"duration": 2.0, "settle": 0.2, "fs": FS}  # 0.5 Hz envelope resolution
+SPAN = 2.5  # s of motion series: settle + duration + the filter tail, with margin
+HARMONICS = (1, 2, 3, 4, 5)
+
+
+def _simulate(er16k, paper_point, defects, **options):
+    return simulate(er16k, paper_point, defects, **RUN, **options)
+
+
+def _spectrum(run):
+    return envelope_spectrum(run.acceleration[1], FS)
+
+
+def _line(freqs, amps, frequency):
+    """Amplitude in the bin nearest to `frequency`."""
+    return amplitude_at(freqs, amps, frequency, freqs[1] / 2)
+
+
+def _concentration(freqs, amps, frequency):
+    """Share of the envelope-spectrum power within 10 Hz of `frequency` that lies in the line's
+    Hann main lobe (+-2 bins): about 1 for a sharp line, small for a hump."""
+    distance = np.abs(freqs - frequency)
+    power = amps**2
+    return power[distance <= 2 * freqs[1]].sum() / power[distance <= 10.0].sum()
+
+
+@pytest.fixture(scope="module")
+def outer_steady(er16k, paper_point):
+    run = _simulate(er16k, paper_point, FAULT_CASES["outer"])
+    return run, *_spectrum(run)
+
+
+# --- 1. The angle track -------------------------------------------------------------------
+
+# A 1.5 s track on a 1 ms grid that ends exactly with it: N_STEPS * DT rounds to 1.5 + 2e-16 s,
+# which a coverage check without tolerance rejects.
+DT, N_STEPS, STEP = 1e-5, 150_000, 1e-3
+GRID = np.arange(round(N_STEPS * DT / STEP) + 1) * STEP
+TIMES = np.arange(2 * N_STEPS + 1) * DT / 2
+
+
+@pytest.fixture(scope="module")
+def params(er16k, paper_point):
+    return build_parameters(er16k, SystemParameters(), paper_point, cage_angle0=0.7)
+
+
+def _analytic(params, shaft):
+    """Cage, shaft and spin angles for the shaft angle `shaft` under pure rolling."""
+    ratio = shaft / params[P_W_SHAFT]
+    return np.stack([0.7 + params[P_W_CAGE] * ratio, shaft, params[P_W_SPIN] * ratio], axis=1)
+
+
+def test_steady_track_is_the_analytic_angles(params):
+    track = angle_track(params, DT, N_STEPS)
+    expected = _analytic(params, params[P_W_SHAFT] * TIMES)
+    # measured: 4e-12 of the final angles (rounding of the running sum)
+    np.testing.assert_allclose(track, expected, rtol=0, atol=1e-10 * expected.max())
+
+
+def test_constant_speed_ratio_scales_every_angle(params):
+    steady = angle_track(params, DT, N_STEPS)
+    track = angle_track(params, DT, N_STEPS, Motion(STEP, np.full(GRID.size, 1.01)))
+    scaled = steady.copy()
+    scaled[:, A_CAGE] = 0.7 + 1.01 * (steady[:, A_CAGE] - 0.7)
+    scaled[:, 1:] *= 1.01
+    np.testing.assert_allclose(track, scaled, rtol=0, atol=1e-10 * scaled.max())
+
+
+def test_sinusoidal_speed_integrates_to_the_analytic_phase(params):
+    amplitude, rate, phase = 0.003, 2 * math.pi * 3.0, 0.4
+    ratio = 1 + amplitude * np.sin(rate * GRID + phase)
+    track = angle_track(params, DT, N_STEPS, Motion(STEP, ratio))
+    w = params[P_W_SHAFT]
+    shaft = w * (TIMES - amplitude / rate * (np.cos(rate * TIMES + phase) - math.cos(phase)))
+    # The speed is linear between grid points: the shaft-angle error of the interpolant is
+    # bounded by step^2 / 6 * max|d(speed)/dt| = 1.73e-6 rad (measured 1.66e-6); cage and spin
+    # follow the shaft through the pure-rolling ratios.
+    bound = STEP**2 / 6 * w * amplitude * rate
+    assert np.abs(track[:, A_SHAFT] - shaft).max() < 1.1 * bound
+    np.testing.assert_allclose(track, _analytic(params, track[:, A_SHAFT]), rtol=1e-13, atol=0)
+
+
+def test_cage_offset_moves_only_the_cage(params):
+    steady = angle_track(params, DT, N_STEPS)
+    offset = 0.01 * np.sin(20.0 * GRID)
+    track = angle_track(params, DT, N_STEPS, Motion(STEP, cage_offset=offset))
+    np.testing.assert_array_equal(track[:, [A_SHAFT, A_SPIN]], steady[:, [A_SHAFT, A_SPIN]])
+    np.testing.assert_allclose(
+        track[:, A_CAGE] - steady[:, A_CAGE], np.interp(TIMES, GRID, offset), rtol=0, atol=1e-12
+    )
+
+
+@pytest.mark.parametrize(
+    "motion, message",
+    [
+        (Motion(STEP, np.ones(GRID.size - 1)), "needs 1501 points, got shape \\(1500,\\)"),
+        (Motion(STEP, cage_offset=np.zeros((GRID.size, 2))), "cage_offset must cover"),
+        (Motion(0.0, np.ones(GRID.size)), "step must be a finite number > 0"),
+        (Motion(math.nan, np.ones(GRID.size)), "step must be a finite number > 0"),
+        (Motion(STEP, np.r_[np.ones(GRID.size - 1), 0.0]), "speed_ratio must be finite and > 0"),
+        (Motion(STEP, cage_offset=np.r_[np.nan, np.zeros(GRID.size)]), "must be finite"),
+    ],
+)
+def test_unusable_series_are_rejected(params, motion, message):
+    with pytest.raises(ValueError, match=message):
+        angle_track(params, DT, N_STEPS, motion)
+
+
+def test_short_strike_pattern_is_rejected(er16k, params):
+    table = pack_defects([PAPER_BALL], er16k)
+    track = angle_track(params, DT, N_STEPS)
+    needed = math.floor((track[-1, A_SPIN] + math.pi / 2) / (2 * math.pi)) + 1
+    assert strike_table(table, track, np.ones(needed)).shape == (1, needed)
+    with pytest.raises(ValueError, match=f"needs {needed} revolutions"):
+        strike_table(table, track, np.ones(needed - 1))
+
+
+# --- 2. Cage slip stays bounded -------------------------------------------------------------
+
+SLIP = 0.02  # std of the cage jitter in ball-passage periods: the generator's upper bound
+
+
+def test_bounded_slip_keeps_sharp_lines_that_a_random_walk_smears(er16k, paper_point, outer_steady):
+    """The generator's jitter (an OU process correlated over one ball passage, on a grid of 1/16
+    of it) against the random walk driven by the very same innovations (the OU with no
+    mean reversion). Over 2 s the walk drifts by about 2.5 rad of BPFO phase (std), and the
+    higher harmonics, whose phase wanders k times faster, turn into humps; the bounded jitter
+    only takes exp(-(2 pi k SLIP)^2 / 2) off each line (0.93 at 3x)."""
+    _, freqs, steady = outer_steady
+    bpfo = outer_steady[0].frequencies["bpfo"]
+    passage = 1 / (er16k.n_balls * cage_frequency(er16k, rpm_to_hz(paper_point.rpm)))
+    step = passage / 16
+    sigma = SLIP * 2 * math.pi / er16k.n_balls
+    jitter = ornstein_uhlenbeck(np.random.default_rng(0), round(SPAN / step), step, sigma, passage)
+    innovations = jitter - math.exp(-step / passage) * np.r_[0.0, jitter[:-1]]
+    walk = np.cumsum(innovations)
+
+    def measure(offset):
+        run = _simulate(er16k, paper_point, FAULT_CASES["outer"], motion=Motion(step, None, offset))
+        f, a = _spectrum(run)
+        amplitude = [_line(f, a, k * bpfo) / _line(freqs, steady, k * bpfo) for k in HARMONICS]
+        shape = [_concentration(f, a, k * bpfo) for k in HARMONICS]
+        return np.array(amplitude), np.array(shape), line_prominence(f, a, bpfo)
+
+    bounded, bounded_shape, prominence = measure(jitter)
+    drifting, drifting_shape, _ = measure(walk)
+    # Ranges over seeds 0-7 (this test uses seed 0): bounded amplitudes 0.79-0.99 of the
+    # no-slip lines and concentration 0.82-0.99 at every harmonic (no-slip: 0.999), 3x-5x
+    # means >= 0.86 and 0.89, against 0.12-0.51 and 0.10-0.42 for the walk.
+    assert np.all(bounded > 0.7)
+    assert np.all(bounded_shape > 0.75)
+    assert drifting[2:].mean() < 0.6 < bounded[2:].mean()
+    assert drifting_shape[2:].mean() < 0.5 < bounded_shape[2:].mean()
+    # The jitter raises the floor around the line from the numerical floor of the exactly
+    # periodic no-slip run (prominence 7000) to a physical one; the line still stands two
+    # decades above it (measured 102-124).
+    assert prominence > 50
+
+
+# --- 3. Speed fluctuation -----------------------------------------------------------------
+
+
+def test_speed_fluctuation_keeps_the_line_and_adds_fm_sidebands(er16k, paper_point, outer_steady):
+    """A 0.3 % sine at 2 Hz frequency-modulates the k-th BPFO harmonic with index
+    beta = 0.003 k BPFO / 2 Hz: the line stays put, shrinks to J0(beta) and grows sidebands at
+    +-2 Hz of J1(beta) / J0(beta) of it."""
+    amplitude, modulation = 0.003, 2.0
+    _, freqs, steady = outer_steady
+    bpfo = outer_steady[0].frequencies["bpfo"]
+    step = 1 / modulation / 64
+    grid = np.arange(round(SPAN / step)) * step
+    ratio = 1 + amplitude * np.sin(2 * math.pi * modulation * grid + 1.0)
+    run = _simulate(er16k, paper_point, FAULT_CASES["outer"], motion=Motion(step, ratio))
+    _, fluctuating = _spectrum(run)
+    for k in HARMONICS:
+        near = np.abs(freqs - k * bpfo) < 0.25 * bpfo
+        peak = freqs[near][fluctuating[near].argmax()]
+        assert peak == freqs[near][steady[near].argmax()]
+        assert abs(peak - k * bpfo) <= freqs[1]
+        beta = amplitude * k * bpfo / modulation
+        line, steady_line = _line(freqs, fluctuating, k * bpfo), _line(freqs, steady, k * bpfo)
+        sidebands = [_line(freqs, fluctuating, k * bpfo + s * modulation) for s in (-1, 1)]
+        steady_sidebands = [_line(freqs, steady, k * bpfo + s * modulation) for s in (-1, 1)]
+        # measured: line / steady within 0.05 % of J0(beta) (0.99 at 1x, 0.85 at 5x); sideband
+        # ratios within 5 % of J1/J0 (0.078 at 1x .. 0.42 at 5x); steady: < 0.008, at most
+        # 0.1 of the modulated ones
+        assert line / steady_line == pytest.approx(jv(0, beta), rel=0.01)
+        np.testing.assert_allclose(np.array(sidebands) / line, jv(1, beta) / jv(0, beta), rtol=0.15)
+        assert max(steady_sidebands) / steady_line < 0.2 * min(sidebands) / line
+
+
+# --- 4. Intermittent ball-pit contact -----------------------------------------------------
+
+
+def _revolutions(er16k, paper_point):
+    """Ball revolutions in a run of RUN with margin (the strike table rejects fewer)."""
+    return int(bsf(er16k, rpm_to_hz(paper_point.rpm)) * SPAN)
+
+
+def test_strike_probability_scales_the_ball_line(er16k, paper_point):
+    ball = FAULT_CASES["ball"]
+    n = _revolutions(er16k, paper_point)
+    steady = _simulate(er16k, paper_point, ball)
+    lines = steady.frequencies
+    always = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=np.ones(n)))
+    never = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=np.zeros(n)))
+    healthy = _simulate(er16k, paper_point, ())
+    pattern = (np.random.default_rng(0).random(n) < 0.5).astype(float)
+    half = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=pattern))
+    # Equal to rounding: a steady run turns its angles by constant rotations, a run with a
+    # strike pattern by the increments of its angle track (measured: 1.5e-9 of the record's
+    # peak for the ball, 2e-8 for the pit that never strikes against the healthy bearing).
+    for run, reference in ((always, steady), (never, healthy)):
+        scale = np.abs(reference.acceleration).max()
+        np.testing.assert_allclose(run.acceleration, reference.acceleration, atol=1e-6 * scale)
+    full_line = _line(*_spectrum(steady), lines["ball"])
+    half_line = _line(*_spectrum(half), lines["ball"])
+    healthy_line = _line(*_spectrum(healthy), lines["ball"])
+    # measured, seeds 0-4: half / full = 0.34-0.62; healthy / full = 2e-8
+    assert 0.2 * full_line < half_line < 0.8 * full_line
+    assert healthy_line < 1e-3 * half_line
+
+
+@pytest.mark.parametrize("kept", [0, 1])
+def test_one_revolution_holds_both_race_strikes(er16k, paper_point, kept):
+    """With every other revolution kept, the impacts (envelope peaks) fall at the outer-race
+    (pit angle 0) and inner-race (pi) strikes of the kept revolutions only, revolutions being
+    counted from pit angle -pi/2 so that each holds one strike on each race."""
+    n = _revolutions(er16k, paper_point)
+    pattern = (np.arange(n) % 2 == kept).astype(float)
+    run = _simulate(er16k, paper_point, FAULT_CASES["ball"], motion=Motion(ball_strikes=pattern))
+    env = envelope(run.acceleration[1], FS)
+    impacts, _ = find_peaks(env, height=0.3 * env.max(), distance=round(0.002 * FS))
+    spin = PAPER_BALL.angle + 2 * math.pi * run.frequencies["bsf"] * (impacts / FS + RUN["settle"])
+    revolution = np.floor((spin + math.pi / 2) / (2 * math.pi)).astype(int)
+    within = spin - 2 * math.pi * revolution  # pit angle in its revolution, [-pi/2, 3 pi/2)
+    outer = np.abs(within) < 0.3
+    inner = np.abs(within - math.pi) < 0.3
+    # measured: 19-27 impacts, 9-14 on each race, all 0.16-0.18 rad past the pit centre (as the
+    # pit leaves the race), none elsewhere
+    assert np.all(pattern[revolution] == 1)
+    assert np.all(outer | inner)
+    assert outer.sum() >= 5 and inner.sum() >= 5
+
+
+# --- 5. Shaft-rate forces -----------------------------------------------------------------
+
+
+def _shaft_orders(freqs, amps, lines):
+    """Envelope lines at 1x and 2x shaft speed and the mean BPFO +- 1x, +- 2x sidebands, each
+    relative to the BPFO line."""
+    bpfo, shaft = lines["bpfo"], lines["shaft"]
+    line = _line(freqs, amps, bpfo)
+    orders = {}
+    for k in (1, 2):
+        orders[k] = _line(freqs, amps, k * shaft) / line
+        orders[k, "sidebands"] = (
+            np.mean([_line(freqs, amps, bpfo + s * k * shaft) for s in (-1, 1)]) / line
+        )
+    return orders
+
+
+def _shaft_sine(run, order):
+    """The sinusoid at `order` x shaft speed that the shaft-rate force puts in the run's
+    spectrum: added to a steady run, it gives the same line without modulating the impacts."""
+    shaft = order * run.frequencies["shaft"]
+    freqs, amps = amplitude_spectrum(run.acceleration[1], FS)
+    return _line(freqs, amps, shaft) * np.sin(2 * math.pi * shaft * run.time)
+
+
+def test_unbalance_modulates_the_contact_forces_at_shaft_rate(er16k, paper_point, outer_steady):
+    steady_run, freqs, steady = outer_steady
+    lines = steady_run.frequencies
+    load = paper_point.load
+    runs = {
+        u: _simulate(er16k, paper_point, FAULT_CASES["outer"], unbalance=u * load)
+        for u in (0.1, 0.2)
+    }
+    orders = {u: _shaft_orders(*_spectrum(run), lines) for u, run in runs.items()}
+    plain = _shaft_orders(freqs, steady, lines)
+    added = steady_run.acceleration[1] + _shaft_sine(runs[0.2], 1)
+    additive = _shaft_orders(*envelope_spectrum(added, FS), lines)
+    # measured (x the BPFO line): steady 1x 1.6e-4, sidebands 3.1e-4; unbalance 0.1 W: 0.052,
+    # 0.034; 0.2 W: 0.113, 0.068; the added sine: 5.1e-4, 4.6e-4
+    for quiet in (plain, additive):
+        assert quiet[1] < 2e-3 and quiet[1, "sidebands"] < 2e-3
+    assert orders[0.1][1] > 0.02 and orders[0.1][1, "sidebands"] > 0.015
+    for key in (1, (1, "sidebands")):
+        assert orders[0.2][key] / orders[0.1][key] == pytest.approx(2.0, rel=0.2)
+
+
+def test_misalignment_adds_twice_shaft_order(er16k, paper_point, outer_steady):
+    steady_run, freqs, steady = outer_steady
+    lines = steady_run.frequencies
+    run = _simulate(er16k, paper_point, FAULT_CASES["outer"], misalignment=0.1 * paper_point.load)
+    orders = _shaft_orders(*_spectrum(run), lines)
+    added = steady_run.acceleration[1] + _shaft_sine(run, 2)
+    additive = _shaft_orders(*envelope_spectrum(added, FS), lines)
+    plain = _shaft_orders(freqs, steady, lines)
+    # measured (x the BPFO line): 2x 0.055, BPFO +- 2x 0.036, 1x and BPFO +- 1x 6e-5 and 3.4e-4
+    # (steady: 1.1e-4, 4.8e-5 at 2x); the added 2x sine: 1.5e-3, 8.7e-4
+    assert orders[2] > 0.02 and orders[2, "sidebands"] > 0.015
+    assert additive[2] < 5e-3 and additive[2, "sidebands"] < 5e-3
+    assert plain[2] < 2e-3 and plain[2, "sidebands"] < 2e-3
+    assert orders[1] < 2e-3 and orders[1, "sidebands"] < 2e-3
+
+
+# --- 6. The Ornstein-Uhlenbeck jitter ------------------------------------------------------
+
+
+def test_ornstein_uhlenbeck_has_the_stationary_statistics():
+    sigma, step, correlation = 0.05, 1 / 16, 1.0
+    x = ornstein_uhlenbeck(np.random.default_rng(1), 200_000, step, sigma, correlation)
+
+    def autocorrelation(lag):
+        return np.corrcoef(x[:-lag], x[lag:])[0, 1]
+
+    # sampling errors (AR(1), phi = 0.939, N = 2e5): std 0.6 %, lag 1 8e-4, lag 16 7e-3
+    assert x.std() == pytest.approx(sigma, rel=0.03)
+    assert autocorrelation(1) == pytest.approx(math.exp(-step / correlation), abs=0.004)
+    assert autocorrelation(16) == pytest.approx(math.exp(-1), abs=0.03)
+    # stationary from the first point: an ensemble has std sigma at the start and the end
+    rng = np.random.default_rng(2)
+    ensemble = np.array(
+        [ornstein_uhlenbeck(rng, 32, step, sigma, correlation) for _ in range(4000)]
+    )
+    np.testing.assert_allclose(ensemble[:, [0, -1]].std(axis=0), sigma, rtol=0.06)  # se 1.1 %
+    assert np.abs(ensemble[:, [0, -1]].mean(axis=0)).max() < 4 * sigma / math.sqrt(4000)
+
+
+def test_ornstein_uhlenbeck_without_slip_is_zero():
+    x = ornstein_uhlenbeck(np.random.default_rng(0), 100, 0.01, 0.0, 1.0)
+    np.testing.assert_array_equal(x, np.zeros(100))
