@@ -2,8 +2,10 @@
 
 from numba import njit
 
-# Fast-math without 'nnan'/'ninf', so non-finite states are still detected.
-FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# Fast-math without 'nnan'/'ninf', so non-finite states are still detected, and without
+# 'reassoc': a vectorized reduction would then sum in an order that depends on the arrays'
+# alignment in memory, and identical inputs could give results differing in the last bits.
+FASTMATH = {"nsz", "arcp", "contract", "afn"}
 
 kernel = njit(cache=True, fastmath=FASTMATH, error_model="numpy", nogil=True, inline="always")
 """Decorator for compiled hot-loop functions (cached on disk)."""

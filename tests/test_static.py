@@ -63,3 +63,16 @@ def test_pedestal_sits_on_its_spring():
     assert y_p == pytest.approx(-50.0 / SystemParameters().pedestal_stiffness, rel=1e-9)
     assert x_p == pytest.approx(0.0, abs=1e-15)
     assert y_s < y_p  # the shaft sinks into the bearing below the pedestal
+
+
+def test_static_solution_is_bit_identical_wherever_the_arrays_sit():
+    # Reproducible datasets need bit-identical results: no summation order that depends on
+    # memory alignment (fast-math reassociation) may creep into the kernel.
+    reference = None
+    spacers = []
+    for size in range(1, 120):
+        spacers.append(np.empty(size))  # shifts where the next arrays are allocated
+        state, _, _ = _static(bearing("ER-16K"), cage_angle0=0.3)
+        if reference is None:
+            reference = state
+        np.testing.assert_array_equal(state, reference)
