@@ -1,11 +1,359 @@
-"""Command line of the diagnosis toolkit (subcommands arrive with the diagnosis issues)."""
+"""The ``diagnosis`` command line: train, evaluate, predict, benchmark (docs/diagnosis.md).
 
+Same conventions as ``datagen``: COMMANDS lists one function per subcommand, each adds its
+subparser and sets ``run``. Input errors (options, missing or malformed dataset and model
+files, a checkpoint of another format version, an input the file cannot provide) are reported
+as one line ``diagnosis: error: ...`` on stderr with exit status 2, before any output is
+written; an unwritable output gives status 1. Progress goes to stderr, results to stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import re
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+
+from datagen import __version__
+from datagen.cli import UsageError, _check_directory_exists
+from datagen.cli import _Parser as _DatagenParser
+from datagen.io import atomic_output
+
+from .benchmark import benchmark, markdown_table
+from .checkpoint import load_checkpoint
+from .data import SPLIT_METHODS
+from .evaluation import (
+    DEFAULT_BANDS,
+    dataset_report,
+    format_report,
+    plot_confusion,
+    predict_proba,
+    prediction_rows,
+    write_json,
+)
+from .models import MODELS
+from .representations import REPRESENTATIONS
+from .training import DEVICES, METHODS, TrainConfig, resolve_device, train
+
+DEFAULTS = TrainConfig()
+DEFAULT_SNR = "-10,-5,0,5,10"
 
 
-def main(argv=None) -> int:
-    print(
-        "diagnosis: no subcommands yet (train/evaluate/benchmark/predict are planned)",
-        file=sys.stderr,
+class _Parser(_DatagenParser):
+    """datagen's parser (errors raise UsageError), taking values such as ``--snr -10,-5``:
+    an argument that starts with '-' and a digit is a value (no option does)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
+
+
+@contextmanager
+def _input_errors() -> Iterator[None]:
+    """Report ValueErrors (DatasetError and CheckpointError included) and missing input files
+    as input errors."""
+    try:
+        yield
+    except (ValueError, FileNotFoundError) as error:
+        raise UsageError(str(error)) from None
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def _snr_levels(text: str) -> list[float]:
+    try:
+        return [float(value) for value in _names(text)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--snr takes comma-separated numbers (dB), e.g. {DEFAULT_SNR}; got {text!r}"
+        ) from None
+
+
+def _method_list(text: str) -> list[str]:
+    methods = _names(text)
+    unknown = [method for method in methods if method not in METHODS]
+    if unknown or not methods:
+        raise argparse.ArgumentTypeError(
+            f"unknown method(s) {', '.join(unknown) or repr(text)}; allowed: {', '.join(METHODS)}"
+        )
+    return methods
+
+
+def _threads_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--threads",
+        type=int,
+        help="torch intra-op CPU threads (default: torch's, one per core); 1 is often fastest "
+        "for small models on a busy machine",
     )
-    return 2
+
+
+def _training_options(parser: argparse.ArgumentParser) -> None:
+    """The options of TrainConfig shared by train and benchmark (all but --model)."""
+    d = DEFAULTS
+    add = parser.add_argument
+    add(
+        "--input",
+        choices=REPRESENTATIONS,
+        default=d.input,
+        help=f"representation the neural models read (default: {d.input}); the baselines "
+        "compute their features from raw windows",
+    )
+    add("--epochs", type=int, default=d.epochs, help=f"at most N epochs (default {d.epochs})")
+    add("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
+    add("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
+    add(
+        "--patience",
+        type=int,
+        default=d.patience,
+        help=f"stop after N epochs without a lower validation loss (default {d.patience})",
+    )
+    add("--split", choices=SPLIT_METHODS, default=d.split, help=f"validation split ({d.split})")
+    add(
+        "--split-condition",
+        default=d.split_condition,
+        metavar="NAME",
+        help=f"condition whose bands by-condition holds out (default {d.split_condition})",
+    )
+    add(
+        "--split-bins",
+        type=int,
+        default=d.split_bins,
+        metavar="N",
+        help=f"equal-width bands of the condition (default {d.split_bins}; 0: one group per "
+        "distinct value, e.g. a recording id)",
+    )
+    add(
+        "--val-fraction",
+        type=float,
+        default=d.val_fraction,
+        help=f"share held out for validation (default {d.val_fraction})",
+    )
+    add("--seed", type=int, default=d.seed, help=f"split, weights, shuffling (default {d.seed})")
+    add("--device", choices=DEVICES, default=d.device, help=f"default {d.device}")
+    add("--window", type=int, default=d.window, help=f"points per window (default {d.window})")
+    add("--hop", type=int, help="points between window starts (default: the window)")
+    add("--channels", type=_names, help="comma-separated channel names (default: all)")
+    add("--workers", type=int, default=d.workers, help="DataLoader worker processes (default 0)")
+    _threads_option(parser)
+
+
+def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
+    return TrainConfig(
+        model=model,
+        input=args.input,
+        channels=args.channels,
+        window=args.window,
+        hop=args.hop,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        patience=args.patience,
+        split=args.split,
+        split_condition=args.split_condition,
+        split_bins=args.split_bins,
+        val_fraction=args.val_fraction,
+        seed=args.seed,
+        device=args.device,
+        workers=args.workers,
+    )
+
+
+def _add_train(commands) -> None:
+    parser = commands.add_parser(
+        "train",
+        help="train a classifier on a dataset file",
+        description="Split the file's samples into training and validation, train, stop early "
+        "on the validation loss and write the run directory: model.pt (or model.joblib for "
+        "rf/svm), metrics.json and training_curve.png. Under torchrun: distributed data "
+        "parallel, rank 0 writes.",
+    )
+    parser.add_argument("--data", type=Path, required=True, help="training dataset (HDF5)")
+    parser.add_argument("--out", type=Path, required=True, help="run directory")
+    parser.add_argument(
+        "--model", choices=METHODS, default=DEFAULTS.model, help=f"default {DEFAULTS.model}"
+    )
+    _training_options(parser)
+    parser.set_defaults(run=_train)
+
+
+def _train(args: argparse.Namespace) -> int:
+    with _input_errors():
+        train(args.data, args.out, _train_config(args, args.model))
+    return 0
+
+
+def _model_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--model", type=Path, required=True, help="run directory (or its model file)"
+    )
+    parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
+    parser.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
+    parser.add_argument("--device", choices=DEVICES, default="cpu", help="default cpu")
+    _threads_option(parser)
+
+
+def _predictions(args: argparse.Namespace):
+    """(trained model, dataset, probabilities) of --model on --data."""
+    if args.batch_size < 1:
+        raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
+    with _input_errors():
+        device = resolve_device(args.device)
+        trained = load_checkpoint(args.model)
+        dataset = trained.dataset(args.data)
+        proba = predict_proba(trained, dataset, batch_size=args.batch_size, device=device)
+    return trained, dataset, proba
+
+
+def _add_evaluate(commands) -> None:
+    parser = commands.add_parser(
+        "evaluate",
+        help="score a trained model on a labelled dataset file",
+        description="Accuracy, macro-F1, per-class precision/recall/F1, confusion matrix and "
+        "accuracy by speed, load and SNR band, classes matched by name. Prints a summary; "
+        "--report also writes the JSON and the confusion matrix as PNG (same name, .png).",
+    )
+    _model_options(parser)
+    parser.add_argument("--report", type=Path, help="JSON report; its .png: confusion matrix")
+    parser.add_argument(
+        "--bands",
+        type=int,
+        default=DEFAULT_BANDS,
+        help=f"bands per condition in by_condition (default {DEFAULT_BANDS})",
+    )
+    parser.set_defaults(run=_evaluate)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    if args.report is not None:
+        _check_directory_exists(args.report, "--report")
+        if args.report.suffix.lower() == ".png":
+            raise UsageError(f"--report {str(args.report)!r}: the JSON report's name ends .json")
+    trained, dataset, proba = _predictions(args)
+    with _input_errors():
+        report = dataset_report(dataset, proba, trained.label_names, args.bands)
+    print(format_report(report))
+    if args.report is not None:
+        image = args.report.with_suffix(".png")
+        plot_confusion(report, image, title=f"{trained.name} on {args.data.name}")
+        write_json(args.report, report)
+        print(f"wrote {args.report} and {image}", file=sys.stderr)
+    return 0
+
+
+def _add_predict(commands) -> None:
+    parser = commands.add_parser(
+        "predict",
+        help="per-window predictions and class probabilities",
+        description="One row per window: sample index, window start (points at the model's "
+        "rate), the file's label, the predicted label and one probability per model class. "
+        "Printed as a table, or written as CSV with --out.",
+    )
+    _model_options(parser)
+    parser.add_argument("--out", type=Path, help="CSV file (default: print a table)")
+    parser.set_defaults(run=_predict)
+
+
+def _predict(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        _check_directory_exists(args.out, "--out")
+    trained, dataset, proba = _predictions(args)
+    header, rows = prediction_rows(dataset, proba, trained.label_names)
+    if args.out is None:
+        cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
+        widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
+        for line in [header, *cells]:
+            print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
+        return 0
+    with atomic_output(args.out) as temporary, open(temporary, "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(header)
+        writer.writerows(rows)
+    print(f"wrote {args.out}: {len(rows)} windows", file=sys.stderr)
+    return 0
+
+
+def _add_benchmark(commands) -> None:
+    parser = commands.add_parser(
+        "benchmark",
+        help="train several methods and score them under added noise",
+        description="Train each method on --train, score it on --test clean and with white "
+        "noise added at each --snr level; write benchmark.md, benchmark.csv and "
+        "benchmark.png into --out (and each method's run directory OUT/<method>/).",
+    )
+    parser.add_argument("--train", type=Path, required=True, help="training dataset (HDF5)")
+    parser.add_argument("--test", type=Path, required=True, help="test dataset (HDF5)")
+    parser.add_argument(
+        "--methods",
+        type=_method_list,
+        required=True,
+        help=f"comma-separated, from {', '.join(METHODS)}",
+    )
+    parser.add_argument(
+        "--snr",
+        type=_snr_levels,
+        default=_snr_levels(DEFAULT_SNR),
+        help=f"added-noise levels, dB (default {DEFAULT_SNR})",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="results directory")
+    _training_options(parser)
+    parser.set_defaults(run=_benchmark)
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    # the shared hyper-parameters, valid for a neural model when there is one (--input)
+    model = next((name for name in args.methods if name in MODELS), args.methods[0])
+    with _input_errors():
+        rows = benchmark(
+            args.train, args.test, args.methods, args.snr, args.out, _train_config(args, model)
+        )
+    print(markdown_table(rows))
+    return 0
+
+
+COMMANDS = (_add_train, _add_evaluate, _add_predict, _add_benchmark)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="diagnosis",
+        description="Train, evaluate and benchmark bearing-fault classifiers on bearingsim "
+        "dataset files (docs/diagnosis.md).",
+    )
+    parser.add_argument("--version", action="version", version=f"bearingsim {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+    for add_command in COMMANDS:
+        add_command(commands)
+    commands.metavar = "{" + ",".join(commands.choices) + "}"
+    return parser
+
+
+def _report(error: Exception, status: int) -> int:
+    message = " ".join(str(error).splitlines())
+    print(f"diagnosis: error: {message}", file=sys.stderr)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.threads is not None:
+            if args.threads < 1:
+                raise UsageError(f"--threads must be >= 1, got {args.threads}")
+            torch.set_num_threads(args.threads)
+        return args.run(args)
+    except UsageError as error:
+        return _report(error, 2)
+    except OSError as error:
+        return _report(error, 1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""Noise-robustness benchmark: several methods trained on one file, scored on a test file
+with added noise.
+
+`benchmark` trains each method with `diagnosis.training.train` (run directory
+``OUT/<method>/``), then scores it on the test file as it is ("clean") and at each SNR level:
+a copy of the test file whose signals got white Gaussian noise at that SNR per channel
+(`datagen.sensor.add_noise`, relative to the power of the stored signal, which may already
+hold the generator's own noise). The noise of sample i is drawn from
+``default_rng([seed, i])``, the same draw at every level (only its scale changes), and the
+same for every method. It writes ``benchmark.md`` (accuracy table, methods x levels),
+``benchmark.csv`` (method, snr_db, accuracy, macro_f1; snr_db "clean" for the unchanged file)
+and ``benchmark.png`` (accuracy vs SNR per method, the clean accuracy dashed), atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import tempfile
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from datagen.io import RESERVED_ATTRS, atomic_output, read_dataset, write_dataset
+from datagen.sensor import add_noise
+
+from .baselines import BASELINES
+from .checkpoint import load_checkpoint
+from .data import WindowDataset
+from .evaluation import DEFAULT_BANDS, check_baseline_input, dataset_report, predict_proba
+from .training import METHODS, TrainConfig, log_to_stderr, resolve_device, train
+
+CLEAN = "clean"
+"""The snr_db entry of the unchanged test file."""
+
+
+def noisy_copy(source: str | Path, target: str | Path, snr_db: float, seed: int) -> Path:
+    """Write `source` with white noise at `snr_db` dB per channel added to every sample
+    (sample i's noise from ``default_rng([seed, i])``) to `target`; everything else is copied,
+    and the root attribute ``added_snr_db`` records the level."""
+    data = read_dataset(source)
+    noisy = np.stack(
+        [
+            add_noise(signal.astype(np.float64), np.random.default_rng([seed, i]), snr_db, 0.0)
+            for i, signal in enumerate(data.signals)
+        ]
+    )
+    extra = {
+        name: value
+        for name, value in data.attrs.items()
+        if name not in {*RESERVED_ATTRS, "label_names"}
+    }
+    return write_dataset(
+        target,
+        noisy,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=data.conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+        seed=data.seed,
+        extra_attrs={**extra, "added_snr_db": float(snr_db)},
+    )
+
+
+def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base: TrainConfig):
+    """Fail before any training when the test file cannot feed a method."""
+    fs = read_dataset(train_file, load_signals=False).fs  # the models' rate
+    for method in methods:
+        config = _method_config(base, method)
+        dataset = WindowDataset(
+            test,
+            channels=config.channels,
+            window=config.window,
+            hop=config.hop,
+            representation=config.input,
+            fs=fs,
+        )
+        if method in BASELINES:
+            check_baseline_input(dataset)
+
+
+def _method_config(base: TrainConfig, method: str) -> TrainConfig:
+    return replace(base, model=method, input="raw" if method in BASELINES else base.input)
+
+
+def benchmark(
+    train_file: str | Path,
+    test_file: str | Path,
+    methods: Sequence[str],
+    snr_levels: Sequence[float],
+    out: str | Path,
+    base: TrainConfig,
+    log=log_to_stderr,
+) -> list[dict]:
+    """Train every method of `methods` on `train_file` with `base`'s hyper-parameters (its
+    `input` for the neural models, raw windows for the baselines) and score it on `test_file`
+    clean and at each of `snr_levels` dB (module docstring). Returns the rows of
+    ``benchmark.csv`` as dicts."""
+    train_file, test_file, out = Path(train_file), Path(test_file), Path(out)
+    unknown = [method for method in methods if method not in METHODS]
+    if unknown or not methods:
+        raise ValueError(f"methods {list(methods)}: allowed {', '.join(METHODS)}")
+    if len(set(methods)) != len(methods):
+        raise ValueError(f"methods {list(methods)}: each method once")
+    if not snr_levels:
+        raise ValueError("snr: give at least one level, dB")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} is a file, not a directory")
+    device = resolve_device(base.device)
+    _check_test_file(test_file, train_file, methods, base)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix=".noisy-", dir=out) as scratch:
+        levels = [(CLEAN, test_file)] + [
+            (float(snr), noisy_copy(test_file, Path(scratch) / f"snr{k}.h5", snr, base.seed))
+            for k, snr in enumerate(snr_levels)
+        ]
+        for method in methods:
+            train(train_file, out / method, _method_config(base, method), log)
+            trained = load_checkpoint(out / method)
+            for level, path in levels:
+                dataset = trained.dataset(path)
+                proba = predict_proba(trained, dataset, device=device)
+                report = dataset_report(dataset, proba, trained.label_names, DEFAULT_BANDS)
+                rows.append(
+                    {
+                        "method": method,
+                        "snr_db": level,
+                        "accuracy": report["accuracy"],
+                        "macro_f1": report["macro_f1"],
+                    }
+                )
+                log(
+                    f"{method} on {test_file.name} ({_level_name(level)}): accuracy "
+                    f"{report['accuracy']:.4f}"
+                )
+    _write_csv(rows, out / "benchmark.csv")
+    with atomic_output(out / "benchmark.md") as temporary:
+        temporary.write_text(markdown_table(rows) + "\n")
+    plot_benchmark(rows, out / "benchmark.png", title=f"trained on {train_file.name}")
+    return rows
+
+
+def _level_name(level) -> str:
+    return CLEAN if level == CLEAN else f"{level:g} dB"
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """Accuracy per method (rows) and level (columns: clean, then the SNRs in order)."""
+    methods = list(dict.fromkeys(row["method"] for row in rows))
+    levels = list(dict.fromkeys(row["snr_db"] for row in rows))
+    accuracy = {(row["method"], row["snr_db"]): row["accuracy"] for row in rows}
+    lines = [
+        "| method | " + " | ".join(_level_name(level) for level in levels) + " |",
+        "|---|" + "---:|" * len(levels),
+    ]
+    for method in methods:
+        cells = [f"{accuracy[method, level]:.3f}" for level in levels]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _write_csv(rows: list[dict], path: Path) -> None:
+    with atomic_output(path) as temporary, open(temporary, "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def plot_benchmark(rows: list[dict], path: Path, title: str = "") -> None:
+    """Accuracy vs added SNR per method (solid), the clean accuracy as a dashed line of the
+    same colour, as a PNG written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for method in dict.fromkeys(row["method"] for row in rows):
+        mine = [row for row in rows if row["method"] == method]
+        noisy = sorted((row["snr_db"], row["accuracy"]) for row in mine if row["snr_db"] != CLEAN)
+        (line,) = ax.plot(*zip(*noisy, strict=True), marker="o", label=method)
+        clean = next(row["accuracy"] for row in mine if row["snr_db"] == CLEAN)
+        ax.axhline(clean, color=line.get_color(), linestyle="--", linewidth=0.8)
+    ax.set_xlabel("added noise, SNR per channel (dB)")
+    ax.set_ylabel("accuracy")
+    ax.set_ylim(0, 1.02)
+    ax.set_title(title + " (dashed: clean test set)" if title else "dashed: clean test set")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_output(path) as temporary:
+        fig.savefig(temporary, format="png", dpi=100)
+    plt.close(fig)

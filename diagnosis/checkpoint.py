@@ -1,0 +1,198 @@
+"""Trained models on disk: the checkpoint dict, its data fingerprint, saving and loading.
+
+A run directory (`diagnosis train --out DIR`) holds one model file:
+
+- ``model.pt`` for the neural models (`diagnosis.models`): a dict of plain Python values and
+  tensors written with `torch.save`, loadable with ``torch.load(path, weights_only=True)``
+  (no pickled code);
+- ``model.joblib`` for the scikit-learn baselines (`diagnosis.baselines`): the same dict with
+  the fitted Pipeline under ``"estimator"`` in place of ``"state_dict"``, written with
+  `joblib.dump`. Loading it unpickles Python objects, so load only files you trust.
+
+The dict (``FORMAT``, version ``FORMAT_VERSION``):
+
+- ``format``, ``format_version``; ``bearingsim_version`` that wrote it (provenance only);
+- ``model``: ``{"name": ..., "config": ...}`` (`build_model(name, config)` rebuilds it);
+- ``state_dict`` (torch) or ``estimator`` (scikit-learn);
+- ``label_names``: class names, index = output unit;
+- ``input``: `WindowDataset.input_config` (channels, window, hop, model rate fs, representation
+  config): ``WindowDataset(path, **input)`` prepares any file for the model;
+- ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict);
+- ``data``: the training file's fingerprint (`data_fingerprint`).
+
+`load_checkpoint` takes a run directory or a model file and rebuilds the model; a file of
+another format or format version raises `CheckpointError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from datagen import __version__
+from datagen.io import atomic_output, read_dataset
+
+from .data import WindowDataset
+from .models import build_model
+
+FORMAT = "bearingsim-diagnosis-model"
+FORMAT_VERSION = 1
+TORCH_FILE = "model.pt"
+SKLEARN_FILE = "model.joblib"
+MODEL_FILES = {TORCH_FILE: "torch", SKLEARN_FILE: "sklearn"}
+"""Model file name in a run directory -> kind of model it holds."""
+
+
+class CheckpointError(ValueError):
+    """A file is not a model file of this format and version."""
+
+
+def data_fingerprint(path: str | Path) -> dict:
+    """Identity of a dataset file: ``{"file": name, "sha256": hex, "samples": N}``, the hash
+    over its labels (int32 little-endian), its label names (one per line) and its ``config``
+    attribute, so regenerating the same config and seed gives the same fingerprint."""
+    meta = read_dataset(path, load_signals=False)
+    digest = hashlib.sha256(np.ascontiguousarray(meta.labels, dtype="<i4").tobytes())
+    digest.update("\n".join(meta.label_names).encode())
+    digest.update(meta.config.encode())
+    return {"file": Path(path).name, "sha256": digest.hexdigest(), "samples": meta.shape[0]}
+
+
+def checkpoint_dict(
+    *,
+    model_name: str,
+    model_config: dict,
+    label_names: Sequence[str],
+    input_config: dict,
+    training: dict,
+    data: dict,
+) -> dict:
+    """The checkpoint's metadata (everything but the weights or estimator), plain types."""
+    return {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "bearingsim_version": __version__,
+        "model": {"name": model_name, "config": dict(model_config)},
+        "label_names": list(label_names),
+        "input": dict(input_config),
+        "training": dict(training),
+        "data": dict(data),
+    }
+
+
+def save_checkpoint(directory: str | Path, meta: dict, model) -> Path:
+    """Write `meta` (`checkpoint_dict`) with `model`, an `nn.Module` (its CPU state_dict, to
+    ``model.pt``) or a fitted scikit-learn estimator (to ``model.joblib``), atomically into
+    `directory` (which must exist). Returns the file written."""
+    directory = Path(directory)
+    if isinstance(model, nn.Module):
+        state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
+        path = directory / TORCH_FILE
+        with atomic_output(path) as temporary:
+            torch.save({**meta, "state_dict": state}, temporary)
+    else:
+        import joblib
+
+        path = directory / SKLEARN_FILE
+        with atomic_output(path) as temporary:
+            joblib.dump({**meta, "estimator": model}, temporary)
+    return path
+
+
+@dataclass
+class TrainedModel:
+    """A model loaded from a run directory, with what it needs to read a dataset file.
+
+    kind: "torch" or "sklearn"; model: the `nn.Module` (in eval mode, on the CPU) or the
+    fitted Pipeline; meta: the checkpoint dict without the weights; path: the model file."""
+
+    kind: str
+    model: object
+    meta: dict
+    path: Path
+
+    @property
+    def name(self) -> str:
+        return self.meta["model"]["name"]
+
+    @property
+    def label_names(self) -> list[str]:
+        return self.meta["label_names"]
+
+    @property
+    def input_config(self) -> dict:
+        return self.meta["input"]
+
+    def dataset(self, path: str | Path, samples=None) -> WindowDataset:
+        """The windows of dataset file `path` as the model reads them (its channels, window,
+        hop, rate and representation); `samples` as in `WindowDataset`."""
+        return WindowDataset(path, samples=samples, **self.input_config)
+
+
+def _model_file(path: Path) -> Path:
+    if path.is_dir():
+        for name in MODEL_FILES:
+            if (path / name).is_file():
+                return path / name
+        raise CheckpointError(f"{path}: no {' or '.join(MODEL_FILES)} in this run directory")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such run directory or model file")
+    if path.name not in MODEL_FILES and path.suffix not in {".pt", ".joblib"}:
+        raise CheckpointError(f"{path}: a model file ends in .pt (torch) or .joblib (scikit-learn)")
+    return path
+
+
+def _read(path: Path) -> tuple[str, dict]:
+    kind = "torch" if path.suffix == ".pt" else "sklearn"
+    try:
+        if kind == "torch":
+            content = torch.load(path, map_location="cpu", weights_only=True)
+        else:
+            import joblib
+
+            content = joblib.load(path)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, KeyError) as error:
+        reader = "torch.load(weights_only=True)" if kind == "torch" else "joblib.load"
+        raise CheckpointError(
+            f"{path}: not a {FORMAT} file ({reader} failed: {type(error).__name__})"
+        ) from None
+    return kind, content
+
+
+def load_checkpoint(path: str | Path) -> TrainedModel:
+    """The model of a run directory (its ``model.pt`` or ``model.joblib``) or of a model
+    file, rebuilt and in eval mode. Raises CheckpointError for a file of another format or
+    format version (naming both versions and the bearingsim that wrote it), FileNotFoundError
+    for a missing path."""
+    path = _model_file(Path(path))
+    kind, content = _read(path)
+    if not isinstance(content, dict) or content.get("format") != FORMAT:
+        found = content.get("format") if isinstance(content, dict) else type(content).__name__
+        raise CheckpointError(f"{path}: format {found!r} is not {FORMAT!r}")
+    version = content.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path}: format_version {version!r} is not supported (expected {FORMAT_VERSION}); "
+            f"written by bearingsim {content.get('bearingsim_version', '?')}, this is "
+            f"bearingsim {__version__}"
+        )
+    weights = "state_dict" if kind == "torch" else "estimator"
+    if weights not in content:
+        raise CheckpointError(f"{path}: no {weights!r} in the {kind} model file")
+    meta = {key: value for key, value in content.items() if key != weights}
+    if kind == "sklearn":
+        return TrainedModel(kind, content[weights], meta, path)
+    try:
+        model = build_model(meta["model"]["name"], meta["model"]["config"])
+        model.load_state_dict(content[weights])
+    except (KeyError, ValueError, RuntimeError) as error:
+        message = " ".join(str(error).splitlines()[:1])
+        raise CheckpointError(f"{path}: cannot rebuild the model: {message}") from None
+    return TrainedModel(kind, model.eval(), meta, path)

@@ -1,0 +1,281 @@
+"""Running a trained model over a dataset file and scoring its predictions.
+
+`predict_proba` gives class probabilities per window (softmax of a neural model's logits, or
+a baseline's `predict_proba` on `window_features`). `classification_report` scores
+predictions against the file's labels, matching classes by name: the model's classes and the
+file's may differ in order and in membership. The report (`diagnosis evaluate --report`):
+
+- ``accuracy``: share of windows whose predicted class name is the true one;
+- ``macro_f1``: mean F1 over the classes present in the data (support > 0);
+- ``labels``: the model's class names, then the file's classes the model lacks;
+- ``confusion``: counts [true][predicted] over ``labels``;
+- ``per_class``: name -> precision, recall, F1, support (true windows), predicted (windows
+  predicted as it), ``absent`` (support 0: recall and a missing precision are null, the class
+  is listed, not dropped) and ``in_model``. A class the model predicts but the data lacks is
+  an error for the true class of each such window;
+- ``by_condition``: accuracy per band of the speed (``rpm``), load (``load_n``) and SNR
+  (``snr_db``) conditions the file has: `bands` equal-width bands between the smallest and
+  largest finite value, and a band with null bounds for the windows whose value is NaN.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from datagen.io import atomic_output, read_dataset
+
+from .baselines import fault_orders, feature_matrix
+from .checkpoint import TrainedModel
+from .data import WindowDataset, condition_groups
+
+REPORT_CONDITIONS = ("rpm", "load_n", "snr_db")
+"""Conditions of `by_condition`: speed, load and SNR."""
+DEFAULT_BANDS = 3
+
+
+def window_features(dataset: WindowDataset) -> np.ndarray:
+    """The baselines' feature matrix [M, F] of the windows of `dataset`, a dataset of the
+    ``raw`` representation (`feature_matrix` at the dataset's rate, each window's shaft speed
+    and the fault orders of the file's bearing). The windows are z-scored, so the features do not
+    depend on the sensor gain: mean, std and rms are constant and the shape features carry the
+    time-domain information. Raises ValueError when the file has no ``rpm`` condition."""
+    check_baseline_input(dataset)
+    windows = np.stack([dataset[i][0].numpy() for i in range(len(dataset))])
+    orders = fault_orders(read_dataset(dataset.path, load_signals=False).bearing)
+    features, _ = feature_matrix(windows, dataset.fs, dataset.conditions["rpm"], orders)
+    return features
+
+
+def check_baseline_input(dataset: WindowDataset) -> None:
+    """Raise ValueError, naming the file, when `dataset` lacks what `window_features` needs:
+    the condition ``rpm``, > 0 for every window."""
+    if "rpm" not in dataset.conditions:
+        raise ValueError(
+            f"{dataset.path}: the baselines' envelope features need the condition 'rpm' "
+            "(shaft speed), which the file lacks"
+        )
+    bad = np.unique(dataset.samples[~(dataset.conditions["rpm"] > 0)])
+    if bad.size:
+        raise ValueError(
+            f"{dataset.path}: condition 'rpm' must be > 0 for the baselines' features, got NaN "
+            f"or <= 0 for samples {bad.tolist()}"
+        )
+
+
+@torch.no_grad()
+def predict_proba(
+    trained: TrainedModel,
+    dataset: WindowDataset,
+    *,
+    batch_size: int = 256,
+    device: str | torch.device = "cpu",
+) -> np.ndarray:
+    """Class probabilities [M, K] of the M windows of `dataset` (float64, rows sum to 1; column
+    k is ``trained.label_names[k]``)."""
+    if trained.kind == "sklearn":
+        estimator = trained.model
+        columns = estimator.classes_  # indices into label_names seen in training
+        proba = np.zeros((len(dataset), len(trained.label_names)))
+        proba[:, columns] = estimator.predict_proba(window_features(dataset))
+        return proba
+    model = trained.model.to(device).eval()
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    parts = [torch.softmax(model(x.to(device)), dim=1).cpu() for x, _ in loader]
+    trained.model.cpu()
+    return torch.cat(parts).double().numpy()
+
+
+def write_json(path: str | Path, content) -> None:
+    """`content` as indented JSON text, written atomically."""
+    with atomic_output(path) as temporary:
+        temporary.write_text(json.dumps(content, indent=2) + "\n")
+
+
+def _ratio(numerator: float, denominator: float) -> float | None:
+    return float(numerator / denominator) if denominator else None
+
+
+def _by_condition(correct: np.ndarray, conditions: dict, units: dict, bands: int) -> dict:
+    report = {}
+    for name in REPORT_CONDITIONS:
+        if name not in conditions:
+            continue
+        values = np.asarray(conditions[name], dtype=np.float64)
+        finite = np.isfinite(values)
+        rows = []
+        if finite.any():
+            low, high = values[finite].min(), values[finite].max()
+            group = np.zeros(values.size, dtype=np.int64)
+            if high > low:
+                edges = np.linspace(low, high, bands + 1)
+                group[finite] = condition_groups(values[finite], edges)
+            else:  # one value: one band
+                edges = np.array([low, high])
+            for band in range(edges.size - 1):
+                inside = finite & (group == band)
+                rows.append(
+                    {
+                        "low": float(edges[band]),
+                        "high": float(edges[band + 1]),
+                        "windows": int(inside.sum()),
+                        "accuracy": _ratio(correct[inside].sum(), inside.sum()),
+                    }
+                )
+        if not finite.all():
+            rows.append(
+                {
+                    "low": None,
+                    "high": None,
+                    "windows": int((~finite).sum()),
+                    "accuracy": _ratio(correct[~finite].sum(), (~finite).sum()),
+                }
+            )
+        report[name] = {"units": units.get(name, ""), "bands": rows}
+    return report
+
+
+def classification_report(
+    true: np.ndarray,
+    data_labels: Sequence[str],
+    predicted: np.ndarray,
+    model_labels: Sequence[str],
+    conditions: dict[str, np.ndarray] | None = None,
+    condition_units: dict[str, str] | None = None,
+    bands: int = DEFAULT_BANDS,
+) -> dict:
+    """Score predictions, matching classes by name (module docstring for the keys).
+
+    true: [M] indices into `data_labels` (the file's class names); predicted: [M] indices into
+    `model_labels` (the model's); conditions: name -> [M] values per window (e.g.
+    `WindowDataset.conditions`), units in `condition_units`; bands: number of equal-width
+    bands per condition. JSON-serializable (undefined ratios are None)."""
+    data_labels, model_labels = list(data_labels), list(model_labels)
+    if bands < 1:
+        raise ValueError(f"bands must be >= 1, got {bands}")
+    labels = model_labels + [name for name in data_labels if name not in model_labels]
+    true_index = np.array([labels.index(name) for name in data_labels])[np.asarray(true)]
+    predicted_index = np.asarray(predicted, dtype=np.int64)  # model labels lead `labels`
+    confusion = np.zeros((len(labels), len(labels)), dtype=np.int64)
+    np.add.at(confusion, (true_index, predicted_index), 1)
+
+    per_class = {}
+    for k, name in enumerate(labels):
+        hits, support, predicted_as = confusion[k, k], confusion[k].sum(), confusion[:, k].sum()
+        per_class[name] = {
+            "precision": _ratio(hits, predicted_as),
+            "recall": _ratio(hits, support),
+            "f1": _ratio(2 * hits, support + predicted_as),
+            "support": int(support),
+            "predicted": int(predicted_as),
+            "absent": bool(support == 0),
+            "in_model": name in model_labels,
+        }
+    present = [entry["f1"] for entry in per_class.values() if not entry["absent"]]
+    correct = true_index == predicted_index
+    return {
+        "accuracy": float(correct.mean()),
+        "macro_f1": float(np.mean(present)),
+        "labels": labels,
+        "confusion": confusion.tolist(),
+        "per_class": per_class,
+        "by_condition": _by_condition(correct, conditions or {}, condition_units or {}, bands),
+    }
+
+
+def dataset_report(
+    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str], bands: int
+) -> dict:
+    """`classification_report` of the probabilities `proba` [M, K] of `dataset`'s windows."""
+    return classification_report(
+        dataset.labels,
+        dataset.label_names,
+        proba.argmax(axis=1),
+        model_labels,
+        dataset.conditions,
+        dataset.condition_units,
+        bands,
+    )
+
+
+def format_report(report: dict) -> str:
+    """The report as text: accuracy, macro-F1, per-class table and confusion matrix."""
+    width = max(len(name) for name in report["labels"]) + 2
+    lines = [f"accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}", ""]
+    lines.append(f"{'class':<{width}} precision  recall      f1  support")
+    for name, entry in report["per_class"].items():
+        cells = [
+            "     -" if entry[key] is None else f"{entry[key]:6.3f}"
+            for key in ("precision", "recall", "f1")
+        ]
+        note = " (absent)" if entry["absent"] else ""
+        note += "" if entry["in_model"] else " (unknown to the model)"
+        lines.append(
+            f"{name:<{width}}    {cells[0]}  {cells[1]}  {cells[2]}  {entry['support']:>7}{note}"
+        )
+    lines += ["", "confusion (rows: true, columns: predicted):"]
+    lines.append(" " * width + "".join(f"{name[:8]:>9}" for name in report["labels"]))
+    for name, row in zip(report["labels"], report["confusion"], strict=True):
+        lines.append(f"{name:<{width}}" + "".join(f"{count:>9}" for count in row))
+    for condition, entry in report["by_condition"].items():
+        cells = []
+        for band in entry["bands"]:
+            where = "n/a" if band["low"] is None else f"{band['low']:.4g}-{band['high']:.4g}"
+            accuracy = "-" if band["accuracy"] is None else f"{band['accuracy']:.3f}"
+            cells.append(f"{where}: {accuracy} ({band['windows']})")
+        lines.append(f"accuracy by {condition} [{entry['units']}]: " + ", ".join(cells))
+    return "\n".join(lines)
+
+
+def plot_confusion(report: dict, path: str | Path, title: str = "") -> None:
+    """The confusion matrix as a PNG (counts, colour = share of the true class), atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    confusion = np.asarray(report["confusion"], dtype=float)
+    totals = confusion.sum(axis=1, keepdims=True)
+    shares = np.divide(confusion, totals, out=np.zeros_like(confusion), where=totals > 0)
+    size = 1.5 + 0.6 * len(report["labels"])
+    fig, ax = plt.subplots(figsize=(size + 1, size))
+    image = ax.imshow(shares, cmap="Blues", vmin=0, vmax=1)
+    for (row, column), count in np.ndenumerate(confusion):
+        colour = "white" if shares[row, column] > 0.5 else "black"
+        ax.text(column, row, f"{count:.0f}", ha="center", va="center", color=colour)
+    ticks = range(len(report["labels"]))
+    ax.set_xticks(ticks, report["labels"], rotation=45, ha="right")
+    ax.set_yticks(ticks, report["labels"])
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    ax.set_title(title or f"accuracy {report['accuracy']:.3f}, macro-F1 {report['macro_f1']:.3f}")
+    fig.colorbar(image, ax=ax, label="share of the true class")
+    fig.tight_layout()
+    with atomic_output(path) as temporary:
+        fig.savefig(temporary, format="png", dpi=100)
+    plt.close(fig)
+
+
+def prediction_rows(
+    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]
+) -> tuple[list[str], list[list]]:
+    """(header, rows) of per-window predictions: sample index, window start (points at the
+    model's rate), the file's label, the predicted label, then one probability per model
+    class (``p_<name>``)."""
+    header = ["sample", "start", "label", "predicted", *[f"p_{name}" for name in model_labels]]
+    predicted = proba.argmax(axis=1)
+    rows = [
+        [
+            int(dataset.samples[i]),
+            int(dataset.starts[i]),
+            dataset.label_names[dataset.labels[i]],
+            model_labels[predicted[i]],
+            *[float(p) for p in proba[i]],
+        ]
+        for i in range(len(dataset))
+    ]
+    return header, rows

@@ -1,0 +1,461 @@
+"""Training a classifier on a dataset file: split, fit, early stopping, run directory.
+
+`train(data, out, config)` splits the file's samples into training and validation
+(`diagnosis.data.split`, seeded), then
+
+- for a neural model (`diagnosis.models`): Adam on the cross-entropy, one pass over the
+  shuffled training windows per epoch, the validation loss and accuracy after each epoch;
+  training stops when the validation loss has not improved for `patience` epochs and the
+  weights of the best epoch are kept;
+- for a baseline (`diagnosis.baselines`, "rf" / "svm"): one fit on the features of the
+  training windows (`diagnosis.evaluation.window_features`).
+
+It writes into the run directory `out`, each file atomically and only once training is done:
+the model (``model.pt`` or ``model.joblib``, `diagnosis.checkpoint`), ``metrics.json`` (the
+history per epoch, the split and the report of the best model on the validation windows,
+`diagnosis.evaluation.classification_report`) and, for neural models,
+``training_curve.png``.
+
+Distributed data parallel: started by ``torchrun`` (which sets RANK, LOCAL_RANK and
+WORLD_SIZE), every process joins the process group (NCCL on CUDA, Gloo on the CPU), trains a
+DistributedDataParallel copy of the model on its shard of each epoch's shuffled windows
+(DistributedSampler) and validates on its share of the validation windows; losses and counts
+are summed over the processes, so every process takes the same early-stopping decision. Only
+rank 0 logs and writes. Without torchrun the same code runs as a world of one.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler, Subset
+
+from datagen.io import atomic_output
+
+from .baselines import BASELINES, make_baseline
+from .checkpoint import (
+    SKLEARN_FILE,
+    TORCH_FILE,
+    TrainedModel,
+    checkpoint_dict,
+    data_fingerprint,
+    save_checkpoint,
+)
+from .data import SPLIT_METHODS, WindowDataset, split
+from .evaluation import (
+    DEFAULT_BANDS,
+    check_baseline_input,
+    dataset_report,
+    predict_proba,
+    window_features,
+    write_json,
+)
+from .models import MODELS, build_model
+from .representations import REPRESENTATIONS
+
+METHODS = (*MODELS, *BASELINES)
+"""Names `TrainConfig.model` accepts: the neural models, then the baselines."""
+DEVICES = ("cpu", "cuda")
+METRICS_FILE = "metrics.json"
+CURVE_FILE = "training_curve.png"
+Log = Callable[[str], None]
+
+
+def log_to_stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyper-parameters of `train`, stored in the checkpoint (``training``).
+
+    model: a name of METHODS; input: a representation name (neural models; the baselines
+    read ``raw`` windows); channels: channel names (None: all of the file's); window, hop:
+    points at the file's rate (hop None: window); epochs: at most this many passes;
+    batch_size: windows per step (per process under torchrun); lr: Adam's learning rate;
+    patience: epochs without a lower validation loss before stopping; split: "random" or
+    "by-condition", holding out whole bands of `split_condition` (`split_bins` equal-width
+    bands; 0: one group per distinct value) for validation; val_fraction: the share held
+    out; seed: the split, the initial weights and the shuffling; device: "cpu" or "cuda";
+    workers: DataLoader worker processes (0: load in the training process)."""
+
+    model: str = "wdcnn"
+    input: str = "raw"
+    channels: list[str] | None = None
+    window: int = 2048
+    hop: int | None = None
+    epochs: int = 30
+    batch_size: int = 64
+    lr: float = 1e-3
+    patience: int = 5
+    split: str = "random"
+    split_condition: str = "rpm"
+    split_bins: int = 5
+    val_fraction: float = 0.2
+    seed: int = 0
+    device: str = "cpu"
+    workers: int = 0
+
+    def __post_init__(self):
+        choices = {
+            "model": METHODS,
+            "input": tuple(REPRESENTATIONS),
+            "split": SPLIT_METHODS,
+            "device": DEVICES,
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"{name} {getattr(self, name)!r} is not one of {', '.join(allowed)}"
+                )
+        if self.model in BASELINES and self.input != "raw":
+            raise ValueError(
+                f"input {self.input!r}: the baselines {', '.join(BASELINES)} compute their own "
+                "features from raw windows; --input applies to the neural models "
+                f"{', '.join(MODELS)}"
+            )
+        minimum = {"epochs": 1, "batch_size": 2, "patience": 1, "split_bins": 0, "workers": 0}
+        for name, least in minimum.items():
+            if getattr(self, name) < least:
+                raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class World:
+    """This process's place among the torchrun processes (rank 0 of 1 without torchrun)."""
+
+    rank: int = 0
+    local_rank: int = 0
+    size: int = 1
+
+    @classmethod
+    def from_env(cls) -> World:
+        """From torchrun's environment variables RANK, LOCAL_RANK and WORLD_SIZE."""
+        env = os.environ
+        return cls(
+            int(env.get("RANK", 0)), int(env.get("LOCAL_RANK", 0)), int(env.get("WORLD_SIZE", 1))
+        )
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """The torch device of `name` ("cpu" or "cuda"; a CUDA process uses GPU `local_rank`).
+    Raises ValueError when CUDA is asked for and not available."""
+    if name not in DEVICES:
+        raise ValueError(f"device {name!r} is not one of {', '.join(DEVICES)}")
+    if name == "cpu":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise ValueError(
+            f"device 'cuda': CUDA is not available to torch {torch.__version__} (no GPU "
+            "visible, or a CPU-only build); allowed here: cpu"
+        )
+    if local_rank >= torch.cuda.device_count():
+        raise ValueError(
+            f"device 'cuda': local rank {local_rank} but only {torch.cuda.device_count()} GPU(s)"
+        )
+    return torch.device("cuda", local_rank)
+
+
+@contextmanager
+def _process_group(world: World, device: torch.device) -> Iterator[None]:
+    """Join torchrun's process group for the block (nothing to do in a world of one)."""
+    if world.size == 1:
+        yield
+        return
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
+    dist.init_process_group("nccl" if device.type == "cuda" else "gloo", init_method="env://")
+    try:
+        yield
+    finally:
+        dist.destroy_process_group()
+
+
+def _sum_over_world(values: torch.Tensor, world: World) -> torch.Tensor:
+    if world.size > 1:
+        dist.all_reduce(values, op=dist.ReduceOp.SUM)
+    return values
+
+
+def _split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    if config.split == "random":
+        return split(data, test_fraction=config.val_fraction, seed=config.seed)
+    return split(
+        data,
+        method="by-condition",
+        test_fraction=config.val_fraction,
+        seed=config.seed,
+        condition=config.split_condition,
+        bins=config.split_bins or None,
+    )
+
+
+def _windows(data: Path, config: TrainConfig, samples: np.ndarray) -> WindowDataset:
+    return WindowDataset(
+        data,
+        channels=config.channels,
+        window=config.window,
+        hop=config.hop,
+        representation=config.input,
+        samples=samples,
+    )
+
+
+def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log_to_stderr):
+    """Train `config.model` on dataset file `data` and write the run directory `out` (module
+    docstring). Returns the metrics written to ``metrics.json`` (None in the processes other
+    than rank 0). Raises ValueError for bad inputs (naming the file or field) before anything
+    is written."""
+    data, out = Path(data), Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out {str(out)!r} is a file, not a run directory")
+    world = World.from_env()
+    device = resolve_device(config.device, world.local_rank)
+    baseline = config.model in BASELINES
+    if baseline and world.size > 1:
+        raise ValueError(f"the baseline {config.model!r} trains in one process, not under torchrun")
+    train_samples, val_samples = _split_samples(data, config)
+    train_set = _windows(data, config, train_samples)
+    val_set = _windows(data, config, val_samples)
+    if baseline:
+        for dataset in (train_set, val_set):
+            check_baseline_input(dataset)
+    meta = checkpoint_dict(
+        model_name=config.model,
+        model_config={} if baseline else _model_config(config, train_set),
+        label_names=train_set.label_names,
+        input_config=train_set.input_config,
+        training=config.to_dict(),
+        data=data_fingerprint(data),
+    )
+    if world.rank == 0:
+        log(
+            f"training {config.model} on {data}: {len(train_set)} windows of "
+            f"{train_samples.size} samples, validation {len(val_set)} windows of "
+            f"{val_samples.size} samples ({config.split} split), input {config.input} "
+            f"{list(train_set.item_shape)}, device {device}, {world.size} process(es)"
+        )
+    if baseline:
+        model = make_baseline(config.model, config.seed)
+        model.fit(window_features(train_set), train_set.labels)
+        history, best_epoch = [], None
+    else:
+        with _process_group(world, device):
+            model, history, best_epoch = _fit_network(
+                meta, train_set, val_set, config, world, device, log
+            )
+    if world.rank != 0:
+        return None
+
+    model_file = out / (SKLEARN_FILE if baseline else TORCH_FILE)
+    trained = TrainedModel("sklearn" if baseline else "torch", model, meta, model_file)
+    proba = predict_proba(trained, val_set, device=device)
+    report = dataset_report(val_set, proba, train_set.label_names, DEFAULT_BANDS)
+    metrics = {
+        "model": config.model,
+        "history": history,
+        "best_epoch": best_epoch,
+        "epochs_run": len(history),
+        "world_size": world.size,
+        "split": {
+            "method": config.split,
+            "condition": None if config.split == "random" else config.split_condition,
+            "train_samples": train_samples.tolist(),
+            "validation_samples": val_samples.tolist(),
+            "train_windows": len(train_set),
+            "validation_windows": len(val_set),
+        },
+        "validation": report,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / METRICS_FILE, metrics)
+    if history:
+        title = f"{config.model} on {data.name}"
+        plot_training_curve(history, best_epoch, out / CURVE_FILE, title=title)
+    save_checkpoint(out, meta, model)
+    log(
+        f"validation accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}; "
+        f"wrote {model_file}"
+    )
+    return metrics
+
+
+def _model_config(config: TrainConfig, dataset: WindowDataset) -> dict:
+    """The neural model's constructor arguments for `dataset`'s items, defaults filled in."""
+    channels, length = dataset.item_shape
+    model_config = {
+        "in_channels": channels,
+        "n_classes": len(dataset.label_names),
+        "input_length": length,
+    }
+    try:
+        return build_model(config.model, model_config).config
+    except ValueError as error:
+        raise ValueError(
+            f"model {config.model!r} with input {config.input!r} (window {config.window} -> "
+            f"{length} points): {error}"
+        ) from None
+
+
+def _fit_network(meta, train_set, val_set, config, world, device, log):
+    """The training loop (module docstring): (model with the best weights, history, best
+    epoch)."""
+    model = build_model(meta["model"]["name"], meta["model"]["config"], seed=config.seed).to(device)
+    wrapped = (
+        DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+        if world.size > 1
+        else model
+    )
+    sampler = DistributedSampler(
+        train_set, num_replicas=world.size, rank=world.rank, shuffle=True, seed=config.seed
+    )
+    if len(sampler) < 2:
+        raise ValueError(
+            f"{len(train_set)} training window(s) for {world.size} process(es): batch "
+            "normalisation needs at least 2 per process"
+        )
+    # drop the last short batch (it may hold a single window, which batch norm refuses); the
+    # sampler reshuffles every epoch, so no window is left out for good
+    loader = DataLoader(
+        train_set,
+        batch_size=config.batch_size,
+        sampler=sampler,
+        drop_last=len(sampler) > config.batch_size,
+        num_workers=config.workers,
+        persistent_workers=config.workers > 0,
+    )
+    val_share = Subset(val_set, range(world.rank, len(val_set), world.size))
+    val_loader = DataLoader(val_share, batch_size=config.batch_size, num_workers=config.workers)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    history, best_loss, best_epoch, best_state = [], float("inf"), 0, None
+    for epoch in range(1, config.epochs + 1):
+        started = time.perf_counter()
+        sampler.set_epoch(epoch)
+        wrapped.train()
+        sums = torch.zeros(3, dtype=torch.float64, device=device)  # loss x n, correct, n
+        for x, y in loader:
+            x, y = x.to(device), y.to(device)
+            optimizer.zero_grad(set_to_none=True)
+            logits = wrapped(x)
+            loss = torch.nn.functional.cross_entropy(logits, y)
+            loss.backward()
+            optimizer.step()
+            sums += _batch_sums(logits.detach(), y, loss.detach() * len(y))
+        train_loss, train_accuracy = _means(_sum_over_world(sums, world))
+        _share_rank0_buffers(model, world)
+        val_loss, val_accuracy = _means(
+            _sum_over_world(_validation_sums(model, val_loader, device), world)
+        )
+        entry = {
+            "epoch": epoch,
+            "train_loss": train_loss,
+            "train_accuracy": train_accuracy,
+            "val_loss": val_loss,
+            "val_accuracy": val_accuracy,
+            "seconds": round(time.perf_counter() - started, 3),
+        }
+        history.append(entry)
+        improved = val_loss < best_loss
+        if improved:
+            best_loss, best_epoch = val_loss, epoch
+            best_state = {key: value.detach().clone() for key, value in model.state_dict().items()}
+        if world.rank == 0:
+            log(
+                f"epoch {epoch}/{config.epochs}: train loss {train_loss:.4f} acc "
+                f"{train_accuracy:.3f}, val loss {val_loss:.4f} acc {val_accuracy:.3f}"
+                f"{' (best)' if improved else ''}, {entry['seconds']:.1f} s"
+            )
+        if epoch - best_epoch >= config.patience:
+            if world.rank == 0:
+                log(f"early stop: no lower validation loss for {config.patience} epochs")
+            break
+    if best_state is None:
+        raise ValueError(
+            f"the validation loss was NaN in every epoch: lower the lr ({config.lr:g})"
+        )
+    model.load_state_dict(best_state)
+    if world.rank == 0:
+        log(f"best epoch {best_epoch}: val loss {best_loss:.4f}")
+    return model.cpu().eval(), history, best_epoch
+
+
+def _batch_sums(logits: torch.Tensor, y: torch.Tensor, loss_sum: torch.Tensor) -> torch.Tensor:
+    """(loss x n, correct, n) of one batch, float64 [3] on the batch's device."""
+    correct = (logits.argmax(1) == y).sum()
+    count = torch.tensor(len(y), device=y.device)
+    return torch.stack([loss_sum.double(), correct.double(), count.double()])
+
+
+def _means(sums: torch.Tensor) -> tuple[float, float]:
+    """(mean loss, accuracy) from the sums (loss x n, correct, n)."""
+    loss, correct, count = sums.tolist()
+    return loss / count, correct / count
+
+
+def _share_rank0_buffers(model: torch.nn.Module, world: World) -> None:
+    """Give every process rank 0's batch-norm statistics, the ones rank 0 saves (each process
+    updated its own with its last batch)."""
+    if world.size > 1:
+        for buffer in model.buffers():
+            dist.broadcast(buffer, src=0)
+
+
+@torch.no_grad()
+def _validation_sums(model, loader, device) -> torch.Tensor:
+    """(loss x n, correct, n) of `model` in eval mode over `loader`."""
+    model.eval()
+    sums = torch.zeros(3, dtype=torch.float64, device=device)
+    for x, y in loader:
+        x, y = x.to(device), y.to(device)
+        logits = model(x)
+        sums += _batch_sums(
+            logits, y, torch.nn.functional.cross_entropy(logits, y, reduction="sum")
+        )
+    return sums
+
+
+def plot_training_curve(history: list[dict], best_epoch: int, path: Path, title: str = "") -> None:
+    """Loss and accuracy per epoch (training and validation), the best epoch marked, as a
+    PNG written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    epochs = [entry["epoch"] for entry in history]
+    fig, (loss_ax, accuracy_ax) = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key, label in (
+        (loss_ax, "loss", "cross-entropy"),
+        (accuracy_ax, "accuracy", "accuracy"),
+    ):
+        for side, style in (("train", "-"), ("val", "--")):
+            ax.plot(
+                epochs, [entry[f"{side}_{key}"] for entry in history], style, marker="o", label=side
+            )
+        ax.axvline(best_epoch, color="grey", linestyle=":", label=f"best epoch {best_epoch}")
+        ax.set_xlabel("epoch")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel(label)
+        ax.legend()
+    accuracy_ax.set_ylim(0, 1.02)
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_output(path) as temporary:
+        fig.savefig(temporary, format="png", dpi=100)
+    plt.close(fig)

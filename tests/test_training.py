@@ -1,0 +1,421 @@
+"""diagnosis.training, .checkpoint, .evaluation and .benchmark: learning on generated data
+that holds at unseen speeds, checkpoints, scoring with classes matched by name, the baselines,
+the added noise and distributed data parallel on the CPU."""
+
+import json
+import os
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.multiprocessing as mp
+from sklearn.metrics import f1_score
+
+from datagen.config import load_config
+from datagen.dataset import write_range
+from datagen.generator import dataset_spec
+from datagen.io import read_dataset
+from diagnosis.benchmark import noisy_copy
+from diagnosis.checkpoint import (
+    FORMAT,
+    FORMAT_VERSION,
+    CheckpointError,
+    checkpoint_dict,
+    data_fingerprint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from diagnosis.cli import main
+from diagnosis.data import WindowDataset
+from diagnosis.evaluation import classification_report, dataset_report, predict_proba
+from diagnosis.models import build_model
+from diagnosis.training import TrainConfig, resolve_device, train
+
+SMALL_DATA = [
+    "simulation.duration=0.3",
+    "simulation.fs=12000",
+    "simulation.settle=0.1",
+    'dataset.classes=["healthy", "inner", "outer"]',
+    "randomize.snr_db=[25.0, 35.0]",
+    "randomize.outer_width=[1.0e-3, 1.5e-3]",
+    "randomize.inner_width=[1.0e-3, 1.5e-3]",
+]
+"""Short (0.3 s at 12 kHz), clean (25-35 dB) records of three classes with clear defects."""
+TRAIN_SPEEDS = (1200.0, 1800.0)
+TEST_SPEEDS = (1850.0, 2100.0)
+"""The test file's speeds lie above every training speed."""
+WINDOW = 1024
+CLASSES = ["healthy", "inner", "outer"]
+
+
+def generated(tmp_path_factory, name: str, samples: int, seed: int, speeds) -> Path:
+    """A small generated dataset (SMALL_DATA at `speeds` rpm), made once per test session."""
+    path = tmp_path_factory.getbasetemp() / "diagnosis-data" / f"{name}.h5"
+    if not path.exists():
+        path.parent.mkdir(exist_ok=True)
+        overrides = [*SMALL_DATA, f"randomize.rpm=[{speeds[0]}, {speeds[1]}]"]
+        write_range(dataset_spec(load_config(None, overrides), "--set"), path, seed, 0, samples)
+    return path
+
+
+@pytest.fixture(scope="session")
+def train_file(tmp_path_factory):
+    """90 samples at 1200-1800 rpm."""
+    return generated(tmp_path_factory, "train", 90, 0, TRAIN_SPEEDS)
+
+
+@pytest.fixture(scope="session")
+def test_file(tmp_path_factory):
+    """30 samples of another seed at 1850-2100 rpm."""
+    return generated(tmp_path_factory, "test", 30, 1, TEST_SPEEDS)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """One intra-op thread: the models are small, and the CPUs are shared."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def quiet(message: str) -> None:
+    """A `train` log that drops the progress lines."""
+
+
+ORDER_CONFIG = TrainConfig(
+    model="resnet1d",
+    input="order",
+    window=WINDOW,
+    epochs=10,
+    batch_size=16,
+    lr=3e-3,
+    patience=5,
+    split="by-condition",
+    split_condition="rpm",
+    seed=0,
+)
+
+
+@pytest.fixture(scope="module")
+def order_run(train_file, tmp_path_factory):
+    """(run directory, metrics) of a ResNet on the order spectrum, validated on held-out
+    speed bands."""
+    out = tmp_path_factory.mktemp("order") / "run"
+    return out, train(train_file, out, ORDER_CONFIG, log=quiet)
+
+
+def report_on(trained, path, samples=None) -> dict:
+    dataset = trained.dataset(path, samples)
+    return dataset_report(dataset, predict_proba(trained, dataset), trained.label_names, 3)
+
+
+# ---- learning --------------------------------------------------------------------------------
+
+
+def test_order_input_learns_fault_classes_that_hold_at_unseen_speeds(
+    order_run, train_file, test_file
+):
+    out, metrics = order_run
+    assert sorted(p.name for p in out.iterdir()) == [
+        "metrics.json",
+        "model.pt",
+        "training_curve.png",
+    ]
+    # validation: whole speed bands the training never saw (chance: 1/3)
+    split = metrics["split"]
+    rpm = read_dataset(train_file, load_signals=False).conditions["rpm"][0]
+    held_out, trained_on = rpm[split["validation_samples"]], rpm[split["train_samples"]]
+    assert split["method"] == "by-condition" and len(held_out) >= 9
+    assert not np.any((trained_on > held_out.min()) & (trained_on < held_out.max()))
+    assert metrics["validation"]["accuracy"] >= 0.9, metrics["history"]
+    # the kept weights are the best epoch's: they reproduce its validation loss and accuracy
+    best = metrics["history"][metrics["best_epoch"] - 1]
+    assert best["val_loss"] == min(entry["val_loss"] for entry in metrics["history"])
+    assert metrics["best_epoch"] < metrics["epochs_run"]  # else the check below proves nothing
+    assert metrics["validation"]["accuracy"] == pytest.approx(best["val_accuracy"], abs=1e-12)
+    trained = load_checkpoint(out)
+    validation = trained.dataset(train_file, split["validation_samples"])
+    proba = predict_proba(trained, validation)
+    loss = -np.mean(np.log(proba[np.arange(len(validation)), validation.labels]))
+    assert loss == pytest.approx(best["val_loss"], rel=1e-4)
+    # another seed's file at 1850-2100 rpm, above all training speeds: orders do not move
+    report = report_on(trained, test_file)
+    assert report["accuracy"] >= 0.9, report["confusion"]
+    assert sum(map(sum, report["confusion"])) == 30 * (3600 // WINDOW)
+
+
+@pytest.mark.parametrize("name", ["rf", "svm"])
+def test_baselines_beat_chance_on_generated_data(name, train_file, test_file, tmp_path):
+    metrics = train(train_file, tmp_path / name, TrainConfig(model=name, window=WINDOW), log=quiet)
+    assert sorted(p.name for p in (tmp_path / name).iterdir()) == ["metrics.json", "model.joblib"]
+    assert metrics["history"] == [] and metrics["validation"]["accuracy"] >= 0.8
+    trained = load_checkpoint(tmp_path / name)
+    assert trained.kind == "sklearn" and trained.label_names == CLASSES
+    assert report_on(trained, test_file)["accuracy"] >= 0.8  # chance: 1/3
+
+
+def test_training_is_reproducible_for_a_seed(train_file, tmp_path):
+    config = TrainConfig(model="wdcnn", window=WINDOW, epochs=2, batch_size=32, seed=3)
+    first = train(train_file, tmp_path / "a", config, log=quiet)
+    second = train(train_file, tmp_path / "b", config, log=quiet)
+    strip = [{k: v for k, v in entry.items() if k != "seconds"} for entry in first["history"]]
+    assert strip == [{k: v for k, v in e.items() if k != "seconds"} for e in second["history"]]
+    a, b = (torch.load(tmp_path / run / "model.pt", weights_only=True) for run in "ab")
+    for key, value in a["state_dict"].items():
+        torch.testing.assert_close(value, b["state_dict"][key], rtol=0, atol=0)
+
+
+# ---- checkpoints -----------------------------------------------------------------------------
+
+
+def _plain(value) -> bool:
+    """True for what torch.load(weights_only=True) gives back without custom classes."""
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _plain(v) for k, v in value.items())
+    if isinstance(value, list | tuple):
+        return all(_plain(v) for v in value)
+    return value is None or isinstance(value, str | int | float | bool | torch.Tensor)
+
+
+def test_checkpoint_loads_with_weights_only_and_records_its_provenance(order_run, train_file):
+    out, metrics = order_run
+    content = torch.load(out / "model.pt", weights_only=True)
+    assert _plain(content)
+    assert content["format"] == FORMAT and content["format_version"] == FORMAT_VERSION
+    assert content["model"] == {"name": "resnet1d", "config": content["model"]["config"]}
+    assert content["model"]["config"]["in_channels"] == 2
+    assert content["model"]["config"]["n_classes"] == 3
+    assert content["label_names"] == CLASSES
+    assert (
+        content["input"]
+        == WindowDataset(train_file, window=WINDOW, representation="order").input_config
+    )
+    assert content["training"] == ORDER_CONFIG.to_dict()
+    assert content["data"] == data_fingerprint(train_file)
+    assert content["data"]["samples"] == 90 and content["data"]["file"] == "train.h5"
+
+
+def test_checkpoint_round_trip_gives_identical_predictions(order_run, train_file, test_file):
+    out, metrics = order_run
+    # the validation report was computed from the in-memory model before it was saved
+    samples = metrics["split"]["validation_samples"]
+    assert report_on(load_checkpoint(out), train_file, samples) == metrics["validation"]
+    # and rebuilding by hand from the plain dict gives the same outputs
+    trained = load_checkpoint(out / "model.pt")
+    content = torch.load(out / "model.pt", weights_only=True)
+    model = build_model(content["model"]["name"], content["model"]["config"])
+    model.load_state_dict(content["state_dict"])
+    dataset = trained.dataset(test_file)
+    x = torch.stack([dataset[i][0] for i in range(len(dataset))])
+    with torch.no_grad():
+        expected = torch.softmax(model.eval()(x), dim=1).double().numpy()
+    proba = predict_proba(trained, dataset, batch_size=len(dataset))  # one batch, as above
+    np.testing.assert_array_equal(proba, expected)
+    np.testing.assert_allclose(predict_proba(trained, dataset, batch_size=7), expected, atol=1e-6)
+
+
+def test_a_model_file_of_another_format_or_version_is_refused(order_run, tmp_path):
+    out, _ = order_run
+    content = torch.load(out / "model.pt", weights_only=True)
+    for change, message in [
+        ({"format_version": FORMAT_VERSION + 1}, "format_version 2 is not supported"),
+        ({"format": "someone-else"}, "format 'someone-else' is not"),
+    ]:
+        path = tmp_path / "other.pt"
+        torch.save({**content, **change}, path)
+        with pytest.raises(CheckpointError, match=message):
+            load_checkpoint(path)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a bearingsim-diagnosis-model file"):
+        load_checkpoint(tmp_path / "junk.pt")
+    with pytest.raises(CheckpointError, match="no model.pt or model.joblib"):
+        load_checkpoint(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no such run directory"):
+        load_checkpoint(tmp_path / "missing")
+
+
+def test_save_checkpoint_writes_plain_metadata_with_the_weights(tmp_path, train_file):
+    model = build_model("wdcnn", {"in_channels": 2, "n_classes": 3}, seed=1).eval()
+    meta = checkpoint_dict(
+        model_name="wdcnn",
+        model_config=model.config,
+        label_names=CLASSES,
+        input_config=WindowDataset(train_file).input_config,
+        training={"seed": 1},
+        data=data_fingerprint(train_file),
+    )
+    path = save_checkpoint(tmp_path, meta, model)
+    loaded = load_checkpoint(tmp_path)
+    assert path.name == "model.pt" and loaded.meta == meta and loaded.name == "wdcnn"
+    x = torch.randn(4, 2, 2048, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.model(x), model(x), rtol=0, atol=0)
+
+
+# ---- scoring ---------------------------------------------------------------------------------
+
+
+def test_report_of_a_known_case():
+    true = np.array([0, 0, 0, 1, 1, 2, 2, 2])
+    predicted = np.array([0, 0, 1, 1, 1, 2, 0, 2])
+    report = classification_report(true, CLASSES, predicted, CLASSES)
+    assert list(report) == [
+        "accuracy",
+        "macro_f1",
+        "labels",
+        "confusion",
+        "per_class",
+        "by_condition",
+    ]
+    assert report["labels"] == CLASSES
+    assert report["confusion"] == [[2, 1, 0], [0, 2, 0], [1, 0, 2]]
+    assert report["accuracy"] == 6 / 8
+    healthy = report["per_class"]["healthy"]
+    assert healthy["precision"] == 2 / 3 and healthy["recall"] == 2 / 3 and healthy["support"] == 3
+    assert report["per_class"]["inner"]["precision"] == 2 / 3
+    assert report["per_class"]["inner"]["recall"] == 1.0
+    assert report["macro_f1"] == pytest.approx(f1_score(true, predicted, average="macro"))
+    assert report["by_condition"] == {}
+
+
+def test_classes_are_matched_by_name_and_absent_ones_are_reported():
+    # the file lists its classes in another order, lacks "inner" and has "ball", which the
+    # model does not know
+    data_labels = ["outer", "ball", "healthy"]
+    true = np.array([0, 0, 1, 2, 2])  # outer, outer, ball, healthy, healthy
+    predicted = np.array([2, 1, 0, 0, 2])  # outer, inner, healthy, healthy, outer
+    report = classification_report(true, data_labels, predicted, CLASSES)
+    assert report["labels"] == ["healthy", "inner", "outer", "ball"]
+    assert report["confusion"] == [[1, 0, 1, 0], [0, 0, 0, 0], [0, 1, 1, 0], [1, 0, 0, 0]]
+    assert report["accuracy"] == 2 / 5  # predicting the absent "inner" is an error
+    inner = report["per_class"]["inner"]
+    assert inner == {
+        "precision": 0.0,
+        "recall": None,
+        "f1": 0.0,
+        "support": 0,
+        "predicted": 1,
+        "absent": True,
+        "in_model": True,
+    }
+    ball = report["per_class"]["ball"]
+    assert ball["in_model"] is False and ball["recall"] == 0.0 and ball["precision"] is None
+    # macro-F1 over the classes present: healthy 0.5, outer 0.5, ball 0
+    assert report["macro_f1"] == pytest.approx(1 / 3)
+
+
+def test_accuracy_by_condition_bands_is_nan_safe():
+    true = np.zeros(6, dtype=int)
+    predicted = np.array([0, 0, 1, 0, 1, 1])
+    conditions = {
+        "rpm": np.array([1000.0, 1100.0, 1200.0, 1800.0, 1900.0, 2000.0]),
+        "snr_db": np.array([np.nan, np.nan, 10.0, 10.0, 10.0, np.nan]),
+        "load_n": np.full(6, np.nan),
+        "clearance": np.ones(6),  # not a reported condition
+    }
+    units = {"rpm": "rpm", "snr_db": "dB", "load_n": "N"}
+    report = classification_report(true, CLASSES, predicted, CLASSES, conditions, units, bands=2)
+    by = report["by_condition"]
+    assert list(by) == ["rpm", "load_n", "snr_db"]
+    assert by["rpm"] == {
+        "units": "rpm",
+        "bands": [
+            {"low": 1000.0, "high": 1500.0, "windows": 3, "accuracy": 2 / 3},
+            {"low": 1500.0, "high": 2000.0, "windows": 3, "accuracy": 1 / 3},
+        ],
+    }
+    assert by["snr_db"]["bands"] == [
+        {"low": 10.0, "high": 10.0, "windows": 3, "accuracy": 1 / 3},
+        {"low": None, "high": None, "windows": 3, "accuracy": 2 / 3},
+    ]
+    assert by["load_n"]["bands"] == [{"low": None, "high": None, "windows": 6, "accuracy": 0.5}]
+
+
+# ---- configuration, devices, noise -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"model": "knn"}, "model 'knn' is not one of wdcnn, resnet1d, rf, svm"),
+        ({"input": "wavelet"}, "input 'wavelet' is not one of raw, fft, envelope, order"),
+        ({"model": "rf", "input": "order"}, "baselines rf, svm compute their own features"),
+        ({"epochs": 0}, "epochs must be >= 1"),
+        ({"lr": 0.0}, "lr must be > 0"),
+        ({"device": "tpu"}, "device 'tpu' is not one of cpu, cuda"),
+    ],
+)
+def test_train_config_names_the_bad_field(change, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**change)
+
+
+def test_wdcnn_on_an_input_shorter_than_its_minimum_is_refused(train_file, tmp_path):
+    config = TrainConfig(model="wdcnn", input="order", window=WINDOW)
+    with pytest.raises(ValueError, match=r"'wdcnn' with input 'order' .*201 points.*minimum 256"):
+        train(train_file, tmp_path / "run", config, log=quiet)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error without CUDA")
+def test_cuda_without_a_gpu_is_a_clear_error():
+    with pytest.raises(ValueError, match="CUDA is not available.*allowed here: cpu"):
+        resolve_device("cuda")
+
+
+def test_noisy_copy_adds_noise_at_the_level_and_keeps_the_rest(test_file, tmp_path):
+    clean = read_dataset(test_file)
+    noisy = read_dataset(noisy_copy(test_file, tmp_path / "noisy.h5", -5.0, seed=4))
+    noise = noisy.signals.astype(float) - clean.signals
+    snr = 10 * np.log10(np.mean(clean.signals.astype(float) ** 2, -1) / np.mean(noise**2, -1))
+    np.testing.assert_allclose(snr, -5.0, atol=1e-3)  # per sample and channel
+    np.testing.assert_array_equal(noisy.labels, clean.labels)
+    assert noisy.label_names == clean.label_names and noisy.config == clean.config
+    np.testing.assert_array_equal(noisy.conditions["rpm"][0], clean.conditions["rpm"][0])
+    assert noisy.attrs["added_snr_db"] == -5.0
+    again = read_dataset(noisy_copy(test_file, tmp_path / "again.h5", -5.0, seed=4))
+    np.testing.assert_array_equal(again.signals, noisy.signals)
+
+
+# ---- distributed data parallel ---------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _torchrun_process(rank: int, world: int, port: int, argv: list[str]) -> None:
+    """One process as torchrun starts it: its rank in the environment, then the CLI."""
+    os.environ.update(
+        RANK=str(rank),
+        LOCAL_RANK=str(rank),
+        WORLD_SIZE=str(world),
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+    )
+    status = main(argv)
+    if status:
+        raise SystemExit(status)
+
+
+def test_distributed_data_parallel_on_two_cpu_processes(train_file, tmp_path):
+    out = tmp_path / "ddp"
+    argv = ["train", "--data", str(train_file), "--out", str(out), "--window", str(WINDOW)]
+    argv += ["--epochs", "3", "--batch-size", "16", "--lr", "3e-3", "--threads", "1"]
+    # forked, so the processes start without importing torch again (torchrun would)
+    mp.start_processes(
+        _torchrun_process, args=(2, _free_port(), argv), nprocs=2, start_method="fork"
+    )
+    assert torch.load(out / "model.pt", weights_only=True)["training"]["batch_size"] == 16
+    written = json.loads((out / "metrics.json").read_text())
+    assert written["world_size"] == 2 and written["epochs_run"] == 3
+    losses = [entry["train_loss"] for entry in written["history"]]
+    assert losses[-1] < losses[0]
+    # rank 0's weights were saved: they reproduce the validation report
+    samples = written["split"]["validation_samples"]
+    assert report_on(load_checkpoint(out), train_file, samples) == written["validation"]
