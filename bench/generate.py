@@ -1,0 +1,268 @@
+"""Dataset generation speed of `datagen generate` on configs/default.toml (1 s samples).
+
+    python bench/generate.py [--repeats N] [--samples N] [--full-repeats N]
+
+Measures, after a JIT warm-up, with medians of interleaved repeats:
+
+1. samples per second with 1 thread and with all cores (`--workers`), for the generation
+   alone (datagen.generator.generate_samples) and for what `datagen generate` does (generation
+   plus writing the HDF5 file, datagen.dataset.write_range), and the parallel efficiency
+   rate(N) / (N rate(1));
+2. the wall time of a whole 1000-sample dataset (5 classes x 200 samples on average) on all
+   cores;
+3. the integration part alone (datagen.integrator.integrate_rk4) of one batch, run two ways on
+   all cores: threads over the samples (what the package does: the compiled kernel releases
+   the GIL) and a numba `prange` loop over the batch (one njit(parallel=True) call). Both get
+   exactly the inputs simulate() builds for each sample, recorded while the batch is generated.
+
+Prints markdown tables, the machine and the command.
+"""
+
+import argparse
+import os
+import platform
+import shlex
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from unittest import mock
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from datagen import integrator
+from datagen._jit import FASTMATH
+from datagen.config import load_config
+from datagen.dataset import default_workers, write_range
+from datagen.generator import dataset_spec, generate_sample, generate_samples
+
+CONFIG = Path(__file__).resolve().parents[1] / "configs" / "default.toml"
+FULL_SAMPLES = 1000  # 5 classes x 200
+TARGET_FULL_SECONDS = 60.0  # for FULL_SAMPLES on 2 cores
+TARGET_EFFICIENCY = 0.85
+
+
+@njit(parallel=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
+def integrate_batch(y0, p, defects, strikes, pitch_cos, pitch_sin, tracks, dt, n_steps, out, bad):
+    """integrate_rk4 for every sample b of a batch (typed lists of its inputs), in parallel:
+    acceleration into out[b] [n_steps, 2], first non-finite step into bad[b]. Compiled with the
+    kernel's own flags, since integrate_rk4 is inlined here."""
+    for index in prange(out.shape[0]):
+        b = np.int64(index)  # prange indices are unsigned, typed-list indices signed
+        accel, bad_step = integrator.integrate_rk4(
+            y0[b], p[b], defects[b], strikes[b], pitch_cos[b], pitch_sin[b], tracks[b], dt, n_steps
+        )
+        out[b] = accel
+        bad[b] = bad_step
+
+
+def recorded_inputs(spec, seed: int, indices) -> list[tuple]:
+    """The arguments that simulate() passes to integrate_rk4 for each sample, recorded while
+    the samples are generated (so the variants below integrate exactly the package's inputs)."""
+    inputs = []
+    kernel = integrator.integrate_rk4
+
+    def record(*args):
+        inputs.append(args)
+        return kernel(*args)
+
+    with mock.patch.object(integrator, "integrate_rk4", record):
+        for index in indices:
+            generate_sample(spec, seed, index)
+    return inputs
+
+
+def prange_call(inputs: list[tuple]):
+    """A zero-argument call running integrate_batch on `inputs` (typed lists built once)."""
+    *arrays, dt, n_steps = inputs[0]  # integrate_rk4's array arguments, then the two scalars
+    if any(args[-2:] != (dt, n_steps) for args in inputs):
+        raise ValueError("the batch's samples differ in step or length")
+    columns = [
+        numba.typed.List(np.ascontiguousarray(args[k]) for args in inputs)
+        for k in range(len(arrays))
+    ]
+    out = np.empty((len(inputs), n_steps, 2))
+    bad = np.empty(len(inputs), dtype=np.int64)
+
+    def call():
+        integrate_batch(*columns, dt, n_steps, out, bad)
+        return out, bad
+
+    return call
+
+
+def thread_call(inputs: list[tuple], workers: int):
+    """A zero-argument call integrating `inputs` on `workers` threads (1: in this thread)."""
+
+    def call():
+        if workers == 1:
+            return [integrator.integrate_rk4(*args) for args in inputs]
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(lambda args: integrator.integrate_rk4(*args), inputs))
+
+    return call
+
+
+def median_wall_times(repeats: int, calls: dict) -> dict:
+    """Median wall-clock time (s) of each zero-argument call, over `repeats` rounds that run
+    every call once, so that load from other processes spreads over all of them."""
+    times = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            call()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+class OtherLoad:
+    """Context manager: the average number of cores that other processes kept busy while it
+    was open (all CPU time on the machine from /proc/stat, less this process's), in `.cores`.
+    The machine is shared: this says how much of it a measurement actually had."""
+
+    @staticmethod
+    def _busy() -> float:
+        with open("/proc/stat") as stat:
+            user, nice, system, _idle, _iowait, irq, softirq, steal = map(
+                int, stat.readline().split()[1:9]
+            )
+        return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+    def __enter__(self):
+        self.start = (time.perf_counter(), self._busy(), time.process_time())
+        return self
+
+    def __exit__(self, *exc):
+        wall, busy, own = (
+            now - then
+            for now, then in zip(
+                (time.perf_counter(), self._busy(), time.process_time()), self.start, strict=True
+            )
+        )
+        self.cores = max(busy - own, 0.0) / wall
+
+
+def cpu_model() -> str:
+    with open("/proc/cpuinfo") as cpuinfo:
+        for line in cpuinfo:
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="runs per rate measurement")
+    parser.add_argument("--samples", type=int, default=96, help="samples per rate measurement")
+    parser.add_argument(
+        "--full-repeats", type=int, default=3, help=f"runs of the {FULL_SAMPLES}-sample dataset"
+    )
+    args = parser.parse_args()
+    cores = default_workers()
+    workers = sorted({1, cores})
+
+    spec = dataset_spec(load_config(CONFIG), str(CONFIG))
+    seed = spec.sections["dataset"]["seed"]
+    batch = spec.sections["dataset"]["batch"]
+    full = dataset_spec(load_config(CONFIG, [f"dataset.samples={FULL_SAMPLES}"]), str(CONFIG))
+    generate_samples(spec, seed, range(len(spec.classes)))  # JIT warm-up
+
+    with tempfile.TemporaryDirectory(prefix="bench-generate-") as directory:
+        out = Path(directory) / "bench.h5"
+
+        def generate(n):
+            return lambda: generate_samples(spec, seed, range(args.samples), n)
+
+        def write(dataset, n, count):
+            return lambda: write_range(dataset, out, seed, 0, count, workers=n)
+
+        calls = {}
+        for n in workers:
+            calls[("generate", n)] = generate(n)
+            calls[("write", n)] = write(spec, n, args.samples)
+        with OtherLoad() as rates_load:
+            walls = median_wall_times(args.repeats, calls)
+        with OtherLoad() as full_load:
+            full_wall = median_wall_times(
+                args.full_repeats, {"full": write(full, cores, FULL_SAMPLES)}
+            )["full"]
+
+    # Integration part of one batch: threads against prange, on the same recorded inputs.
+    inputs = recorded_inputs(spec, seed, range(batch))
+    numba.set_num_threads(cores)
+    batch_calls = {
+        "serial": thread_call(inputs, 1),
+        "threads": thread_call(inputs, cores),
+        "prange": prange_call(inputs),
+    }
+    accel, bad = batch_calls["prange"]()  # JIT warm-up of integrate_batch, and a check:
+    serial = batch_calls["serial"]()
+    if not (bad == -1).all():
+        raise RuntimeError("prange variant: non-finite state")
+    mismatch = max(
+        float(np.abs(accel[b] - a).max() / np.abs(a).max()) for b, (a, _) in enumerate(serial)
+    )
+    with OtherLoad() as batch_load:
+        batch_walls = median_wall_times(args.repeats, batch_calls)
+
+    def rate(kind, n):
+        return args.samples / walls[(kind, n)]
+
+    print(f"Samples per second, {CONFIG.name} ({spec.length} points x {len(spec.channels)} ")
+    print(f"channels at {spec.fs:g} Hz, {args.samples} samples per run, batch {batch}):")
+    print()
+    print("| threads (`--workers`) | generation, samples/s | generation + HDF5 file, samples/s |")
+    print("|---:|---:|---:|")
+    for n in workers:
+        print(f"| {n} | {rate('generate', n):.1f} | {rate('write', n):.1f} |")
+    efficiency = {
+        kind: rate(kind, cores) / (cores * rate(kind, 1)) for kind in ("generate", "write")
+    }
+    print(
+        f"| parallel efficiency, {cores} cores | {efficiency['generate']:.0%} "
+        f"| {efficiency['write']:.0%} |"
+    )
+    print()
+    print(
+        f"Whole dataset, {FULL_SAMPLES} samples ({len(full.classes)} classes), {cores} threads, "
+        f"written to HDF5: {full_wall:.1f} s ({FULL_SAMPLES / full_wall:.1f} samples/s)."
+    )
+    print()
+    print(f"Integration part only (integrate_rk4), one batch of {batch} samples:")
+    print()
+    print("| scheme | threads | samples/s | parallel efficiency |")
+    print("|---|---:|---:|---:|")
+    serial_rate = batch / batch_walls["serial"]
+    print(f"| serial loop | 1 | {serial_rate:.1f} | - |")
+    for name, label in (("threads", "threads over samples"), ("prange", "numba prange")):
+        value = batch / batch_walls[name]
+        print(f"| {label} | {cores} | {value:.1f} | {value / (cores * serial_rate):.0%} |")
+    print(f"(prange and serial results agree to {mismatch:.1e} of the peak acceleration.)")
+    print()
+    met = full_wall < TARGET_FULL_SECONDS
+    print(
+        f"Targets: {FULL_SAMPLES} samples in < {TARGET_FULL_SECONDS:g} s on 2 cores "
+        f"({full_wall:.1f} s on {cores}, {'met' if met else 'NOT met'}); parallel efficiency "
+        f">= {TARGET_EFFICIENCY:.0%} ({efficiency['write']:.0%} with the file, "
+        f"{'met' if efficiency['write'] >= TARGET_EFFICIENCY else 'NOT met'})."
+    )
+    print(
+        f"Machine: {cpu_model()}, {os.cpu_count()} cores ({cores} usable); Python "
+        f"{platform.python_version()}, numba {numba.__version__} "
+        f"({numba.threading_layer()} threading layer). Cores kept busy by other processes "
+        f"meanwhile (average): {rates_load.cores:.2f} during the rates, {full_load.cores:.2f} "
+        f"during the whole datasets, {batch_load.cores:.2f} during the integration part."
+    )
+    print(
+        f"Medians of {args.repeats} interleaved runs per rate and {args.full_repeats} of the "
+        f"whole dataset, after a JIT warm-up."
+    )
+    print(f"Command: python {shlex.join(sys.argv)}")
+
+
+if __name__ == "__main__":
+    main()
