@@ -276,7 +276,7 @@ def _generate(args: argparse.Namespace) -> int:
             if args.scheduler:
                 client = Client(args.scheduler)
             else:  # a local cluster of the client's own, closed with it
-                client = Client(n_workers=workers, threads_per_worker=1, dashboard_address=None)
+                client = Client(n_workers=workers, threads_per_worker=1, dashboard_address=":0")
             with client:
                 write_on_dask(spec, args.out, seed, client, progress=progress)
         else:

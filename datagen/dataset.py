@@ -13,12 +13,13 @@ from __future__ import annotations
 import os
 import shutil
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from .config import to_toml
-from .generator import CONDITION_UNITS, DatasetSpec, Sample, generate_samples
+from .generator import CONDITION_UNITS, DatasetSpec, Sample, generate_sample
 from .io import DatasetWriter, read_dataset
 
 Progress = Callable[[int, int], None]
@@ -31,7 +32,7 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
-def _writer(spec: DatasetSpec, path: Path, n_samples: int, seed: int, resume: bool, first=0):
+def _writer(spec: DatasetSpec, path: Path, n_samples: int, seed: int, resume: bool, first=None):
     return DatasetWriter(
         path,
         n_samples=n_samples,
@@ -43,7 +44,7 @@ def _writer(spec: DatasetSpec, path: Path, n_samples: int, seed: int, resume: bo
         config_toml=to_toml(spec.sections),
         bearing=spec.nominal.geometry,
         seed=seed,
-        extra_attrs={"first_index": first} if first else None,
+        extra_attrs=None if first is None else {"first_index": first},
         resume=resume,
     )
 
@@ -67,19 +68,33 @@ def write_range(
     workers: int = 1,
     resume: bool = False,
     progress: Progress | None = None,
+    shard: bool = False,
 ) -> Path:
-    """Samples first..first + count - 1 into `path` (a whole dataset when first = 0)."""
-    writer = _writer(spec, path, count, seed, resume, first)
+    """Samples first..first + count - 1 into `path` (a whole dataset when first = 0; a Dask
+    shard, with attribute `first_index`, when `shard`). While one batch is written, the
+    worker threads already generate the next."""
+    writer = _writer(spec, path, count, seed, resume, first if shard else None)
     batch = spec.sections["dataset"]["batch"]
+
+    def submit(pool, start):
+        stop = min(start + batch, count)
+        return start, [
+            pool.submit(generate_sample, spec, seed, first + i) for i in range(start, stop)
+        ]
+
     try:
         if progress is not None:
             progress(writer.completed, count)
-        while writer.completed < count:
-            start = writer.completed
-            indices = range(first + start, first + min(start + batch, count))
-            _write_batch(writer, start, generate_samples(spec, seed, indices, workers))
-            if progress is not None:
-                progress(writer.completed, count)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            pending = submit(pool, writer.completed) if writer.completed < count else None
+            while pending is not None:
+                start, futures = pending
+                samples = [future.result() for future in futures]
+                following = start + len(samples)
+                pending = submit(pool, following) if following < count else None
+                _write_batch(writer, start, samples)
+                if progress is not None:
+                    progress(writer.completed, count)
     except BaseException:
         writer.close()  # keep the partial file: --resume continues from here
         raise
@@ -119,6 +134,7 @@ def write_on_dask(
             seed,
             first,
             count,
+            shard=True,
             pure=False,  # a unique key: tasks of other runs on the scheduler are never reused
         )
         for first, count in shard_ranges(n_samples, n_shards)

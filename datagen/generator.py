@@ -473,8 +473,6 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
             for name in conditions:
                 if name.startswith(f"{kind}_"):
                     conditions[name] = np.nan
-    if "ball" not in kinds:
-        conditions["ball_strike_probability"] = np.nan
     if not spec.enabled:
         return setup, conditions, None
     n = int(draw["n_resonances"])

@@ -1,8 +1,8 @@
 """The HDF5 dataset file: writer, reader and the atomic-output helper.
 
-Layout (schema version 1; docs/config.md, section "Dataset file"):
+Layout (schema version 1; docs/schema.md):
 
-- ``signals``: float32 [N, C, L], one sample per chunk (1, C, L), gzip + shuffle; attributes
+- ``signals``: float32 [N, C, L], one sample per chunk (1, C, L), lzf-compressed; attributes
   ``units`` ("m/s^2"), ``fs`` (Hz) and ``channels`` (C names, e.g. ["x", "y"]).
 - ``labels``: int32 [N], an index into the root attribute ``label_names``.
 - ``conditions/<name>``: one 1-D [N] dataset per operating condition, attribute ``units``.
@@ -243,8 +243,9 @@ class DatasetWriter:
             shape=(n_samples, len(channels), length),
             dtype=np.float32,
             chunks=(1, len(channels), length),
-            compression="gzip",
-            shuffle=True,  # byte-shuffling roughly doubles gzip's ratio on float32 samples
+            # lzf: a few times faster than gzip, so writing keeps pace with generation on all
+            # cores; noisy float32 signals compress little either way (8 % vs 15 %).
+            compression="lzf",
         )
         data.attrs["units"] = SIGNAL_UNITS
         data.attrs["fs"] = float(fs)

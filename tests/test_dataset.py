@@ -198,7 +198,7 @@ def client():
     distributed = pytest.importorskip("dask.distributed")
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
@@ -243,7 +243,7 @@ def test_file_layout(spec, reference):
         signals = file["signals"]
         assert signals.dtype == np.float32 and signals.shape == (N, 2, 3000)
         assert signals.chunks == (1, 2, 3000)
-        assert signals.compression == "gzip" and signals.shuffle
+        assert signals.compression == "lzf"
         assert signals.attrs["units"] == "m/s^2" and signals.attrs["fs"] == 12000.0
         assert list(signals.attrs["channels"]) == ["x", "y"]
         assert file["labels"].dtype == np.int32 and file["labels"].shape == (N,)

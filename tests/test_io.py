@@ -68,7 +68,7 @@ def test_layout_for_outside_tools(tmp_path, contents):
         assert signals.shape == (N_SAMPLES, N_CHANNELS, LENGTH)
         assert signals.dtype == np.float32
         assert signals.chunks == (1, N_CHANNELS, LENGTH)
-        assert signals.compression == "gzip"
+        assert signals.compression == "lzf"
         assert signals.attrs["units"] == "m/s^2" and signals.attrs["fs"] == 12_000.0
         assert list(signals.attrs["channels"]) == ["x", "y"]
         assert file["labels"].dtype == np.int32
