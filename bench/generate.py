@@ -4,7 +4,7 @@
 
 Measures, after a JIT warm-up, with medians of interleaved repeats:
 
-1. samples per second with 1 thread and with all cores (`--workers`), for the generation
+1. samples per second on 1 core (pinned) and on all cores (`--workers`), for the generation
    alone (datagen.generator.generate_samples) and for what `datagen generate` does (generation
    plus writing the HDF5 file, datagen.dataset.write_range), and the parallel efficiency
    rate(N) / (N rate(1));
@@ -107,6 +107,22 @@ def thread_call(inputs: list[tuple], workers: int):
     return call
 
 
+def on_cpus(call, n_cpus: int):
+    """`call` run on only the first `n_cpus` of the CPUs this process may use (threads it starts
+    inherit the restriction), so that "1 core" means one core, not one worker thread with the
+    writer beside it on another core."""
+    allowed = sorted(os.sched_getaffinity(0))
+
+    def run():
+        os.sched_setaffinity(0, allowed[:n_cpus])
+        try:
+            return call()
+        finally:
+            os.sched_setaffinity(0, allowed)
+
+    return run
+
+
 def median_wall_times(repeats: int, calls: dict) -> dict:
     """Median wall-clock time (s) of each zero-argument call, over `repeats` rounds that run
     every call once, so that load from other processes spreads over all of them."""
@@ -175,10 +191,10 @@ def main():
         out = Path(directory) / "bench.h5"
 
         def generate(n):
-            return lambda: generate_samples(spec, seed, range(args.samples), n)
+            return on_cpus(lambda: generate_samples(spec, seed, range(args.samples), n), n)
 
         def write(dataset, n, count):
-            return lambda: write_range(dataset, out, seed, 0, count, workers=n)
+            return on_cpus(lambda: write_range(dataset, out, seed, 0, count, workers=n), n)
 
         calls = {}
         for n in workers:
@@ -215,7 +231,7 @@ def main():
     print(f"Samples per second, {CONFIG.name} ({spec.length} points x {len(spec.channels)} ")
     print(f"channels at {spec.fs:g} Hz, {args.samples} samples per run, batch {batch}):")
     print()
-    print("| threads (`--workers`) | generation, samples/s | generation + HDF5 file, samples/s |")
+    print("| cores (= `--workers`) | generation, samples/s | generation + HDF5 file, samples/s |")
     print("|---:|---:|---:|")
     for n in workers:
         print(f"| {n} | {rate('generate', n):.1f} | {rate('write', n):.1f} |")
