@@ -22,8 +22,9 @@ from .geometry import BearingGeometry, bearing
 from .integrator import OperatingPoint, Simulation, simulate
 from .model import SystemParameters
 
-FAULTS = ("healthy", "outer", "inner", "ball", "compound")
-"""Fault names: compound = ball + outer race (the reference paper's case)."""
+FAULTS = ("healthy", "inner", "outer", "ball", "compound")
+"""Fault names in label order, the same as the generator's default classes: compound = ball +
+outer race (the reference paper's case)."""
 FAULT_DEFECTS = {
     "healthy": (),
     "outer": ("outer",),

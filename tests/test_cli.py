@@ -163,7 +163,7 @@ UNKNOWN_KEY = "[operating]\nlod = 3\n"
 @pytest.mark.parametrize(
     "args, fragments",
     [
-        (["--fault", "bogus"], ["fault", "allowed", "healthy, outer, inner, ball, compound"]),
+        (["--fault", "bogus"], ["fault", "allowed", "healthy, inner, outer, ball, compound"]),
         (["--fault", "outer", "--load", "-5"], ["operating.load", "> 0"]),
         (["--fault", "outer", "--set", "defects.outer.width=0.01"], ["defects.outer", "ball"]),
         (["--fault", "ball", "--set", "defects.ball.diameter=0.01"], ["defects.ball", "ball"]),

@@ -64,7 +64,7 @@ def test_resolved_config_round_trips_through_toml(tmp_path):
         ("[defects.ball]\nprofile = 'sine'\n", "ball", "rectangular, smoothed"),
         ("[bearing]\nname = '6209'\n", "healthy", "unknown bearing '6209'"),
         ("[operating\nrpm = 3\n", "healthy", "malformed TOML"),
-        ("", "broken", "unknown fault 'broken'; allowed: healthy, outer"),
+        ("", "broken", "unknown fault 'broken'; allowed: healthy, inner"),
     ],
 )
 def test_bad_configs_name_the_field(tmp_path, text, fault, message):
