@@ -338,9 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _report(error: Exception, status: int) -> int:
+def report_error(prog: str, error: Exception, status: int) -> int:
+    """Print `error` as one line `<prog>: error: ...` on stderr; return the exit `status`."""
     message = " ".join(str(error).splitlines())
-    print(f"datagen: error: {message}", file=sys.stderr)
+    print(f"{prog}: error: {message}", file=sys.stderr)
     return status
 
 
@@ -349,9 +350,9 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         return args.run(args)
     except UsageError as error:
-        return _report(error, 2)
+        return report_error("datagen", error, 2)
     except (SimulationError, OSError) as error:
-        return _report(error, 1)
+        return report_error("datagen", error, 1)
 
 
 if __name__ == "__main__":

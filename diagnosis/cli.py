@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from datagen import __version__
-from datagen.cli import UsageError, _check_directory_exists
+from datagen.cli import UsageError, _check_directory_exists, report_error
 from datagen.cli import _Parser as _DatagenParser
 from datagen.io import atomic_output
 
@@ -335,12 +335,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _report(error: Exception, status: int) -> int:
-    message = " ".join(str(error).splitlines())
-    print(f"diagnosis: error: {message}", file=sys.stderr)
-    return status
-
-
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -350,9 +344,9 @@ def main(argv: list[str] | None = None) -> int:
             torch.set_num_threads(args.threads)
         return args.run(args)
     except UsageError as error:
-        return _report(error, 2)
+        return report_error("diagnosis", error, 2)
     except OSError as error:
-        return _report(error, 1)
+        return report_error("diagnosis", error, 1)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,14 @@
-"""Shared fixtures: the reference paper's operating point and defects."""
+"""Shared fixtures: the reference paper's operating point and defects; small generated
+datasets for the diagnosis tests."""
+
+from pathlib import Path
 
 import pytest
 
+from datagen.config import load_config
+from datagen.dataset import write_range
 from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect
+from datagen.generator import dataset_spec
 from datagen.geometry import bearing
 from datagen.integrator import OperatingPoint
 
@@ -27,3 +33,55 @@ def er16k():
 @pytest.fixture(scope="session")
 def paper_point():
     return OperatingPoint(rpm=1750, load=50)
+
+
+# Small generated datasets for the diagnosis tests.
+
+SMALL_DATA = [
+    "simulation.duration=0.3",
+    "simulation.fs=12000",
+    "simulation.settle=0.1",
+    'dataset.classes=["healthy", "inner", "outer"]',
+    "randomize.snr_db=[25.0, 35.0]",
+    "randomize.outer_width=[1.0e-3, 1.5e-3]",
+    "randomize.inner_width=[1.0e-3, 1.5e-3]",
+]
+"""Short (0.3 s at 12 kHz), clean (25-35 dB) records of three classes with clear defects."""
+TRAIN_SPEEDS = (1200.0, 1800.0)
+TEST_SPEEDS = (1850.0, 2100.0)
+"""The test file's speeds lie above every training speed."""
+WINDOW = 1024
+CLASSES = ["healthy", "inner", "outer"]
+
+
+def generated(tmp_path_factory, name: str, samples: int, seed: int, speeds) -> Path:
+    """A small generated dataset (SMALL_DATA at `speeds` rpm), made once per test session."""
+    path = tmp_path_factory.getbasetemp() / "diagnosis-data" / f"{name}.h5"
+    if not path.exists():
+        path.parent.mkdir(exist_ok=True)
+        overrides = [*SMALL_DATA, f"randomize.rpm=[{speeds[0]}, {speeds[1]}]"]
+        write_range(dataset_spec(load_config(None, overrides), "--set"), path, seed, 0, samples)
+    return path
+
+
+@pytest.fixture(scope="session")
+def train_file(tmp_path_factory):
+    """90 samples at 1200-1800 rpm."""
+    return generated(tmp_path_factory, "train", 90, 0, TRAIN_SPEEDS)
+
+
+@pytest.fixture(scope="session")
+def test_file(tmp_path_factory):
+    """30 samples of another seed at 1850-2100 rpm."""
+    return generated(tmp_path_factory, "test", 30, 1, TEST_SPEEDS)
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One intra-op thread: the models are small, and the CPUs are shared."""
+    import torch  # only the diagnosis tests need it
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

@@ -14,28 +14,13 @@ import torch
 from datagen.io import read_dataset, write_dataset
 from diagnosis.cli import main
 
-from .test_training import CLASSES, TEST_SPEEDS, TRAIN_SPEEDS, WINDOW, generated
+from .conftest import CLASSES, WINDOW
 
 REPORT_KEYS = ["accuracy", "macro_f1", "labels", "confusion", "per_class", "by_condition"]
 WINDOWS_PER_SAMPLE = 3600 // WINDOW
 
 
-@pytest.fixture(scope="session")
-def train_file(tmp_path_factory):
-    return generated(tmp_path_factory, "train", 90, 0, TRAIN_SPEEDS)
-
-
-@pytest.fixture(scope="session")
-def test_file(tmp_path_factory):
-    return generated(tmp_path_factory, "test", 30, 1, TEST_SPEEDS)
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def run(argv) -> tuple[int, str, str]:
