@@ -32,6 +32,7 @@ from unittest import mock
 
 import numba
 import numpy as np
+from machine import cpu_model  # bench/machine.py, beside this script
 from numba import njit, prange
 
 from datagen import integrator
@@ -160,14 +161,6 @@ class OtherLoad:
             )
         )
         self.cores = max(busy - own, 0.0) / wall
-
-
-def cpu_model() -> str:
-    with open("/proc/cpuinfo") as cpuinfo:
-        for line in cpuinfo:
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
 
 
 def main():

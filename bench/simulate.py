@@ -23,6 +23,7 @@ from functools import partial
 from pathlib import Path
 
 import numba
+from machine import cpu_model  # bench/machine.py, beside this script
 
 from datagen.config import FAULTS, build_setup, load_config
 from datagen.integrator import DEFAULT_MAX_STEP, SampleGrid, simulate
@@ -51,14 +52,6 @@ def median_wall_times(repeats: int, calls: dict) -> dict:
             call()
             times[name].append(time.perf_counter() - start)
     return {name: statistics.median(values) for name, values in times.items()}
-
-
-def cpu_model() -> str:
-    with open("/proc/cpuinfo") as cpuinfo:
-        for line in cpuinfo:
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
 
 
 def main():
