@@ -81,6 +81,7 @@ SCHEMA: dict[str, dict[str, type]] = {
     "simulation": {
         "fs": float,
         "duration": float,
+        "length": int,
         "settle": float,
         "max_step": float,
         "cage_angle_deg": float,
@@ -373,8 +374,11 @@ def build_setup(sections: dict[str, dict], fault: str, source: str = "config") -
                 raise ValueError(f"simulation.{key} must be > 0, got {sim[key]!r}")
         if not sim["settle"] >= 0:
             raise ValueError(f"simulation.settle must be >= 0 s, got {sim['settle']!r}")
+        if "length" in sim and not sim["length"] > 0:
+            raise ValueError(f"simulation.length must be > 0 samples, got {sim['length']!r}")
         options = {
-            "duration": sim["duration"],
+            # a length in samples, when given, sets the duration
+            "duration": sim["length"] / sim["fs"] if "length" in sim else sim["duration"],
             "fs": sim["fs"],
             "settle": sim["settle"],
             "max_step": sim["max_step"],

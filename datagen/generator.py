@@ -59,8 +59,11 @@ CONDITION_UNITS: dict[str, str] = {
     "shaft_damping": "N s/m",
     "pedestal_damping": "N s/m",
     "slip": "1",
+    "speed_fluctuation_phase_deg": "deg",
     "unbalance_n": "N",
+    "unbalance_phase_deg": "deg",
     "misalignment_n": "N",
+    "misalignment_phase_deg": "deg",
     "n_resonances": "1",
     **{f"resonance_frequency_{k}": "Hz" for k in range(1, MAX_RESONANCES + 1)},
     **{f"resonance_damping_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
@@ -468,6 +471,9 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
         if name in draw:
             conditions[name] = float(draw[name])
     conditions["outer_angle_deg"] = math.degrees(clock_to_angle(draw["outer_clock"])) % 360
+    for name in ("speed_fluctuation_phase", "unbalance_phase", "misalignment_phase"):
+        if name in draw:
+            conditions[f"{name}_deg"] = math.degrees(draw[name])
     for kind in DEFECT_KINDS:  # defect quantities only where the class has that defect
         if kind not in kinds:
             for name in conditions:

@@ -72,3 +72,12 @@ def test_bad_configs_name_the_field(tmp_path, text, fault, message):
     with pytest.raises(ConfigError, match=message) as error:
         build_setup(load_config(path), fault, source=str(path))
     assert str(path) in str(error.value) or fault == "broken"
+
+
+def test_a_length_in_samples_sets_the_duration():
+    setup = build_setup(
+        load_config(None, ["simulation.length=4096", "simulation.fs=12000"]), "ball"
+    )
+    assert setup.run().acceleration.shape == (2, 4096)
+    with pytest.raises(ConfigError, match="simulation.length must be > 0"):
+        build_setup(load_config(None, ["simulation.length=0"]), "healthy")

@@ -157,7 +157,8 @@ def test_drawn_values_lie_in_their_configured_ranges(labelled):
     for force in ("unbalance", "misalignment"):
         fraction = data.conditions[f"{force}_n"][0] / load
         assert np.all((fraction >= RANGES[force][0]) & (fraction <= RANGES[force][1])), force
-    for name in ("inner_angle_deg", "ball_angle_deg", "cage_angle_deg"):
+    angles = ("inner_angle_deg", "ball_angle_deg", "cage_angle_deg", "unbalance_phase_deg")
+    for name in (*angles, "misalignment_phase_deg", "speed_fluctuation_phase_deg"):
         assert np.all((_finite(data, name) >= 0) & (_finite(data, name) < 360)), name
     bottom = math.degrees(clock_to_angle(6.0)) % 360  # 270: outer spalls at 6 o'clock +/- spread
     spread = 30 * CLOCK_SPREAD  # 30 degrees per clock hour
