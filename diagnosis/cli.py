@@ -24,6 +24,7 @@ from datagen.cli import UsageError, _check_directory_exists, report_error
 from datagen.cli import _Parser as _DatagenParser
 from datagen.io import atomic_output
 
+from . import importers
 from .benchmark import benchmark, markdown_table
 from .checkpoint import load_checkpoint
 from .data import SPLIT_METHODS
@@ -318,7 +319,75 @@ def _benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = (_add_train, _add_evaluate, _add_predict, _add_benchmark)
+def _add_import(commands) -> None:
+    parser = commands.add_parser(
+        "import",
+        help="convert real measured data (CWRU, MFPT) into a dataset file",
+        description="Read a directory of source files, convert the signals to m/s^2, cut "
+        "them into samples of --length points and write one dataset file; the condition "
+        "'recording' keeps each file's id (split with --split by-condition "
+        "--split-condition recording --split-bins 0). A bad file is an error naming it, "
+        "and nothing is written.",
+    )
+    sources = parser.add_subparsers(dest="source", required=True)
+    cwru = sources.add_parser(
+        "cwru",
+        help="CWRU Bearing Data Center 12 kHz drive-end .mat files",
+        description="Every *.mat file of DIR (12k_Drive_End_<B|IR|OR><mils>[@<clock>]_<hp>_"
+        "<no>.mat, normal_<hp>_<no>.mat): the drive-end signal X<nnn>_DE_time at 12 kHz, "
+        "labels healthy/inner/outer/ball, conditions rpm, load_hp, fault_size_in, clock, "
+        "recording (the file number).",
+    )
+    cwru.add_argument(
+        "--normal-fs",
+        type=float,
+        default=importers.CWRU_NORMAL_FS,
+        help=f"rate of the normal_* files, Hz (default {importers.CWRU_NORMAL_FS:g}: the "
+        "public normal baseline is a 48 kHz recording); they are resampled to 12 kHz",
+    )
+    mfpt = sources.add_parser(
+        "mfpt",
+        help="MFPT Society bearing fault .mat files",
+        description="Every *.mat file under DIR (<InnerRaceFault|OuterRaceFault>_vload_<k>"
+        ".mat, subfolders included): bearing.gs at bearing.sr, labels inner/outer, "
+        "conditions rpm, load_lbs, recording (1, 2, ... in path order).",
+    )
+    for sub, run in ((cwru, _import_cwru), (mfpt, _import_mfpt)):
+        sub.add_argument("directory", type=Path, metavar="DIR", help="directory of .mat files")
+        sub.add_argument("--out", type=Path, required=True, help="dataset file (HDF5)")
+        sub.add_argument(
+            "--length", type=int, help="points per sample (default: 1 s at the file's rate)"
+        )
+        sub.set_defaults(run=run, threads=None)
+    sources.metavar = "{" + ",".join(sources.choices) + "}"
+
+
+def _import_done(args: argparse.Namespace, write) -> int:
+    _check_directory_exists(args.out, "--out")
+    if args.length is not None and args.length < 1:
+        raise UsageError(f"--length must be >= 1, got {args.length}")
+    with _input_errors():
+        path = write()
+    print(importers.summary_line(path), file=sys.stderr)
+    return 0
+
+
+def _import_cwru(args: argparse.Namespace) -> int:
+    return _import_done(
+        args,
+        lambda: importers.import_cwru(
+            args.directory, args.out, length=args.length, normal_fs=args.normal_fs
+        ),
+    )
+
+
+def _import_mfpt(args: argparse.Namespace) -> int:
+    return _import_done(
+        args, lambda: importers.import_mfpt(args.directory, args.out, length=args.length)
+    )
+
+
+COMMANDS = (_add_train, _add_evaluate, _add_predict, _add_benchmark, _add_import)
 
 
 def build_parser() -> argparse.ArgumentParser:
