@@ -2,7 +2,8 @@
 (4 s healthy at 0 hp; 2 s of each of two inner, outer and ball faults at 0 and 2 hp), as 1 s
 samples at 12 kHz in m/s^2: 4 samples per class.
 
-Usage: python scripts/make_cwru_excerpt.py [CWRU_DIR] (default /work/shared/realdata/cwru).
+Usage: python data/make_cwru_excerpt.py [CWRU_DIR] (default ../shared/realdata/cwru beside the
+repository).
 The source files' names and sha256 go into the root attribute ``source_files``.
 """
 
@@ -34,7 +35,9 @@ SECONDS = {
     "12k_Drive_End_B021_2_224.mat": 2,
 }
 """Source file -> seconds taken from its start."""
-OUT = Path(__file__).resolve().parent.parent / "data" / "cwru_excerpt.h5"
+REPOSITORY = Path(__file__).resolve().parent.parent
+OUT = REPOSITORY / "data" / "cwru_excerpt.h5"
+DEFAULT_SOURCE = REPOSITORY.parent / "shared" / "realdata" / "cwru"
 
 
 def main(directory: Path) -> None:
@@ -58,11 +61,11 @@ def main(directory: Path) -> None:
             "g -> m/s^2",
             "source_files": json.dumps(provenance),
             "source_copy": "github.com/yyxyz/CaseWesternReserveUniversityData (b19e5a7e)",
-            "made_by": "scripts/make_cwru_excerpt.py",
+            "made_by": "data/make_cwru_excerpt.py",
         },
     )
     print(summary_line(OUT))
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1] if len(sys.argv) > 1 else "/work/shared/realdata/cwru"))
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT_SOURCE)
