@@ -22,7 +22,6 @@ import argparse
 import os
 import platform
 import shlex
-import statistics
 import sys
 import tempfile
 import time
@@ -32,7 +31,7 @@ from unittest import mock
 
 import numba
 import numpy as np
-from machine import cpu_model  # bench/machine.py, beside this script
+from common import cpu_model, median_wall_times  # bench/common.py, beside this script
 from numba import njit, prange
 
 from datagen import integrator
@@ -122,18 +121,6 @@ def on_cpus(call, n_cpus: int):
             os.sched_setaffinity(0, allowed)
 
     return run
-
-
-def median_wall_times(repeats: int, calls: dict) -> dict:
-    """Median wall-clock time (s) of each zero-argument call, over `repeats` rounds that run
-    every call once, so that load from other processes spreads over all of them."""
-    times = {name: [] for name in calls}
-    for _ in range(repeats):
-        for name, call in calls.items():
-            start = time.perf_counter()
-            call()
-            times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in times.items()}
 
 
 class OtherLoad:

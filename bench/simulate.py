@@ -16,14 +16,12 @@ import argparse
 import os
 import platform
 import shlex
-import statistics
 import sys
-import time
 from functools import partial
 from pathlib import Path
 
 import numba
-from machine import cpu_model  # bench/machine.py, beside this script
+from common import cpu_model, median_wall_times  # bench/common.py, beside this script
 
 from datagen.config import FAULTS, build_setup, load_config
 from datagen.integrator import DEFAULT_MAX_STEP, SampleGrid, simulate
@@ -40,18 +38,6 @@ def simulated_seconds(fs: float, duration: float, settle: float) -> float:
     """Model time integrated for a record (settling + record + FIR tail), s."""
     grid = SampleGrid.for_record(fs, duration, settle, DEFAULT_MAX_STEP)
     return grid.n_steps * grid.dt
-
-
-def median_wall_times(repeats: int, calls: dict) -> dict:
-    """Median wall-clock time (s) of each zero-argument call in `calls`, over `repeats` rounds
-    that run every call once, so that load from other processes spreads over all of them."""
-    times = {name: [] for name in calls}
-    for _ in range(repeats):
-        for name, call in calls.items():
-            start = time.perf_counter()
-            call()
-            times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in times.items()}
 
 
 def main():
