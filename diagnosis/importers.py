@@ -99,11 +99,14 @@ def write_recordings(
     source: str,
     length: int | None = None,
     label_names: Sequence[str] = LABEL_NAMES,
-    channel: str = "x",
+    channel: str = "y",
     extra_attrs: dict | None = None,
 ) -> Path:
     """Cut each recording into consecutive samples of `length` points (default: 1 s; the
     remainder is dropped) and write them atomically as a dataset file of shape [N, 1, length].
+    The channel is named `channel`, by default "y", the simulator's vertical (load-direction)
+    pedestal channel: CWRU's accelerometers sit at 12 o'clock on the housing, so a model
+    trained on simulated "y" signals reads them by name.
 
     Conditions per sample: ``recording`` (id), ``rpm``, ``offset_s`` (start of the sample in its
     recording) and each recording's own conditions (NaN where a recording lacks one). Root

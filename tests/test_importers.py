@@ -246,7 +246,7 @@ def test_bundled_cwru_excerpt():
     with h5py.File(EXCERPT, "r") as file:
         assert file["signals"].attrs["units"] == SIGNAL_UNITS
     data = read_dataset(EXCERPT)
-    assert data.fs == 12000.0 and data.shape == (16, 1, 12000) and data.channels == ["x"]
+    assert data.fs == 12000.0 and data.shape == (16, 1, 12000) and data.channels == ["y"]
     assert data.label_names == ["healthy", "inner", "outer", "ball"]
     assert np.bincount(data.labels).tolist() == [4, 4, 4, 4]
     assert data.bearing.name == "6205-2RS" and "Case Western" in data.attrs["citation"]
