@@ -322,8 +322,10 @@ def _benchmark(args: argparse.Namespace) -> int:
 def _add_import(commands) -> None:
     parser = commands.add_parser(
         "import",
-        help="convert real measured data (CWRU, MFPT) into a dataset file",
-        description="Read a directory of source files, convert the signals to m/s^2, cut "
+        help="convert real measured data (CWRU, MFPT, your own via a CSV manifest) into a "
+        "dataset file",
+        description="Read the source files (a CWRU or MFPT directory, or the recordings a CSV "
+        "manifest lists), convert the signals to m/s^2, cut "
         "them into samples of --length points and write one dataset file; the condition "
         "'recording' keeps each file's id (split with --split by-condition "
         "--split-condition recording --split-bins 0). A bad file is an error naming it, "
@@ -359,6 +361,7 @@ def _add_import(commands) -> None:
             "--length", type=int, help="points per sample (default: 1 s at the file's rate)"
         )
         sub.set_defaults(run=run, threads=None)
+    _add_import_manifest(sources)
     sources.metavar = "{" + ",".join(sources.choices) + "}"
 
 
@@ -416,6 +419,40 @@ def main(argv: list[str] | None = None) -> int:
         return report_error("diagnosis", error, 2)
     except OSError as error:
         return report_error("diagnosis", error, 1)
+
+
+def _add_import_manifest(sources) -> None:
+    """``import manifest``: the user's own recordings listed in a CSV file."""
+    manifest = sources.add_parser(
+        "manifest",
+        help="your own recordings (.mat, .npy, .csv, .wav) listed in a CSV file",
+        description="Every row of FILE.csv is one recording. Columns: path (relative to the "
+        "CSV's folder), label (healthy/inner/outer/ball or an alias: normal, inner race, ir, "
+        "outer race, or, b, rolling element...), fs (Hz, the same on every row), rpm; "
+        "optional: variable (.mat, v5 or v7.3), column (.csv: header name or 0-based index), "
+        "channel (0-based, multi-channel .mat/.npy/.wav), recording (integer id, default the "
+        "row number), units (m/s^2, the default, or g; WAV integer PCM is first scaled to "
+        "[-1, 1]) and bearing (a catalogue name, e.g. 6205; or --bearing). A bad row is an "
+        "error naming the row and its file, and nothing is written.",
+    )
+    manifest.add_argument("manifest", type=Path, metavar="FILE.csv", help="the manifest")
+    manifest.add_argument("--out", type=Path, required=True, help="dataset file (HDF5)")
+    manifest.add_argument(
+        "--length", type=int, help="points per sample (default: 1 s at the rows' rate)"
+    )
+    manifest.add_argument(
+        "--bearing", metavar="NAME", help="catalogue bearing where no row has a bearing column"
+    )
+    manifest.set_defaults(run=_import_manifest, threads=None)
+
+
+def _import_manifest(args: argparse.Namespace) -> int:
+    return _import_done(
+        args,
+        lambda: importers.import_manifest(
+            args.manifest, args.out, length=args.length, bearing_name=args.bearing
+        ),
+    )
 
 
 if __name__ == "__main__":

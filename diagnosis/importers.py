@@ -15,6 +15,7 @@ MATLAB file, truncated, a Git LFS pointer, a missing variable, an unknown name) 
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 from collections.abc import Sequence
@@ -198,8 +199,8 @@ def summary_line(path: str | Path) -> str:
     )
 
 
-def _load_mat(path: Path) -> dict:
-    """The variables of a MATLAB file (squeezed; structs as attribute objects)."""
+def _check_readable(path: Path) -> None:
+    """ImportFileError if `path` cannot be opened or is a Git LFS pointer file."""
     try:
         with open(path, "rb") as stream:
             head = stream.read(len(_LFS_POINTER))
@@ -207,6 +208,11 @@ def _load_mat(path: Path) -> dict:
         raise ImportFileError(f"{path}: cannot read: {error}") from None
     if head == _LFS_POINTER:
         raise ImportFileError(f"{path}: is a Git LFS pointer, not the data (run git lfs pull)")
+
+
+def _load_mat(path: Path) -> dict:
+    """The variables of a MATLAB file (squeezed; structs as attribute objects)."""
+    _check_readable(path)
     try:
         return scipy.io.loadmat(path, squeeze_me=True, struct_as_record=False)
     except Exception as error:  # scipy's parser fails on damaged files with many error types
@@ -363,4 +369,365 @@ def import_mfpt(directory: str | Path, out: str | Path, *, length: int | None = 
         source=MFPT_SOURCE,
         length=length,
         extra_attrs={"citation": MFPT_CITATION},
+    )
+
+
+# --- manifest: the user's own recordings, listed in a CSV file ------------------------------
+
+MANIFEST_REQUIRED = ("path", "label", "fs", "rpm")
+"""Columns every manifest must have."""
+MANIFEST_OPTIONAL = ("variable", "column", "channel", "recording", "bearing", "units")
+"""Further columns a manifest may have (an empty cell means "not given")."""
+MANIFEST_FORMATS = (".mat", ".npy", ".csv", ".wav")
+MANIFEST_SOURCE = "user recordings listed in a manifest"
+LABEL_ALIASES = {
+    "healthy": "healthy",
+    "normal": "healthy",
+    "baseline": "healthy",
+    "inner": "inner",
+    "inner race": "inner",
+    "inner ring": "inner",
+    "ir": "inner",
+    "outer": "outer",
+    "outer race": "outer",
+    "outer ring": "outer",
+    "or": "outer",
+    "ball": "ball",
+    "b": "ball",
+    "roller": "ball",
+    "rolling element": "ball",
+}
+"""Label names a manifest may use (case, '_', '-' and repeated spaces ignored) -> class name."""
+UNIT_SCALES = {"": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "m/s**2": 1.0, "g": STANDARD_GRAVITY}
+"""`units` cell (lower case) -> factor to m/s^2; an absent or empty cell means m/s^2."""
+
+
+def manifest_label(text: str) -> str:
+    """The class name of a manifest label (`LABEL_ALIASES`), or ValueError naming the allowed
+    names."""
+    key = " ".join(re.sub(r"[_\-]", " ", text).lower().split())
+    if key not in LABEL_ALIASES:
+        raise ValueError(
+            f"unknown label {text!r}; allowed: {', '.join(LABEL_NAMES)} "
+            f"(or {', '.join(repr(a) for a in LABEL_ALIASES if a not in LABEL_NAMES)})"
+        )
+    return LABEL_ALIASES[key]
+
+
+def _pick_channel(path: Path, array: np.ndarray, channel: int | None, what: str) -> np.ndarray:
+    """Column `channel` of a [points, channels] array (a 1-D array, or one with a single
+    channel, needs none)."""
+    array = np.asarray(array)
+    if array.ndim == 2 and 1 in array.shape and channel in (None, 0):
+        return array.reshape(-1)
+    if array.ndim == 1:
+        if channel not in (None, 0):
+            raise ImportFileError(f"{path}: {what} has one channel, not channel {channel}")
+        return array
+    if array.ndim != 2:
+        raise ImportFileError(f"{path}: {what} has shape {array.shape}; need [points, channels]")
+    if channel is None:
+        raise ImportFileError(
+            f"{path}: {what} has {array.shape[1]} channels (shape {array.shape}); "
+            "say which in the 'channel' column (0-based)"
+        )
+    if not 0 <= channel < array.shape[1]:
+        raise ImportFileError(
+            f"{path}: channel {channel} out of range, {what} has {array.shape[1]} channels"
+        )
+    return array[:, channel]
+
+
+def _mat_variable(path: Path, names: list[str], variable: str | None) -> str:
+    if variable is not None:
+        if variable not in names:
+            raise ImportFileError(
+                f"{path}: no variable {variable!r}; the file has {', '.join(names) or 'none'}"
+            )
+        return variable
+    if len(names) != 1:
+        raise ImportFileError(
+            f"{path}: {len(names)} variables ({', '.join(names) or 'none'}); "
+            "say which in the 'variable' column"
+        )
+    return names[0]
+
+
+def _read_mat73(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
+    """A variable of a MATLAB v7.3 (HDF5) file, transposed back to MATLAB's orientation (HDF5
+    stores MATLAB's column-major arrays with the dimensions reversed)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as file:
+            names = sorted(
+                k for k, v in file.items() if isinstance(v, h5py.Dataset) and not k.startswith("#")
+            )
+            name = _mat_variable(path, names, variable)
+            return np.asarray(file[name][()]).T, name
+    except ImportFileError:
+        raise
+    except Exception as error:  # h5py raises OSError, KeyError, ... on damaged files
+        raise ImportFileError(f"{path}: not a readable MATLAB v7.3 file: {error}") from None
+
+
+def _read_mat_any(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
+    """A numeric variable of a MATLAB v5 or v7.3 file."""
+    import h5py
+
+    _check_readable(path)
+    if h5py.is_hdf5(path):
+        return _read_mat73(path, variable)
+    try:
+        variables = scipy.io.loadmat(path)
+    except NotImplementedError:  # a v7.3 file with a damaged HDF5 part
+        return _read_mat73(path, variable)
+    except Exception as error:  # scipy's parser fails on damaged files with many error types
+        raise ImportFileError(f"{path}: not a readable MATLAB file (truncated?): {error}") from None
+    names = sorted(
+        k
+        for k, v in variables.items()
+        if not k.startswith("__") and isinstance(v, np.ndarray) and v.dtype.kind in "iuf"
+    )
+    name = _mat_variable(path, names, variable)
+    return variables[name], name
+
+
+def _read_text_csv(path: Path, column: str | None) -> tuple[np.ndarray, str]:
+    """A numeric column (name, or 0-based index) of a CSV file; a first row that is not all
+    numbers is the header."""
+    _check_readable(path)
+    try:
+        with open(path, newline="") as stream:
+            rows = [row for row in csv.reader(stream) if row]
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise ImportFileError(f"{path}: not a readable CSV file: {error}") from None
+    if not rows:
+        raise ImportFileError(f"{path}: empty CSV file")
+
+    def numeric(row) -> bool:
+        try:
+            [float(cell) for cell in row]
+        except ValueError:
+            return False
+        return True
+
+    header = None if numeric(rows[0]) else [cell.strip() for cell in rows[0]]
+    body = rows if header is None else rows[1:]
+    width = len(rows[0])
+    if column is None:
+        if width != 1:
+            raise ImportFileError(
+                f"{path}: {width} columns; say which in the 'column' column (name or 0-based)"
+            )
+        index = 0
+    elif header is not None and column in header:
+        index = header.index(column)
+    elif column.lstrip("-").isdigit():
+        index = int(column)
+        if not 0 <= index < width:
+            raise ImportFileError(f"{path}: column {index} out of range, the file has {width}")
+    else:
+        raise ImportFileError(
+            f"{path}: no column {column!r}; "
+            + (f"the header has {', '.join(header)}" if header else "the file has no header")
+        )
+    values = np.empty(len(body))
+    first_line = 1 if header is None else 2
+    for number, row in enumerate(body):
+        try:
+            values[number] = float(row[index])
+        except (ValueError, IndexError):
+            raise ImportFileError(
+                f"{path}: line {first_line + number}: no number in column {index}"
+            ) from None
+    return values, f"column {column if column is not None else 0}"
+
+
+def _read_wav(path: Path, channel: int | None) -> tuple[np.ndarray, float]:
+    """A WAV file's samples as float in [-1, 1] (integer PCM scaled by its full range; float
+    files as stored) and its rate."""
+    import scipy.io.wavfile
+
+    _check_readable(path)
+    try:
+        rate, data = scipy.io.wavfile.read(path)
+    except Exception as error:  # ValueError, EOFError, struct errors on damaged files
+        raise ImportFileError(f"{path}: not a readable WAV file (truncated?): {error}") from None
+    if data.dtype == np.uint8:
+        data = (data.astype(np.float64) - 128) / 128
+    elif data.dtype.kind == "i":
+        data = data.astype(np.float64) / 2.0 ** (8 * data.dtype.itemsize - 1)
+    return _pick_channel(path, data, channel, "the WAV file"), float(rate)
+
+
+def _read_npy(path: Path, channel: int | None) -> np.ndarray:
+    _check_readable(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as error:  # ValueError, EOFError, UnpicklingError on damaged files
+        raise ImportFileError(f"{path}: not a readable .npy file (truncated?): {error}") from None
+    if not isinstance(data, np.ndarray):
+        raise ImportFileError(f"{path}: holds several arrays (.npz), not one .npy array")
+    return _pick_channel(path, data, channel, "the array")
+
+
+def _cell(row: dict, name: str) -> str | None:
+    value = row.get(name)
+    value = "" if value is None else value.strip()
+    return value or None
+
+
+def _number(row: dict, name: str, kind=float):
+    text = _cell(row, name)
+    if text is None:
+        raise ValueError(f"no {name!r} given")
+    try:
+        value = kind(text)
+    except ValueError:
+        raise ValueError(
+            f"{name!r} must be a{'n integer' if kind is int else ' number'}, got {text!r}"
+        ) from None
+    if kind is float and not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name!r} must be > 0, got {text!r}")
+    return value
+
+
+def read_manifest_row(row: dict, directory: Path, number: int) -> tuple[Recording, str | None]:
+    """One manifest row (a csv.DictReader dict) as a Recording and its bearing cell; paths
+    are relative to `directory`; the recording id defaults to the row `number`. Raises
+    ValueError (ImportFileError for the data file)."""
+    name = _cell(row, "path")
+    if name is None:
+        raise ValueError("no 'path' given")
+    path = directory / name
+    suffix = path.suffix.lower()
+    label = manifest_label(_cell(row, "label") or "")
+    fs, rpm = _number(row, "fs"), _number(row, "rpm")
+    recording = number if _cell(row, "recording") is None else _number(row, "recording", int)
+    channel = None if _cell(row, "channel") is None else _number(row, "channel", int)
+    units = (_cell(row, "units") or "").lower()
+    if units not in UNIT_SCALES:
+        raise ValueError(f"unknown units {units!r}; allowed: m/s^2 (the default) or g")
+    if suffix not in MANIFEST_FORMATS:
+        raise ImportFileError(f"{path}: unknown format; allowed: {', '.join(MANIFEST_FORMATS)}")
+    if not path.is_file():
+        raise ImportFileError(f"{path}: no such file")
+    if suffix == ".mat":
+        data, what = _read_mat_any(path, _cell(row, "variable"))
+        signal = _pick_channel(path, np.squeeze(data) if data.ndim > 2 else data, channel, what)
+    elif suffix == ".npy":
+        signal, what = _read_npy(path, channel), "the array"
+    elif suffix == ".csv":
+        signal, what = _read_text_csv(path, _cell(row, "column"))
+    else:
+        signal, rate = _read_wav(path, channel)
+        what = "the WAV file"
+        if rate != fs:
+            raise ImportFileError(
+                f"{path}: the WAV file's rate is {rate:g} Hz, the row says {fs:g}"
+            )
+    signal = _signal(path, signal, what) * UNIT_SCALES[units]
+    return (
+        Recording(signal=signal, fs=fs, label=label, rpm=rpm, recording=recording, source=name),
+        _cell(row, "bearing"),
+    )
+
+
+def read_manifest(
+    manifest: str | Path, *, bearing_name: str | None = None
+) -> tuple[list[Recording], BearingGeometry]:
+    """The recordings a manifest CSV lists and their bearing.
+
+    Columns: ``path`` (relative to the manifest's folder; .mat v5 or v7.3, .npy, .csv, .wav),
+    ``label`` (a class name or an alias, `LABEL_ALIASES`), ``fs`` (Hz), ``rpm``; optional
+    ``variable`` (.mat), ``column`` (.csv: header name or 0-based index), ``channel``
+    (0-based, a multi-channel .mat/.npy/.wav), ``recording`` (integer id, default the row
+    number, 1-based), ``units`` (m/s^2, the default, or g) and ``bearing`` (a catalogue name,
+    the same on every row that gives one; `bearing_name` where no row does). WAV integer PCM
+    is scaled to [-1, 1] before `units` applies. All rows must share one rate. Any problem is
+    an ImportFileError naming the manifest row and the file."""
+    manifest = Path(manifest)
+    _check_readable(manifest)
+    try:
+        with open(manifest, newline="") as stream:
+            reader = csv.DictReader(stream)
+            columns = [c.strip() for c in reader.fieldnames or []]
+            reader.fieldnames = columns
+            rows = list(reader)
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise ImportFileError(f"{manifest}: not a readable CSV file: {error}") from None
+    missing = [c for c in MANIFEST_REQUIRED if c not in columns]
+    if missing:
+        raise ImportFileError(
+            f"{manifest}: missing column(s) {', '.join(missing)}; need "
+            f"{', '.join(MANIFEST_REQUIRED)} (optional {', '.join(MANIFEST_OPTIONAL)})"
+        )
+    if not rows:
+        raise ImportFileError(f"{manifest}: no rows")
+    if bearing_name is not None:
+        try:
+            chosen = (bearing(bearing_name), f"--bearing {bearing_name!r}")
+        except KeyError as error:
+            raise ImportFileError(f"--bearing: {error.args[0]}") from None
+    else:
+        chosen = None
+    recordings = []
+    for number, row in enumerate(rows, start=1):
+        where = f"{manifest} row {number} ({_cell(row, 'path') or 'no path'})"
+        try:
+            recording, name = read_manifest_row(row, manifest.parent, number)
+            geometry = None if name is None else bearing(name)
+        except ValueError as error:
+            raise ImportFileError(f"{where}: {error}") from None
+        except KeyError as error:  # bearing(): unknown name
+            raise ImportFileError(f"{where}: {error.args[0]}") from None
+        first = recordings[0] if recordings else recording
+        if recording.fs != first.fs:
+            raise ImportFileError(
+                f"{where}: fs {recording.fs:g} Hz differs from row 1's {first.fs:g} Hz; "
+                "all rows must share one rate (resample first)"
+            )
+        if recording.recording in {r.recording for r in recordings}:
+            raise ImportFileError(f"{where}: recording id {recording.recording} used twice")
+        if geometry is not None:
+            if chosen is None:
+                chosen = (geometry, f"row {number}'s {name!r}")
+            elif geometry != chosen[0]:
+                raise ImportFileError(
+                    f"{where}: bearing {name!r} differs from {chosen[1]}; all rows must "
+                    "name the same bearing"
+                )
+        recordings.append(recording)
+    if chosen is None:
+        raise ImportFileError(
+            f"{manifest}: no bearing given: add a 'bearing' column (a catalogue name such as "
+            "6205) or pass --bearing"
+        )
+    return recordings, chosen[0]
+
+
+def import_manifest(
+    manifest: str | Path,
+    out: str | Path,
+    *,
+    length: int | None = None,
+    bearing_name: str | None = None,
+) -> Path:
+    """The recordings a manifest lists (`read_manifest`) as one dataset file."""
+    recordings, geometry = read_manifest(manifest, bearing_name=bearing_name)
+    points = round(recordings[0].fs) if length is None else int(length)
+    for number, r in enumerate(recordings, start=1):
+        if r.signal.size < points:
+            raise ImportFileError(
+                f"{manifest} row {number} ({r.source}): {r.signal.size} points, shorter than "
+                f"one sample of {points}"
+            )
+    return write_recordings(
+        out,
+        recordings,
+        bearing=geometry,
+        source=MANIFEST_SOURCE,
+        length=length,
+        extra_attrs={"manifest": Path(manifest).name},
     )

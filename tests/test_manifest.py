@@ -1,0 +1,251 @@
+"""`diagnosis import manifest`: the user's own recordings (.mat v5/v7.3, .npy, .csv, .wav)
+listed in a CSV file; label aliases, units, and one-line errors naming the row and the file
+(exit status 2, nothing written)."""
+
+import contextlib
+import io
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import scipy.io
+import scipy.io.wavfile
+
+from datagen.geometry import bearing
+from datagen.io import read_dataset
+from diagnosis.cli import main
+from diagnosis.importers import STANDARD_GRAVITY, manifest_label
+
+FS = 1000.0
+N = 2000  # two 1 s samples per recording
+
+
+def run(argv) -> tuple[int, str, str]:
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        status = main([str(arg) for arg in argv])
+    return status, stdout.getvalue(), stderr.getvalue()
+
+
+def tone(frequency: float, amplitude: float = 0.5) -> np.ndarray:
+    return amplitude * np.sin(2 * np.pi * frequency * np.arange(N) / FS)
+
+
+def write_manifest(directory: Path, header: str, *rows: str) -> Path:
+    path = directory / "manifest.csv"
+    path.write_text("\n".join([header, *rows]) + "\n")
+    return path
+
+
+def make_all_formats(directory: Path) -> dict[str, np.ndarray]:
+    """One file per format in directory/files/, each a known signal; returns path -> the
+    signal it should import as (m/s^2)."""
+    files = directory / "files"
+    files.mkdir()
+    a, b, c, d, e = (tone(f) for f in (10, 20, 30, 40, 50))
+    scipy.io.savemat(files / "v5.mat", {"acc": a[:, None], "other": np.ones((3, 3))})
+    with h5py.File(files / "v73.mat", "w") as file:  # MATLAB v7.3: [N, 2] stored as (2, N)
+        file["data"] = np.stack([b, 2 * b])
+    np.save(files / "two.npy", np.stack([c, -c], axis=1))
+    (files / "table.csv").write_text(
+        "time,accel\n" + "".join(f"{i / FS},{v:.17g}\n" for i, v in enumerate(d))
+    )
+    scipy.io.wavfile.write(files / "pcm.wav", int(FS), np.round(e * 32767).astype(np.int16))
+    return {
+        "files/v5.mat": a,
+        "files/v73.mat": 2 * b,
+        "files/two.npy": -c * STANDARD_GRAVITY,
+        "files/table.csv": d,
+        "files/pcm.wav": np.round(e * 32767) / 32768,
+    }
+
+
+HEADER = "path,label,fs,rpm,variable,column,channel,recording,units,bearing"
+ROWS = (
+    "files/v5.mat,Normal,1000,1500,acc,,,,,6205",
+    "files/v73.mat,inner race,1000,1600,data,,1,,,",
+    "files/two.npy,OR,1000,1700,,,1,7,g,",
+    "files/table.csv,Rolling_Element,1000,1800,,accel,,,,",
+    "files/pcm.wav,ball,1000,1900,,,,,m/s^2,",
+)
+
+
+def test_round_trip_of_every_format_through_the_cli(tmp_path):
+    expected = make_all_formats(tmp_path)
+    manifest = write_manifest(tmp_path, HEADER, *ROWS)
+    out = tmp_path / "mine.h5"
+    status, stdout, stderr = run(["import", "manifest", manifest, "--out", out])
+    assert status == 0, stderr
+    assert stdout == "" and "10 samples of 1000 points at 1000 Hz from 5 recordings" in stderr
+    data = read_dataset(out)
+    assert data.fs == FS and data.shape == (10, 1, 1000) and data.channels == ["y"]
+    assert data.label_names == ["healthy", "inner", "outer", "ball"]
+    assert data.bearing == bearing("6205")
+    recordings = data.conditions["recording"][0]
+    assert recordings.tolist() == [1, 1, 2, 2, 7, 7, 4, 4, 5, 5]
+    assert data.labels.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 3, 3]
+    assert (
+        data.conditions["rpm"][0].tolist()
+        == [1500] * 2 + [1600] * 2 + [1700] * 2 + [1800] * 2 + [1900] * 2
+    )
+    for index, signal in enumerate(expected.values()):
+        got = data.signals[2 * index : 2 * index + 2, 0].astype(np.float64).reshape(-1)
+        np.testing.assert_allclose(got, signal, rtol=1e-5, atol=1e-6)
+
+
+def test_bearing_option_and_default_recording_ids(tmp_path):
+    np.save(tmp_path / "x.npy", tone(5))
+    manifest = write_manifest(tmp_path, "path,label,fs,rpm", "x.npy,healthy,1000,600")
+    out = tmp_path / "out.h5"
+    status, _, stderr = run(["import", "manifest", manifest, "--out", out, "--length", 500])
+    assert status == 2 and "no bearing given" in stderr and "--bearing" in stderr
+    assert not out.exists()
+    status, _, stderr = run(
+        ["import", "manifest", manifest, "--out", out, "--length", 500, "--bearing", "6205"]
+    )
+    assert status == 0, stderr
+    data = read_dataset(out, load_signals=False)
+    assert data.shape == (4, 1, 500) and set(data.conditions["recording"][0]) == {1}
+    status, _, stderr = run(["import", "manifest", manifest, "--out", out, "--bearing", "nope"])
+    assert status == 2 and "--bearing: unknown bearing 'nope'" in stderr
+
+
+@pytest.mark.parametrize(
+    ("text", "name"),
+    [
+        ("healthy", "healthy"),
+        ("NORMAL", "healthy"),
+        ("Inner Race", "inner"),
+        ("inner_race", "inner"),
+        ("IR", "inner"),
+        ("outer-race", "outer"),
+        ("or", "outer"),
+        ("B", "ball"),
+        ("rolling  element", "ball"),
+        ("Ball", "ball"),
+    ],
+)
+def test_label_aliases(text, name):
+    assert manifest_label(text) == name
+
+
+def _lfs(path: Path) -> None:
+    path.write_text("version https://git-lfs.github.com/spec/v1\noid sha256:00\nsize 9\n")
+
+
+def _truncated_mat(path: Path) -> None:
+    scipy.io.savemat(path, {"acc": np.ones((N, 1))})
+    path.write_bytes(path.read_bytes()[:300])
+
+
+def _truncated_npy(path: Path) -> None:
+    np.save(path, np.ones(N))
+    path.write_bytes(path.read_bytes()[:200])
+
+
+def _truncated_wav(path: Path) -> None:
+    scipy.io.wavfile.write(path, int(FS), np.ones(N, dtype=np.int16))
+    path.write_bytes(path.read_bytes()[:20])
+
+
+def _good_mat(path: Path) -> None:
+    scipy.io.savemat(path, {"acc": np.ones((N, 1))})
+
+
+def _two_column_csv(path: Path) -> None:
+    path.write_text("a,b\n" + "1,2\n" * N)
+
+
+# (file name, how to make it, its manifest row after the path, expected message)
+BAD_ROWS = [
+    ("x.mat", None, "healthy,1000,600,acc,,6205", "no such file"),
+    ("x.mat", _lfs, "healthy,1000,600,acc,,6205", "Git LFS pointer"),
+    ("x.mat", _truncated_mat, "healthy,1000,600,acc,,6205", "not a readable MATLAB file"),
+    ("x.mat", _good_mat, "healthy,1000,600,vib,,6205", "no variable 'vib'"),
+    ("x.npy", _truncated_npy, "healthy,1000,600,,,6205", "not a readable .npy file"),
+    ("x.wav", _truncated_wav, "healthy,1000,600,,,6205", "not a readable WAV file"),
+    ("x.wav", lambda p: _good_wav(p, 8000), "healthy,1000,600,,,6205", "rate is 8000 Hz"),
+    ("x.csv", _two_column_csv, "healthy,1000,600,,,6205", "say which in the 'column'"),
+    ("x.csv", _two_column_csv, "healthy,1000,600,,c,6205", "no column 'c'"),
+    ("x.mat", _good_mat, "cage,1000,600,acc,,6205", "unknown label 'cage'; allowed: healthy"),
+    ("x.mat", _good_mat, "healthy,fast,600,acc,,6205", "'fs' must be a number"),
+    ("x.mat", _good_mat, "healthy,1000,,acc,,6205", "no 'rpm' given"),
+    ("x.mat", _good_mat, "healthy,1000,600,acc,,9999", "unknown bearing '9999'; known:"),
+    ("x.txt", _two_column_csv, "healthy,1000,600,,,6205", "unknown format"),
+]
+
+
+def _good_wav(path: Path, rate: int) -> None:
+    scipy.io.wavfile.write(path, rate, np.ones(N, dtype=np.int16))
+
+
+@pytest.mark.parametrize(("name", "make", "row", "message"), BAD_ROWS)
+def test_bad_row_is_a_one_line_error_naming_row_and_file(tmp_path, name, make, row, message):
+    np.save(tmp_path / "good.npy", tone(5))
+    if make is not None:
+        make(tmp_path / name)
+    manifest = write_manifest(
+        tmp_path,
+        "path,label,fs,rpm,variable,column,bearing",
+        "good.npy,healthy,1000,600,,,6205",
+        f"{name},{row}",
+    )
+    out = tmp_path / "out.h5"
+    before = sorted(tmp_path.iterdir())
+    status, stdout, stderr = run(["import", "manifest", manifest, "--out", out])
+    assert status == 2 and stdout == ""
+    assert stderr.startswith("diagnosis: error: ") and stderr.count("\n") == 1
+    assert message in stderr, stderr
+    assert "manifest.csv row 2 (" in stderr and name in stderr
+    assert sorted(tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize(
+    ("header", "rows", "message"),
+    [
+        ("path,label,fs", ("good.npy,healthy,1000",), "missing column(s) rpm"),
+        ("path,label,fs,rpm,bearing", (), "no rows"),
+        (
+            "path,label,fs,rpm,bearing",
+            ("good.npy,healthy,1000,600,6205", "good.npy,inner,2000,600,"),
+            "row 2 (good.npy): fs 2000 Hz differs from row 1's 1000 Hz",
+        ),
+        (
+            "path,label,fs,rpm,bearing",
+            ("good.npy,healthy,1000,600,6205", "good.npy,inner,1000,600,6204"),
+            "row 2 (good.npy): bearing '6204' differs from row 1's '6205'",
+        ),
+        (
+            "path,label,fs,rpm,recording,bearing",
+            ("good.npy,healthy,1000,600,3,6205", "good.npy,inner,1000,600,3,"),
+            "recording id 3 used twice",
+        ),
+        (
+            "path,label,fs,rpm,units,bearing",
+            ("good.npy,healthy,1000,600,mV,6205",),
+            "unknown units 'mv'",
+        ),
+    ],
+)
+def test_manifest_level_errors(tmp_path, header, rows, message):
+    np.save(tmp_path / "good.npy", tone(5))
+    manifest = write_manifest(tmp_path, header, *rows)
+    out = tmp_path / "out.h5"
+    status, _, stderr = run(["import", "manifest", manifest, "--out", out])
+    assert status == 2 and stderr.count("\n") == 1 and "manifest.csv" in stderr
+    assert message in stderr, stderr
+    assert not out.exists()
+
+
+def test_missing_manifest_and_short_signal(tmp_path):
+    status, _, stderr = run(
+        ["import", "manifest", tmp_path / "none.csv", "--out", tmp_path / "o.h5"]
+    )
+    assert status == 2 and "none.csv: cannot read" in stderr
+    np.save(tmp_path / "good.npy", tone(5))
+    manifest = write_manifest(tmp_path, "path,label,fs,rpm,bearing", "good.npy,ball,1000,6,6205")
+    status, _, stderr = run(
+        ["import", "manifest", manifest, "--out", tmp_path / "o.h5", "--length", 5000]
+    )
+    assert status == 2 and "row 1 (good.npy): 2000 points, shorter than one sample" in stderr
