@@ -263,6 +263,8 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
                     angles[row, 1] = math.sin(track[start, row])
             if not np.all(np.isfinite(y)):
                 return accel, i
+        # The three placements below are written out on purpose: folding them into a helper
+        # that returns the shaft angle made the compiled loop five times slower (measured).
         place_elements(
             angles,
             _spin(track, p, start, half),
