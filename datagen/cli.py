@@ -18,7 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .config import CHANNELS, FAULT_DEFECTS, FAULTS, build_setup, load_config, to_toml
+from .config import (
+    CHANNELS,
+    FAULT_DEFECTS,
+    FAULTS,
+    build_setup,
+    load_config,
+    parse_override,
+    to_toml,
+)
 from .integrator import SimulationError
 from .io import write_dataset
 
@@ -207,7 +215,9 @@ def _add_generate(commands) -> None:
         "generate",
         help="generate a labelled, randomized dataset",
         description="Generate a labelled dataset of randomized samples (docs/schema.md). "
-        "Sample i depends only on the config, the seed and i.",
+        "Sample i depends only on the config, the seed and i. --match REAL.h5 fills in the "
+        "bearing, sampling rate, speed range, channels and classes of a real dataset file "
+        "(docs/config.md).",
     )
     _config_option(parser, "default: the built-in defaults (configs/default.toml)")
     parser.add_argument("--out", type=Path, required=True, help="output HDF5 file")
@@ -221,6 +231,13 @@ def _add_generate(commands) -> None:
     where.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
     where.add_argument(
         "--dask", choices=["local"], help="run on a local Dask cluster (one worker per core)"
+    )
+    parser.add_argument(
+        "--match",
+        type=Path,
+        metavar="REAL.h5",
+        help="take the bearing, fs, speed range (+/- 2 %%), channels and classes of this real "
+        "dataset file (diagnosis import); the --config file < --match < --set",
     )
     _overrides_option(parser)
     parser.set_defaults(run=_generate)
@@ -252,6 +269,7 @@ class _Progress:
 def _generate(args: argparse.Namespace) -> int:
     from .dataset import default_workers, write_on_dask, write_range
     from .generator import dataset_spec
+    from .match import as_overrides, describe, matched
 
     overrides = list(args.overrides)
     if args.samples is not None:
@@ -263,8 +281,15 @@ def _generate(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers must be >= 1, got {workers}")
     _check_directory_exists(args.out, "--out")
     source = str(args.config) if args.config is not None else "defaults"
+    if args.match is not None:
+        source += f" with --match {args.match}"
     with _input_errors():
-        spec = dataset_spec(load_config(args.config, overrides), source)
+        # precedence: the --config file < --match < --set
+        match = matched(args.match, load_config(args.config)) if args.match else {}
+        spec = dataset_spec(load_config(args.config, as_overrides(match) + overrides), source)
+    if match:
+        replaced = ["{}.{}".format(*parse_override(text)[:2]) for text in args.overrides]
+        print(describe(args.match, match, replaced))
     dataset = spec.sections["dataset"]
     n_samples, seed = dataset["samples"], dataset["seed"]
     started = time.perf_counter()

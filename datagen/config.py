@@ -124,9 +124,13 @@ SCHEMA: dict[str, dict[str, type]] = {
         "noise_colour": list,
         "sensor_gain": list,
     },
+    # Written by `datagen generate --match FILE` (datagen/match.py): which real dataset the
+    # values came from. A record only: the matched values are in their own sections.
+    "match": {"file": str, "sha256": str},
 }
 """Allowed keys per section and their types (int values are accepted where float is). The
-`dataset` and `randomize` sections drive `datagen generate` (datagen/generator.py)."""
+`dataset` and `randomize` sections drive `datagen generate` (datagen/generator.py); `match`
+records the file of `datagen generate --match`."""
 
 DEFAULTS: dict[str, dict] = {
     "bearing": {"name": "ER-16K"},

@@ -1,0 +1,162 @@
+"""`datagen generate --match REAL.h5`: the config values that make a simulation match a real
+dataset file (docs/schema.md, e.g. from `diagnosis import cwru|mfpt|manifest`).
+
+Only what the file states is taken over: the bearing geometry, the sampling rate, the speed
+range, the channels and the classes; the resonance range is kept inside the file's band.
+Nothing is fitted to the signals. The values are `--set` overrides (`as_overrides`), applied
+after the `--config` file and before the user's own `--set` options.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .config import _GEOMETRY_KEYS, CHANNELS, FAULTS, ConfigError, _geometry, load_config
+from .contact import combined_contact_constant
+from .generator import class_defects
+from .geometry import BearingGeometry, bearing
+from .io import DatasetError, read_dataset
+
+RPM_MARGIN = 0.02
+"""The matched speed range is the file's [min, max] rpm widened by this fraction each side
+(then rounded outwards to whole rpm), so the measured speeds lie inside the training range and
+not on its edge."""
+RESONANCE_BAND = 0.4
+"""Highest resonance frequency, as a fraction of the file's fs: 80 % of Nyquist, below the
+roll-off of a recorder's anti-aliasing filter."""
+EXPECTED = "a dataset file of docs/schema.md (as written by `diagnosis import`)"
+
+
+class MatchError(ConfigError):
+    """A file that `--match` cannot take values from; the message names it."""
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    with open(path, "rb") as stream:
+        return hashlib.file_digest(stream, "sha256").hexdigest()
+
+
+def _bearing_values(geometry: BearingGeometry, table: dict) -> dict[str, object]:
+    """bearing.* keys giving exactly `geometry`: its catalogue name alone where it is a
+    catalogue entry and the config's [bearing] sets no geometry key, else every geometry key."""
+    values: dict[str, object] = {"bearing.name": geometry.name}
+    try:
+        catalogue = bearing(geometry.name) == geometry
+    except KeyError:
+        catalogue = False
+    if not catalogue or any(key in table for key in _GEOMETRY_KEYS):
+        fields = geometry.to_dict()
+        fields["contact_angle_deg"] = math.degrees(fields.pop("contact_angle"))
+        values.update({f"bearing.{key}": fields[key] for key in _GEOMETRY_KEYS})
+    if "hertz_constant" in table:  # the config's K belongs to its own bearing
+        try:
+            same = _geometry(table) == geometry
+        except ValueError:
+            same = False
+        if not same:
+            values["bearing.hertz_constant"] = combined_contact_constant(geometry)
+    return values
+
+
+def _rpm_range(data, where: str) -> list[float]:
+    if "rpm" not in data.conditions:
+        raise MatchError(
+            f"{where}: no 'rpm' condition; expected conditions/rpm, the shaft speed of every "
+            "sample in rpm"
+        )
+    values, units = data.conditions["rpm"]
+    values = values[np.isfinite(values)]
+    if units != "rpm" or not values.size or not values.min() > 0:
+        raise MatchError(
+            f"{where}: condition 'rpm' must hold speeds > 0 in units 'rpm', got units "
+            f"{units!r} and {values.size} finite values"
+        )
+    low, high = values.min() * (1 - RPM_MARGIN), values.max() * (1 + RPM_MARGIN)
+    return [float(math.floor(low)), float(math.ceil(high))]
+
+
+def _classes(data, where: str) -> list[str]:
+    """The simulator classes (FAULTS order, then '+' combinations) of the file's samples."""
+    present = [data.label_names[i] for i in np.unique(data.labels)]
+    known = []
+    for name in present:
+        try:
+            class_defects(name)
+        except ValueError:
+            continue
+        known.append(name)
+    if not known:
+        raise MatchError(
+            f"{where}: no label names a simulator class (labels {', '.join(present)}); "
+            f"expected some of {', '.join(FAULTS)} or '+' combinations such as 'inner+outer'"
+        )
+    order = {name: i for i, name in enumerate(FAULTS)}
+    return sorted(known, key=lambda name: order.get(name, len(FAULTS)))
+
+
+def matched(path: str | Path, sections: dict[str, dict] | None = None) -> dict[str, object]:
+    """The 'section.key' -> value overrides that match a simulation to the dataset file `path`.
+
+    `sections`: the resolved config the values will override (default: the built-in defaults),
+    for the resonance range, class weights and bearing keys it already sets. Raises MatchError
+    naming the file and what was expected."""
+    path = Path(path)
+    where = f"--match {path}"
+    if not path.is_file():
+        raise MatchError(f"{where}: no such file; expected {EXPECTED}")
+    try:
+        data = read_dataset(path, load_signals=False)
+    except DatasetError as error:
+        raise MatchError(f"--match: {error}; expected {EXPECTED}") from None
+    sections = load_config() if sections is None else sections
+    channels = [name for name in data.channels if name in CHANNELS]
+    if not channels:
+        raise MatchError(
+            f"{where}: no channel the simulator has (file: {', '.join(data.channels)}); "
+            f"expected some of {', '.join(CHANNELS)}"
+        )
+    values = {
+        **_bearing_values(data.bearing, sections["bearing"]),
+        "simulation.fs": data.fs,
+        "simulation.channels": channels,
+        "randomize.rpm": _rpm_range(data, where),
+    }
+    band = sections["randomize"].get("resonance_frequency")
+    cap = RESONANCE_BAND * data.fs
+    if isinstance(band, list) and len(band) == 2 and max(band) > cap:
+        values["randomize.resonance_frequency"] = [min(band[0], cap), min(band[1], cap)]
+    classes = _classes(data, where)
+    values["dataset.classes"] = classes
+    weights = sections["dataset"].get("class_weights")
+    if weights is not None:  # keep each class's weight, 1 for a class the config lacks
+        own = dict(zip(sections["dataset"]["classes"], weights, strict=False))
+        values["dataset.class_weights"] = [float(own.get(name, 1.0)) for name in classes]
+    values["match.file"] = path.name
+    values["match.sha256"] = file_sha256(path)
+    return values
+
+
+def _toml(value) -> str:
+    """A TOML value: JSON text of strings, numbers and lists of them is valid TOML."""
+    return json.dumps(value)
+
+
+def as_overrides(values: dict[str, object]) -> list[str]:
+    """`matched` values as 'section.key=value' overrides for `config.load_config`."""
+    return [f"{key}={_toml(value)}" for key, value in values.items()]
+
+
+def describe(path: str | Path, values: dict[str, object], replaced=()) -> str:
+    """One line: what `--match` filled in from `path`, and which keys --set `replaced`."""
+    shown = ", ".join(
+        f"{key} = {_toml(value)}" for key, value in values.items() if not key.startswith("match.")
+    )
+    line = f"--match {path} (sha256 {values['match.sha256'][:12]}): {shown}"
+    replaced = [key for key in values if key in set(replaced)]
+    return line + (f"; replaced by --set: {', '.join(replaced)}" if replaced else "")
