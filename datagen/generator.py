@@ -50,6 +50,7 @@ CONDITION_UNITS: dict[str, str] = {
     "ball_depth": "m",
     "ball_angle_deg": "deg",
     "ball_strike_probability": "1",
+    "compound_size_ratio": "1",
     "cage_angle_deg": "deg",
     "clearance": "m",
     "hertz_constant": "N/m^1.5",
@@ -185,6 +186,7 @@ def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
         "inner_depth",
         "ball_diameter",
         "ball_depth",
+        "compound_size_ratio",
         "speed_fluctuation_frequency",
         "resonance_frequency",
         "resonance_damping",
@@ -264,6 +266,8 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
     label = int(rng.choice(len(spec.classes), p=spec.weights))
     kinds = class_defects(spec.classes[label])
     draw = _draw(spec, rng) if spec.enabled else _nominal(spec, rng)
+    if spec.enabled and len(kinds) > 1:
+        _tie_compound_sizes(draw, kinds, spec.randomize)
     setup, conditions, motion = _setup(spec, kinds, draw)
     simulation = setup.run() if motion is None else _run_with_motion(setup, motion)
     rows = [CHANNELS.index(name) for name in spec.channels]
@@ -346,9 +350,25 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         draw[f"resonance_frequency_{k}"] = _uniform(rng, r["resonance_frequency"])
         draw[f"resonance_damping_{k}"] = _uniform(rng, r["resonance_damping"])
         draw[f"resonance_gain_{k}"] = _uniform(rng, r["resonance_gain"])
+    draw["compound_size_ratio"] = _uniform(rng, r["compound_size_ratio"])
     for force in ("unbalance", "misalignment"):  # drawn as fractions of the load
         draw[f"{force}_n"] = draw["load_n"] * draw.pop(f"{force}_fraction")
     return draw
+
+
+SIZE_KEYS = {"outer": "outer_width", "inner": "inner_width", "ball": "ball_diameter"}
+"""The draw's size (width or diameter, m) of each defect kind."""
+
+
+def _tie_compound_sizes(draw: dict, kinds: tuple[str, ...], ranges: dict) -> None:
+    """Size a compound's further defects from its first (in `kinds` order; compound = ball +
+    outer: the ball pit): size = first size x compound_size_ratio, kept inside each defect's
+    own range. A spall much larger than the pit masks the pit's impacts, and the sample is
+    then a single fault in all but its label."""
+    first = draw[SIZE_KEYS[kinds[0]]]
+    for kind in kinds[1:]:
+        key = SIZE_KEYS[kind]
+        draw[key] = float(np.clip(first * draw["compound_size_ratio"], *ranges[key]))
 
 
 def _hertz(spec: DatasetSpec) -> float:
@@ -474,6 +494,8 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
     for name in ("speed_fluctuation_phase", "unbalance_phase", "misalignment_phase"):
         if name in draw:
             conditions[f"{name}_deg"] = math.degrees(draw[name])
+    if len(kinds) < 2:
+        conditions["compound_size_ratio"] = np.nan
     for kind in DEFECT_KINDS:  # defect quantities only where the class has that defect
         if kind not in kinds:
             for name in conditions:

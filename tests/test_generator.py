@@ -135,9 +135,44 @@ def test_defect_quantities_are_nan_exactly_where_the_class_lacks_the_defect(labe
                 applies = kind in kinds
             elif name.startswith("resonance_"):
                 applies = int(name.rsplit("_", 1)[1]) <= n_resonances
+            elif name == "compound_size_ratio":
+                applies = len(kinds) > 1
             else:
                 applies = True
             assert np.isfinite(values[row]) == applies, (name, data.label_names[label])
+
+
+def test_a_compound_sizes_its_spall_from_its_pit_within_the_ranges():
+    """compound = ball + outer: outer width = pit diameter x compound_size_ratio, kept inside
+    randomize.outer_width; a single outer fault keeps its own draw."""
+    spec = dataset_spec(
+        load_config(
+            None,
+            [
+                "dataset.classes=['compound', 'outer']",
+                "randomize.compound_size_ratio=[0.5, 1.25]",
+                "randomize.outer_width=[0.2e-3, 1.0e-3]",
+                "randomize.ball_diameter=[0.1e-3, 1.5e-3]",
+                "simulation.duration=0.02",
+                "simulation.settle=0.01",
+            ],
+        )
+    )
+    kept = clipped = 0
+    for index in range(24):
+        sample = generate_sample(spec, 0, index, noise=False)
+        c = sample.conditions
+        width, ratio = c["outer_width"], c["compound_size_ratio"]
+        assert 0.2e-3 <= width <= 1.0e-3
+        if spec.classes[sample.label] == "outer":
+            assert np.isnan(ratio)
+            continue
+        assert 0.5 <= ratio <= 1.25
+        expected = c["ball_diameter"] * ratio
+        assert width == pytest.approx(np.clip(expected, 0.2e-3, 1.0e-3), rel=1e-12)
+        kept += 0.2e-3 < expected < 1.0e-3
+        clipped += not 0.2e-3 < expected < 1.0e-3
+    assert kept and clipped  # both cases exercised
 
 
 def _finite(data, name):
