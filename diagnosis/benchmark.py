@@ -68,7 +68,7 @@ def noisy_copy(source: str | Path, target: str | Path, snr_db: float, seed: int)
 
 def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base: TrainConfig):
     """Fail before any training when the test file cannot feed a method."""
-    fs = read_dataset(train_file, load_signals=False).fs  # the models' rate
+    fs = base.fs or read_dataset(train_file, load_signals=False).fs  # the models' rate
     for method in methods:
         config = _method_config(base, method)
         dataset = WindowDataset(

@@ -1,4 +1,5 @@
-"""The ``diagnosis`` command line: train, evaluate, predict, benchmark (docs/diagnosis.md).
+"""The ``diagnosis`` command line: train, evaluate, predict, benchmark, import, transfer
+(docs/diagnosis.md).
 
 Same conventions as ``datagen``: COMMANDS lists one function per subcommand, each adds its
 subparser and sets ``run``. Input errors (options, missing or malformed dataset and model
@@ -40,6 +41,7 @@ from .evaluation import (
 from .models import MODELS
 from .representations import REPRESENTATIONS
 from .training import DEVICES, METHODS, TrainConfig, resolve_device, train
+from .transfer import FINETUNE_LR_FACTOR, TRANSFER_METHODS, TransferConfig, transfer
 
 DEFAULTS = TrainConfig()
 DEFAULT_SNR = "-10,-5,0,5,10"
@@ -139,7 +141,18 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
     )
     add("--seed", type=int, default=d.seed, help=f"split, weights, shuffling (default {d.seed})")
     add("--device", choices=DEVICES, default=d.device, help=f"default {d.device}")
-    add("--window", type=int, default=d.window, help=f"points per window (default {d.window})")
+    add(
+        "--fs",
+        type=float,
+        help="the model's sampling rate, Hz: signals are resampled to it (default: the "
+        "training file's)",
+    )
+    add(
+        "--window",
+        type=int,
+        default=d.window,
+        help=f"points per window at the model's rate (default {d.window})",
+    )
     add("--hop", type=int, help="points between window starts (default: the window)")
     add("--channels", type=_names, help="comma-separated channel names (default: all)")
     add("--workers", type=int, default=d.workers, help="DataLoader worker processes (default 0)")
@@ -151,6 +164,7 @@ def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
         model=model,
         input=args.input,
         channels=args.channels,
+        fs=args.fs,
         window=args.window,
         hop=args.hop,
         epochs=args.epochs,
@@ -390,7 +404,60 @@ def _import_mfpt(args: argparse.Namespace) -> int:
     )
 
 
-COMMANDS = (_add_train, _add_evaluate, _add_predict, _add_benchmark, _add_import)
+def _add_transfer(commands) -> None:
+    parser = commands.add_parser(
+        "transfer",
+        help="train on a simulated source file, adapt to and score on a real target file",
+        description="Train on the labelled --source (split and early stopping as in train), "
+        "adapt by --method (none, adabn, coral, mmd, dann: unlabelled target windows, "
+        "transductive; finetune: --target-labels K labelled target windows per class from "
+        "whole recordings held out of the test set) and score on the --target, classes "
+        "matched by name. Writes model.pt, metrics.json, confusion.png and embedding.png "
+        "into --out.",
+    )
+    parser.add_argument("--source", type=Path, required=True, help="labelled source (HDF5)")
+    parser.add_argument("--target", type=Path, required=True, help="target dataset (HDF5)")
+    parser.add_argument("--method", choices=TRANSFER_METHODS, required=True)
+    parser.add_argument("--out", type=Path, required=True, help="run directory")
+    parser.add_argument(
+        "--model", choices=MODELS, default=DEFAULTS.model, help=f"default {DEFAULTS.model}"
+    )
+    parser.add_argument(
+        "--target-labels",
+        type=int,
+        metavar="K",
+        help="finetune: labelled target windows per class (e.g. 1, 5, 10)",
+    )
+    parser.add_argument(
+        "--adapt-weight",
+        type=float,
+        default=1.0,
+        help="weight of the coral / mmd / dann loss next to the cross-entropy (default 1)",
+    )
+    parser.add_argument(
+        "--finetune-lr",
+        type=float,
+        help=f"finetune: Adam learning rate (default {FINETUNE_LR_FACTOR:g} x --lr)",
+    )
+    _training_options(parser)
+    parser.set_defaults(run=_transfer)
+
+
+def _transfer(args: argparse.Namespace) -> int:
+    with _input_errors():
+        config = TransferConfig(
+            method=args.method,
+            training=_train_config(args, args.model),
+            target_labels=args.target_labels,
+            adapt_weight=args.adapt_weight,
+            finetune_lr=args.finetune_lr,
+        )
+        metrics = transfer(args.source, args.target, args.out, config)
+    print(format_report(metrics["report"]))
+    return 0
+
+
+COMMANDS = (_add_train, _add_evaluate, _add_predict, _add_benchmark, _add_import, _add_transfer)
 
 
 def build_parser() -> argparse.ArgumentParser:

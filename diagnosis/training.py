@@ -80,8 +80,9 @@ class TrainConfig:
     """Hyper-parameters of `train`, stored in the checkpoint (``training``).
 
     model: a name of METHODS; input: a representation name (neural models; the baselines
-    read ``raw`` windows); channels: channel names (None: all of the file's); window, hop:
-    points at the file's rate (hop None: window); epochs: at most this many passes;
+    read ``raw`` windows); channels: channel names (None: all of the file's); fs: the model's
+    sampling rate, Hz, the file's signals resampled to it (None: the training file's rate);
+    window, hop: points at the model's rate (hop None: window); epochs: at most this many passes;
     batch_size: windows per step (per process under torchrun); lr: Adam's learning rate;
     patience: epochs without a lower validation loss before stopping; split: "random" or
     "by-condition", holding out whole bands of `split_condition` (`split_bins` equal-width
@@ -92,6 +93,7 @@ class TrainConfig:
     model: str = "wdcnn"
     input: str = "raw"
     channels: list[str] | None = None
+    fs: float | None = None
     window: int = 2048
     hop: int | None = None
     epochs: int = 30
@@ -130,6 +132,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.fs is not None and not self.fs > 0:
+            raise ValueError(f"fs must be > 0 Hz, got {self.fs}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -192,7 +196,8 @@ def _sum_over_world(values: torch.Tensor, world: World) -> torch.Tensor:
     return values
 
 
-def _split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+def split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(training, validation) sample indices of `data` by `config`'s split settings."""
     if config.split == "random":
         return split(data, test_fraction=config.val_fraction, seed=config.seed)
     return split(
@@ -205,13 +210,15 @@ def _split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndar
     )
 
 
-def _windows(data: Path, config: TrainConfig, samples: np.ndarray) -> WindowDataset:
+def window_dataset(data: Path, config: TrainConfig, samples: np.ndarray) -> WindowDataset:
+    """The windows of `samples` of `data` as `config` sets them (channels, window, hop, input)."""
     return WindowDataset(
         data,
         channels=config.channels,
         window=config.window,
         hop=config.hop,
         representation=config.input,
+        fs=config.fs,
         samples=samples,
     )
 
@@ -229,15 +236,15 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     baseline = config.model in BASELINES
     if baseline and world.size > 1:
         raise ValueError(f"the baseline {config.model!r} trains in one process, not under torchrun")
-    train_samples, val_samples = _split_samples(data, config)
-    train_set = _windows(data, config, train_samples)
-    val_set = _windows(data, config, val_samples)
+    train_samples, val_samples = split_samples(data, config)
+    train_set = window_dataset(data, config, train_samples)
+    val_set = window_dataset(data, config, val_samples)
     if baseline:
         for dataset in (train_set, val_set):
             check_baseline_input(dataset)
     meta = checkpoint_dict(
         model_name=config.model,
-        model_config={} if baseline else _model_config(config, train_set),
+        model_config={} if baseline else network_config(config, train_set),
         label_names=train_set.label_names,
         input_config=train_set.input_config,
         training=config.to_dict(),
@@ -256,7 +263,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         history, best_epoch = [], None
     else:
         with _process_group(world, device):
-            model, history, best_epoch = _fit_network(
+            model, history, best_epoch = fit_network(
                 meta, train_set, val_set, config, world, device, log
             )
     if world.rank != 0:
@@ -295,7 +302,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     return metrics
 
 
-def _model_config(config: TrainConfig, dataset: WindowDataset) -> dict:
+def network_config(config: TrainConfig, dataset: WindowDataset) -> dict:
     """The neural model's constructor arguments for `dataset`'s items, defaults filled in."""
     channels, length = dataset.item_shape
     model_config = {
@@ -312,10 +319,20 @@ def _model_config(config: TrainConfig, dataset: WindowDataset) -> dict:
         ) from None
 
 
-def _fit_network(meta, train_set, val_set, config, world, device, log):
+def fit_network(
+    meta, train_set, val_set, config, world, device, log, objective=None, initial_state=None
+):
     """The training loop (module docstring): (model with the best weights, history, best
-    epoch)."""
-    model = build_model(meta["model"]["name"], meta["model"]["config"], seed=config.seed).to(device)
+    epoch).
+
+    objective: optional `nn.Module` called as ``objective(model, x, y, progress)`` -> (logits,
+    loss) for each training batch in place of the cross-entropy of ``model(x)`` (progress: the
+    share of the epochs done, in [0, 1)); its parameters are trained with the model's.
+    initial_state: a state_dict to start from (default: fresh weights from config.seed)."""
+    model = build_model(meta["model"]["name"], meta["model"]["config"], seed=config.seed)
+    if initial_state is not None:
+        model.load_state_dict(initial_state)
+    model.to(device)
     wrapped = (
         DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
         if world.size > 1
@@ -341,18 +358,25 @@ def _fit_network(meta, train_set, val_set, config, world, device, log):
     )
     val_share = Subset(val_set, range(world.rank, len(val_set), world.size))
     val_loader = DataLoader(val_share, batch_size=config.batch_size, num_workers=config.workers)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    parameters = list(model.parameters())
+    if objective is not None:
+        parameters += list(objective.to(device).parameters())
+    optimizer = torch.optim.Adam(parameters, lr=config.lr)
     history, best_loss, best_epoch, best_state = [], float("inf"), 0, None
     for epoch in range(1, config.epochs + 1):
         started = time.perf_counter()
         sampler.set_epoch(epoch)
         wrapped.train()
         sums = torch.zeros(3, dtype=torch.float64, device=device)  # loss x n, correct, n
-        for x, y in loader:
+        for step, (x, y) in enumerate(loader):
             x, y = x.to(device), y.to(device)
             optimizer.zero_grad(set_to_none=True)
-            logits = wrapped(x)
-            loss = torch.nn.functional.cross_entropy(logits, y)
+            if objective is None:
+                logits = wrapped(x)
+                loss = torch.nn.functional.cross_entropy(logits, y)
+            else:
+                progress = (epoch - 1 + step / len(loader)) / config.epochs
+                logits, loss = objective(wrapped, x, y, progress)
             loss.backward()
             optimizer.step()
             sums += _batch_sums(logits.detach(), y, loss.detach() * len(y))

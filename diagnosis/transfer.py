@@ -1,0 +1,616 @@
+"""Sim-to-real transfer: train on a labelled source file (simulated), evaluate on a target
+file (real), with or without domain adaptation.
+
+`transfer(source, target, out, config)` trains `config.training.model` on the source as
+`diagnosis train` does (split, Adam, early stopping on the source validation loss) and scores
+it on the target with classes matched by name (`diagnosis.evaluation.classification_report`:
+the model keeps every source class, and predicting one the target lacks is an error).
+Methods (`TRANSFER_METHODS`):
+
+- ``none``: the source-only model, the plain sim-to-real number;
+- ``adabn``: the source-only model with every batch-norm layer's statistics recomputed on the
+  target windows, no gradient step (AdaBN: Li, Wang, Shi, Liu & Hou, "Revisiting Batch
+  Normalization For Practical Domain Adaptation", arXiv:1603.04779, 2016);
+- ``coral``: cross-entropy on source batches + weight x the Deep CORAL loss between the
+  `features()` of a source and a target batch (Sun & Saenko, "Deep CORAL: Correlation
+  Alignment for Deep Domain Adaptation", ECCV 2016 workshops);
+- ``mmd``: the same with a multi-kernel Gaussian MMD (Long, Cao, Wang & Jordan, "Learning
+  Transferable Features with Deep Adaptation Networks", ICML 2015);
+- ``dann``: a domain classifier on `features()` behind a gradient reversal layer, its
+  coefficient ramped 2 / (1 + exp(-10 p)) - 1 over the share p of training done (Ganin et
+  al., "Domain-Adversarial Training of Neural Networks", JMLR 17(59), 2016);
+- ``finetune``: the source-only model fine-tuned on `target_labels` labelled target windows
+  per class, drawn from whole recordings held out of the test set (`finetune_split`).
+
+The unsupervised methods are transductive (the standard protocol): the unlabelled windows they
+adapt to are the target windows they are scored on; their labels are never read. The run
+directory gets ``model.pt`` (a `diagnosis train` checkpoint plus a ``transfer`` record),
+``metrics.json``, ``confusion.png`` and ``embedding.png``, each written atomically once the
+run succeeded, the model last.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader, Subset
+
+from datagen.io import atomic_output, read_dataset
+
+from .checkpoint import TORCH_FILE, TrainedModel, checkpoint_dict, data_fingerprint, save_checkpoint
+from .data import WindowDataset
+from .evaluation import DEFAULT_BANDS, dataset_report, plot_confusion, predict_proba, write_json
+from .models import MODELS
+from .training import (
+    METRICS_FILE,
+    Log,
+    TrainConfig,
+    World,
+    fit_network,
+    log_to_stderr,
+    network_config,
+    resolve_device,
+    split_samples,
+    window_dataset,
+)
+
+FEATURE_ALIGNMENT_METHODS = ("coral", "mmd", "dann")
+"""The methods that train with a loss on source and target features."""
+UNSUPERVISED_METHODS = ("adabn", *FEATURE_ALIGNMENT_METHODS)
+TRANSFER_METHODS = ("none", *UNSUPERVISED_METHODS, "finetune")
+RECORDING_CONDITION = "recording"
+"""The condition of imported real data (`diagnosis.importers`) naming each sample's recording."""
+CONFUSION_FILE = "confusion.png"
+EMBEDDING_FILE = "embedding.png"
+EMBEDDING_WINDOWS = 500
+"""Windows per domain drawn (seeded) for the embedding plot."""
+MMD_BANDWIDTHS = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""Gaussian kernel bandwidths of `multi_kernel_mmd`, in units of the batch's mean squared
+pairwise feature distance."""
+DOMAIN_HIDDEN = 100
+"""Hidden units of DANN's domain classifier."""
+FINETUNE_LR_FACTOR = 0.1
+"""Default fine-tuning learning rate, as a share of the source training's."""
+TRANSDUCTIVE = (
+    "transductive: the unlabelled target windows used for adaptation are the target windows "
+    "evaluated (their labels are not read)"
+)
+
+
+@dataclass(frozen=True)
+class TransferConfig:
+    """The settings of `transfer`: method (`TRANSFER_METHODS`); training: the source training
+    (`TrainConfig`, a neural model; `channels` None: the channels both files have, in the
+    source's order); target_labels: labelled target windows per class, finetune only;
+    adapt_weight: weight of the coral / mmd / dann loss next to the cross-entropy;
+    finetune_lr: Adam learning rate of the fine-tuning (default: FINETUNE_LR_FACTOR x
+    training.lr), which runs training.epochs epochs at most."""
+
+    method: str
+    training: TrainConfig = field(default_factory=TrainConfig)
+    target_labels: int | None = None
+    adapt_weight: float = 1.0
+    finetune_lr: float | None = None
+
+    def __post_init__(self):
+        if self.method not in TRANSFER_METHODS:
+            raise ValueError(
+                f"unknown transfer method {self.method!r}; allowed: {', '.join(TRANSFER_METHODS)}"
+            )
+        if self.training.model not in MODELS:
+            raise ValueError(
+                f"model {self.training.model!r}: transfer trains the neural models "
+                f"{', '.join(MODELS)}"
+            )
+        if self.method == "finetune":
+            if self.target_labels is None or self.target_labels < 1:
+                raise ValueError(
+                    "method 'finetune' needs --target-labels K >= 1 (labelled target windows "
+                    f"per class), got {self.target_labels}"
+                )
+        elif self.target_labels is not None:
+            raise ValueError(f"--target-labels applies to method 'finetune', not {self.method!r}")
+        if not self.adapt_weight > 0:
+            raise ValueError(f"adapt_weight must be > 0, got {self.adapt_weight}")
+        if self.finetune_lr is not None and not self.finetune_lr > 0:
+            raise ValueError(f"finetune_lr must be > 0, got {self.finetune_lr}")
+
+    def parameters(self) -> dict:
+        """The method's own parameters (JSON), as recorded in the checkpoint and metrics."""
+        if self.method in FEATURE_ALIGNMENT_METHODS:
+            parameters = {"adapt_weight": self.adapt_weight}
+            if self.method == "mmd":
+                parameters["bandwidths"] = list(MMD_BANDWIDTHS)
+            if self.method == "dann":
+                parameters.update(domain_hidden=DOMAIN_HIDDEN, ramp="2/(1+exp(-10p))-1")
+            return parameters
+        if self.method == "finetune":
+            lr = self.finetune_lr or FINETUNE_LR_FACTOR * self.training.lr
+            return {"target_labels": self.target_labels, "lr": lr, "epochs": self.training.epochs}
+        return {}
+
+
+# ---- discrepancies between source and target features ---------------------------------------
+
+
+def coral_loss(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Deep CORAL loss (Sun & Saenko 2016, eq. 1) of features [Ns, d] and [Nt, d]:
+    ||C_s - C_t||_F^2 / (4 d^2), C the unbiased feature covariances (N >= 2 each)."""
+    d = source.shape[1]
+    return (torch.cov(source.T) - torch.cov(target.T)).pow(2).sum() / (4 * d * d)
+
+
+def multi_kernel_mmd(
+    source: torch.Tensor, target: torch.Tensor, bandwidths=MMD_BANDWIDTHS
+) -> torch.Tensor:
+    """Squared MMD (biased estimate) of features [Ns, d] and [Nt, d] under the equally
+    weighted sum of Gaussian kernels exp(-||a - b||^2 / (m s)), m in `bandwidths` and s the mean
+    squared distance between distinct points of both batches (not back-propagated). Long et al.
+    2015 use such a family of 2^k-spaced bandwidths (their kernel weights are learnt; here
+    fixed and equal)."""
+    joint = torch.cat([source, target])
+    squared = joint.pow(2).sum(1)
+    distances = (squared[:, None] + squared[None, :] - 2 * joint @ joint.T).clamp_min(0)
+    n = len(joint)
+    scale = (distances.detach().sum() / (n * n - n)).clamp_min(1e-12)
+    kernel = sum(torch.exp(-distances / (m * scale)) for m in bandwidths)
+    ns = len(source)
+    return kernel[:ns, :ns].mean() + kernel[ns:, ns:].mean() - 2 * kernel[:ns, ns:].mean()
+
+
+class _ReverseGradient(torch.autograd.Function):
+    """Identity forward, gradient times -coefficient backward (Ganin et al. 2016)."""
+
+    @staticmethod
+    def forward(ctx, x, coefficient):
+        ctx.coefficient = coefficient
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        return -ctx.coefficient * grad, None
+
+
+def dann_coefficient(progress: float) -> float:
+    """Gradient reversal coefficient 2 / (1 + exp(-10 p)) - 1 at training progress p in [0, 1]
+    (Ganin et al. 2016, section 5.2.2): 0 at the start, towards 1 at the end."""
+    return 2 / (1 + math.exp(-10 * progress)) - 1
+
+
+class _Coral(nn.Module):
+    def forward(self, source, target, progress):
+        return coral_loss(source, target)
+
+
+class _MMD(nn.Module):
+    def forward(self, source, target, progress):
+        return multi_kernel_mmd(source, target)
+
+
+class _DomainAdversary(nn.Module):
+    """DANN's domain classifier (feature_dim -> DOMAIN_HIDDEN -> ReLU -> 1 logit) behind a
+    gradient reversal layer: its binary cross-entropy (source 0, target 1) trains it to tell
+    the domains apart and, reversed, the features to confuse it."""
+
+    def __init__(self, feature_dim: int):
+        super().__init__()
+        self.classifier = nn.Sequential(
+            nn.Linear(feature_dim, DOMAIN_HIDDEN), nn.ReLU(), nn.Linear(DOMAIN_HIDDEN, 1)
+        )
+
+    def forward(self, source, target, progress):
+        features = _ReverseGradient.apply(torch.cat([source, target]), dann_coefficient(progress))
+        domain = torch.cat([torch.zeros(len(source)), torch.ones(len(target))]).to(source.device)
+        logits = self.classifier(features).squeeze(1)
+        return nn.functional.binary_cross_entropy_with_logits(logits, domain)
+
+
+class _AdaptationObjective(nn.Module):
+    """The `fit_network` objective of coral, mmd and dann: cross-entropy of the source batch +
+    weight x discrepancy(source features, target features, progress), the features of both
+    batches computed in one forward pass (so batch norm sees both domains, in training as in
+    its running statistics). Target batches are drawn from a seeded, endlessly reshuffled
+    loader of the target windows."""
+
+    def __init__(self, discrepancy: nn.Module, target: WindowDataset, weight: float, config):
+        super().__init__()
+        self.discrepancy, self.weight = discrepancy, weight
+        generator = torch.Generator().manual_seed(config.seed)
+        loader = DataLoader(
+            target,
+            batch_size=config.batch_size,
+            shuffle=True,
+            generator=generator,
+            drop_last=len(target) > config.batch_size,  # each batch >= 2 for the covariance
+        )
+        self._batches = _endless(loader)
+
+    def forward(self, model, x, y, progress):
+        target_x = next(self._batches)[0].to(x.device)
+        features = model.features(torch.cat([x, target_x]))
+        source, target = features[: len(x)], features[len(x) :]
+        logits = model.head(source)
+        loss = nn.functional.cross_entropy(logits, y)
+        return logits, loss + self.weight * self.discrepancy(source, target, progress)
+
+
+def _endless(loader):
+    while True:
+        yield from loader
+
+
+@torch.no_grad()
+def adapt_batch_norm(model: nn.Module, dataset, batch_size: int, device) -> nn.Module:
+    """AdaBN (Li et al. 2016): `model` with every batch-norm layer's running mean and variance
+    replaced by their averages over the batches of `dataset` (forward passes in training mode,
+    cumulative average, no gradient; a last batch of one window is dropped). Modifies and
+    returns `model`, in eval mode."""
+    norms = [m for m in model.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    momenta = [m.momentum for m in norms]
+    for norm in norms:
+        norm.reset_running_stats()
+        norm.momentum = None  # cumulative moving average
+    model.to(device).train()
+    for x, _ in DataLoader(dataset, batch_size=batch_size, drop_last=len(dataset) > batch_size):
+        model(x.to(device))
+    for norm, momentum in zip(norms, momenta, strict=True):
+        norm.momentum = momentum
+    return model.cpu().eval()
+
+
+# ---- target windows and labels ---------------------------------------------------------------
+
+
+class _Relabelled(torch.utils.data.Dataset):
+    """Windows `positions` of `dataset` with labels mapped to the model's class indices."""
+
+    def __init__(self, dataset: WindowDataset, positions: np.ndarray, to_model: np.ndarray):
+        self.dataset, self.positions, self.to_model = dataset, positions, to_model
+
+    def __len__(self) -> int:
+        return self.positions.size
+
+    def __getitem__(self, index):
+        x, label = self.dataset[int(self.positions[index])]
+        return x, torch.tensor(self.to_model[int(label)])
+
+
+def label_mapping(source_labels, target_labels, target: Path) -> np.ndarray:
+    """int64 [len(target_labels)]: each target class's index among the source classes (-1 when
+    the source lacks it). Raises ValueError, naming the files' classes, when none is shared."""
+    mapping = np.array(
+        [source_labels.index(name) if name in source_labels else -1 for name in target_labels],
+        dtype=np.int64,
+    )
+    if not (mapping >= 0).any():
+        raise ValueError(
+            f"{target}: no class in common with the source (source: {', '.join(source_labels)}; "
+            f"target: {', '.join(target_labels)})"
+        )
+    return mapping
+
+
+def target_recordings(target: Path) -> np.ndarray:
+    """The recording id of each sample of `target` (condition RECORDING_CONDITION); raises
+    ValueError, naming the file, when it has none."""
+    meta = read_dataset(target, load_signals=False)
+    if RECORDING_CONDITION not in meta.conditions:
+        raise ValueError(
+            f"{target}: method 'finetune' needs the condition {RECORDING_CONDITION!r} (a "
+            "recording id per sample, as `diagnosis import` writes) to keep whole recordings "
+            f"out of the test set; the file has: {', '.join(sorted(meta.conditions))}"
+        )
+    return meta.conditions[RECORDING_CONDITION][0]
+
+
+def finetune_split(
+    target_set: WindowDataset,
+    recordings: np.ndarray,
+    to_model: np.ndarray,
+    per_class: int,
+    seed: int,
+) -> tuple[np.ndarray, np.ndarray, dict[str, list[int]]]:
+    """(labelled window positions into `target_set`, held-out sample indices, class -> held
+    recording ids): for each target class the model knows (`to_model` >= 0), its recordings
+    (`recordings`: id per sample of the file) in a seeded random order until they hold
+    `per_class` windows; `per_class` of their windows, drawn at random, are labelled, and every
+    sample of those recordings leaves the test set. Raises ValueError when a class has fewer
+    than `per_class` windows."""
+    rng = np.random.default_rng(seed)
+    window_recordings = recordings[target_set.samples]
+    labelled, held_recordings = [], {}
+    for label, name in enumerate(target_set.label_names):
+        if to_model[label] < 0 or not (target_set.labels == label).any():
+            continue
+        of_class = target_set.labels == label
+        ids = rng.permutation(np.unique(window_recordings[of_class]))
+        counts = np.array([np.count_nonzero(of_class & (window_recordings == i)) for i in ids])
+        if counts.sum() < per_class:
+            raise ValueError(
+                f"{target_set.path}: --target-labels {per_class}: class {name!r} has only "
+                f"{counts.sum()} windows (in {ids.size} recording(s))"
+            )
+        chosen = ids[: np.searchsorted(np.cumsum(counts), per_class) + 1]
+        pool = np.flatnonzero(of_class & np.isin(window_recordings, chosen))
+        labelled.append(np.sort(rng.choice(pool, per_class, replace=False)))
+        held_recordings[name] = sorted(int(i) for i in chosen)
+    held = np.isin(recordings, [i for ids in held_recordings.values() for i in ids])
+    return np.concatenate(labelled), np.flatnonzero(held), held_recordings
+
+
+# ---- the run ---------------------------------------------------------------------------------
+
+
+def _common_channels(source: Path, target: Path, config: TrainConfig) -> list[str]:
+    if config.channels is not None:
+        return config.channels
+    source_channels = read_dataset(source, load_signals=False).channels
+    target_channels = read_dataset(target, load_signals=False).channels
+    common = [name for name in source_channels if name in target_channels]
+    if not common:
+        raise ValueError(
+            f"{target}: no channel in common with the source (source: "
+            f"{', '.join(source_channels)}; target: {', '.join(target_channels)}); pick "
+            "--channels"
+        )
+    return common
+
+
+def _check_inputs(source: Path, target: Path, out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"out {str(out)!r} is a file, not a run directory")
+    for option, path in (("--source", source), ("--target", target)):
+        if not path.is_file():
+            raise FileNotFoundError(f"{option} {path}: no such dataset file")
+    if World.from_env().size > 1:
+        raise ValueError("transfer runs in one process, not under torchrun")
+
+
+def transfer(
+    source: str | Path,
+    target: str | Path,
+    out: str | Path,
+    config: TransferConfig,
+    log: Log = log_to_stderr,
+) -> dict:
+    """Train on `source`, adapt by `config.method`, score on `target` and write the run
+    directory `out` (module docstring). Returns the metrics written to ``metrics.json``.
+    Raises ValueError (FileNotFoundError for a missing file) naming the file or option before
+    anything is written."""
+    source, target, out = Path(source), Path(target), Path(out)
+    _check_inputs(source, target, out)
+    training = replace(config.training, channels=_common_channels(source, target, config.training))
+    device = resolve_device(training.device)
+    train_samples, val_samples = split_samples(source, training)
+    train_set = window_dataset(source, training, train_samples)
+    val_set = window_dataset(source, training, val_samples)
+    target_set = WindowDataset(target, **train_set.input_config)
+    to_model = label_mapping(train_set.label_names, target_set.label_names, target)
+    if config.method in UNSUPERVISED_METHODS and len(target_set) < 2:
+        raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
+    held_out = np.array([], dtype=np.int64)
+    if config.method == "finetune":
+        labelled, held_out, held_recordings = finetune_split(
+            target_set, target_recordings(target), to_model, config.target_labels, training.seed
+        )
+    test_samples = np.setdiff1d(np.unique(target_set.samples), held_out)
+    if test_samples.size == 0:
+        raise ValueError(f"{target}: no target windows left to test on")
+    test_set = WindowDataset(target, samples=test_samples, **train_set.input_config)
+    untested = [
+        name
+        for k, name in enumerate(target_set.label_names)
+        if (target_set.labels == k).any() and not (test_set.labels == k).any()
+    ]
+    if untested:
+        log(f"warning: no test windows of {', '.join(untested)} (all its recordings are held)")
+    meta = checkpoint_dict(
+        model_name=training.model,
+        model_config=network_config(training, train_set),
+        label_names=train_set.label_names,
+        input_config=train_set.input_config,
+        training=training.to_dict(),
+        data=data_fingerprint(source),
+    )
+    log(
+        f"transfer {config.method}: {training.model} on {source.name} ({len(train_set)} "
+        f"training, {len(val_set)} validation windows) -> {target.name} ({len(test_set)} test "
+        f"windows), input {training.input} {list(train_set.item_shape)}, device {device}"
+    )
+
+    fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
+    source_only, history, best_epoch = fit_network(meta, train_set, **fit)
+    adapted, adaptation = source_only, {}
+    if config.method == "adabn":
+        adapted = adapt_batch_norm(
+            copy.deepcopy(source_only), target_set, training.batch_size, device
+        )
+    elif config.method in FEATURE_ALIGNMENT_METHODS:
+        discrepancy = {
+            "coral": _Coral,
+            "mmd": _MMD,
+            "dann": lambda: _DomainAdversary(source_only.feature_dim),
+        }[config.method]
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(training.seed)
+            objective = _AdaptationObjective(
+                discrepancy(), target_set, config.adapt_weight, training
+            )
+        log(f"adaptation: {config.method}, weight {config.adapt_weight:g}")
+        adapted, *run = fit_network(meta, train_set, **fit, objective=objective)
+        adaptation = dict(zip(("history", "best_epoch"), run, strict=True))
+    elif config.method == "finetune":
+        parameters = config.parameters()
+        labelled_set = _Relabelled(target_set, labelled, to_model)
+        log(f"fine-tuning on {len(labelled_set)} labelled target windows, lr {parameters['lr']:g}")
+        adapted, *run = fit_network(
+            meta,
+            labelled_set,
+            **{**fit, "val_set": labelled_set, "config": replace(training, lr=parameters["lr"])},
+            initial_state=source_only.state_dict(),
+        )
+        adaptation = {
+            **dict(zip(("history", "best_epoch"), run, strict=True)),
+            "labelled_windows": [
+                {"sample": int(target_set.samples[i]), "start": int(target_set.starts[i])}
+                for i in labelled
+            ],
+            "held_recordings": held_recordings,
+            "held_samples": held_out.tolist(),
+        }
+
+    model_file = out / TORCH_FILE
+    report = _report(adapted, meta, model_file, test_set, device)
+    baseline = (
+        report
+        if adapted is source_only
+        else _report(source_only, meta, model_file, test_set, device)
+    )
+    record = {
+        "method": config.method,
+        "parameters": config.parameters(),
+        "protocol": _protocol(config.method),
+        "target": data_fingerprint(target),
+    }
+    metrics = {
+        **record,
+        "model": training.model,
+        "training": training.to_dict(),
+        "source": {
+            "history": history,
+            "best_epoch": best_epoch,
+            "train_samples": train_samples.tolist(),
+            "validation_samples": val_samples.tolist(),
+            "train_windows": len(train_set),
+            "validation_windows": len(val_set),
+        },
+        "labels": {
+            "common": [n for n in target_set.label_names if n in train_set.label_names],
+            "source_only": [n for n in train_set.label_names if n not in target_set.label_names],
+            "target_only": [n for n in target_set.label_names if n not in train_set.label_names],
+        },
+        "test": {
+            "samples": test_samples.tolist(),
+            "windows": len(test_set),
+            "adaptation_windows": len(target_set) if config.method in UNSUPERVISED_METHODS else 0,
+            "classes_without_windows": untested,
+        },
+        "source_only_accuracy": baseline["accuracy"],
+        "source_only_macro_f1": baseline["macro_f1"],
+        "adaptation": adaptation,
+        "report": report,
+    }
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / METRICS_FILE, metrics)
+    title = f"{training.model} {config.method}: {source.name} -> {target.name}"
+    plot_confusion(report, out / CONFUSION_FILE, title=title)
+    panels = [("source only (none)", source_only, source_only)]
+    if config.method != "none":
+        # AdaBN keeps the source statistics for source windows (domain-specific batch norm)
+        source_view = source_only if config.method == "adabn" else adapted
+        panels.append((f"after {config.method}", source_view, adapted))
+    _plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
+    save_checkpoint(out, {**meta, "transfer": record}, adapted)
+    log(
+        f"target accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f} "
+        f"(source only: {baseline['accuracy']:.4f}, {baseline['macro_f1']:.4f}); wrote {model_file}"
+    )
+    return metrics
+
+
+def _protocol(method: str) -> str:
+    if method == "none":
+        return "source only: no target window is seen before testing"
+    if method == "finetune":
+        return (
+            "labelled target windows drawn from whole recordings held out of the test set; the "
+            "test set is every window of the other recordings"
+        )
+    return TRANSDUCTIVE
+
+
+def _report(model: nn.Module, meta: dict, model_file: Path, test_set: WindowDataset, device):
+    """The evaluation report of `model` on the target's test windows."""
+    trained = TrainedModel("torch", model, meta, model_file)
+    proba = predict_proba(trained, test_set, device=device)
+    return dataset_report(test_set, proba, meta["label_names"], DEFAULT_BANDS)
+
+
+@torch.no_grad()
+def embedding_features(model: nn.Module, dataset, positions: np.ndarray, device) -> np.ndarray:
+    """`model.features` [len(positions), feature_dim] (float64) of windows `positions` of
+    `dataset`, in eval mode."""
+    model.to(device).eval()
+    loader = DataLoader(Subset(dataset, positions.tolist()), batch_size=256)
+    features = torch.cat([model.features(x.to(device)).cpu() for x, _ in loader])
+    model.cpu()
+    return features.double().numpy()
+
+
+def _plot_embedding(
+    panels: list[tuple[str, nn.Module, nn.Module]],
+    source_set: WindowDataset,
+    target_set: WindowDataset,
+    seed: int,
+    device,
+    path: Path,
+) -> None:
+    """PCA to 2-D of the features of up to EMBEDDING_WINDOWS seeded windows per domain, one
+    panel per (title, model for the source windows, model for the target windows), colour =
+    class, marker = domain; PNG written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from sklearn.decomposition import PCA
+
+    rng = np.random.default_rng(seed)
+    domains = []
+    for name, marker, dataset in (("source", "o", source_set), ("target", "x", target_set)):
+        size = min(EMBEDDING_WINDOWS, len(dataset))
+        positions = np.sort(rng.choice(len(dataset), size, replace=False))
+        names = np.array(dataset.label_names)[dataset.labels[positions]]
+        domains.append((name, marker, dataset, positions, names))
+    classes = list(dict.fromkeys([*source_set.label_names, *target_set.label_names]))
+    colours = {name: plt.cm.tab10(k % 10) for k, name in enumerate(classes)}
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 5), squeeze=False)
+    for ax, (title, source_model, target_model) in zip(axes[0], panels, strict=True):
+        features = [
+            embedding_features(model, dataset, positions, device)
+            for model, (_, _, dataset, positions, _) in zip(
+                (source_model, target_model), domains, strict=True
+            )
+        ]
+        points = PCA(n_components=2, svd_solver="full").fit_transform(np.vstack(features))
+        parts = np.split(points, [len(features[0])])
+        for part, (_, marker, _, _, names) in zip(parts, domains, strict=True):
+            ax.scatter(
+                part[:, 0],
+                part[:, 1],
+                c=[colours[n] for n in names],
+                marker=marker,
+                s=14,
+                alpha=0.6,
+                linewidths=1,
+            )
+        ax.set_title(title)
+        ax.set_xlabel("PC 1")
+        ax.set_ylabel("PC 2")
+    handles = [Line2D([], [], color=colours[n], marker="s", linestyle="", label=n) for n in classes]
+    handles += [
+        Line2D([], [], color="black", marker=marker, linestyle="", label=name)
+        for name, marker, *_ in domains
+    ]
+    axes[0][-1].legend(handles=handles, loc="best", fontsize="small")
+    fig.tight_layout()
+    with atomic_output(path) as temporary:
+        fig.savefig(temporary, format="png", dpi=100)
+    plt.close(fig)

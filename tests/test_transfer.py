@@ -1,0 +1,283 @@
+"""diagnosis.transfer and `diagnosis transfer`: every method on a tiny source/target pair whose
+target is the source seen through another sensor resonance; adaptation beats the source-only
+model there; finetune keeps its labelled recordings out of the test set; classes matched by
+name; input errors (exit status 2, nothing written)."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from scipy.signal import iirpeak, lfilter
+
+from datagen.io import read_dataset, write_dataset
+from diagnosis.checkpoint import load_checkpoint
+from diagnosis.data import WindowDataset
+from diagnosis.training import TrainConfig
+from diagnosis.transfer import (
+    RECORDING_CONDITION,
+    TransferConfig,
+    coral_loss,
+    dann_coefficient,
+    finetune_split,
+    multi_kernel_mmd,
+    transfer,
+)
+
+from .conftest import CLASSES, WINDOW
+from .test_diagnosis_cli import REPORT_KEYS, run
+from .test_training import quiet
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+OUTPUTS = ["confusion.png", "embedding.png", "metrics.json", "model.pt"]
+TRAINING = TrainConfig(model="wdcnn", window=WINDOW, epochs=6, batch_size=32, seed=0)
+QUICK = ["--window", WINDOW, "--epochs", 2, "--batch-size", 32, "--threads", 1]
+SAMPLES_PER_RECORDING = 2
+RESONANCE_HZ = 1500.0
+"""Centre of the target's sensor resonance (quality factor 3), far from the source's."""
+
+
+def write_like(path, data, keep, signals=None, label_names=None, labels=None, recordings=True):
+    """Samples `keep` of dataset `data` written to `path` (signals, label names and labels
+    replaceable), with a recording id per SAMPLES_PER_RECORDING consecutive samples of a
+    class."""
+    conditions = {name: (values[keep], units) for name, (values, units) in data.conditions.items()}
+    if recordings:
+        classes = data.labels[keep]
+        rank = np.array([np.count_nonzero(classes[:i] == c) for i, c in enumerate(classes)])
+        ids = 1000 * classes + rank // SAMPLES_PER_RECORDING
+        conditions[RECORDING_CONDITION] = (ids.astype(np.float64), "1")
+    write_dataset(
+        path,
+        data.signals[keep] if signals is None else signals,
+        fs=data.fs,
+        labels=data.labels[keep] if labels is None else labels,
+        label_names=data.label_names if label_names is None else label_names,
+        channels=data.channels,
+        conditions=conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def shifted_target(train_file, tmp_path_factory):
+    """The source's records through a 1.5 kHz sensor resonance, 3x gain: another domain."""
+    data = read_dataset(train_file)
+    b, a = iirpeak(RESONANCE_HZ, 3.0, data.fs)
+    signals = 3.0 * lfilter(b, a, data.signals.astype(np.float64), axis=-1)
+    path = tmp_path_factory.mktemp("transfer") / "shifted.h5"
+    return write_like(path, data, np.arange(len(data.labels)), signals=signals)
+
+
+@pytest.fixture(scope="module")
+def shifted_runs(train_file, shifted_target, tmp_path_factory):
+    """method -> (run directory, metrics) of none, adabn and coral on the shifted target."""
+    root = tmp_path_factory.mktemp("transfer-runs")
+    return {
+        method: (
+            root / method,
+            transfer(
+                train_file,
+                shifted_target,
+                root / method,
+                TransferConfig(method=method, training=TRAINING),
+                log=quiet,
+            ),
+        )
+        for method in ("none", "adabn", "coral")
+    }
+
+
+def test_adabn_and_coral_beat_the_source_only_model_on_a_shifted_domain(shifted_runs):
+    none = shifted_runs["none"][1]
+    best = none["source"]["history"][none["source"]["best_epoch"] - 1]
+    assert best["val_accuracy"] >= 0.9  # the source itself is learnt
+    assert none["report"]["accuracy"] < 0.8  # the resonance shift hurts (measured 0.68)
+    for method in ("adabn", "coral"):
+        metrics = shifted_runs[method][1]
+        # measured: adabn 0.93, coral 0.91 against 0.68 (seed 0, one thread)
+        assert metrics["report"]["accuracy"] >= none["report"]["accuracy"] + 0.15, method
+        # the same seed gives the same source-only model inside every run
+        assert metrics["source_only_accuracy"] == none["report"]["accuracy"]
+        assert metrics["protocol"].startswith("transductive")
+        assert metrics["test"]["adaptation_windows"] == metrics["test"]["windows"] == 270
+
+
+def test_runs_write_a_checkpoint_that_evaluate_reproduces(shifted_runs, shifted_target, tmp_path):
+    for method, (out, metrics) in shifted_runs.items():
+        assert sorted(p.name for p in out.iterdir()) == OUTPUTS, method
+        assert list(metrics["report"]) == REPORT_KEYS
+        assert json.loads((out / "metrics.json").read_text()) == metrics
+        for image in ("confusion.png", "embedding.png"):
+            assert (out / image).read_bytes()[:4] == b"\x89PNG"
+        checkpoint = torch.load(out / "model.pt", weights_only=True)
+        assert checkpoint["transfer"]["method"] == method
+        assert checkpoint["transfer"]["target"]["file"] == shifted_target.name
+        assert load_checkpoint(out).label_names == CLASSES
+    # the adapted batch-norm statistics are in the checkpoint: evaluate gives the same report
+    report = tmp_path / "report.json"
+    out, metrics = shifted_runs["adabn"]
+    argv = ["evaluate", "--model", out, "--data", shifted_target, "--report", report]
+    assert run(argv + ["--threads", 1])[0] == 0
+    assert json.loads(report.read_text())["accuracy"] == metrics["report"]["accuracy"]
+
+
+@pytest.mark.parametrize("method", ["mmd", "dann"])
+def test_the_other_unsupervised_methods_run_from_the_command_line(
+    method, train_file, shifted_target, tmp_path
+):
+    out = tmp_path / method
+    argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method", method]
+    status, stdout, stderr = run([*argv, "--out", out, *QUICK])
+    assert status == 0, stderr
+    assert sorted(p.name for p in out.iterdir()) == OUTPUTS
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["method"] == method and metrics["parameters"]["adapt_weight"] == 1.0
+    assert len(metrics["adaptation"]["history"]) >= 1
+    assert stdout.startswith(f"accuracy {metrics['report']['accuracy']:.4f}")
+
+
+def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
+    train_file, shifted_target, tmp_path
+):
+    out = tmp_path / "finetune"
+    argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method"]
+    argv += ["finetune", "--target-labels", 5, "--out", out, *QUICK]
+    status, _, stderr = run(argv)
+    assert status == 0, stderr
+    assert sorted(p.name for p in out.iterdir()) == OUTPUTS
+    metrics = json.loads((out / "metrics.json").read_text())
+    adaptation = metrics["adaptation"]
+    recordings = read_dataset(shifted_target, load_signals=False).conditions["recording"][0]
+    labelled = {window["sample"] for window in adaptation["labelled_windows"]}
+    test = set(metrics["test"]["samples"])
+    assert len(adaptation["labelled_windows"]) == 5 * len(CLASSES)
+    assert labelled <= set(adaptation["held_samples"]) and not test & set(
+        adaptation["held_samples"]
+    )
+    assert not set(recordings[list(labelled)]) & set(recordings[list(test)])
+    assert len(test) + len(adaptation["held_samples"]) == 90
+    assert metrics["report"]["labels"] == CLASSES
+    assert sum(map(sum, metrics["report"]["confusion"])) == metrics["test"]["windows"]
+
+
+def test_finetune_split_draws_whole_recordings_until_k_windows_per_class(shifted_target):
+    dataset = WindowDataset(shifted_target, window=WINDOW)  # 3 windows per sample
+    recordings = read_dataset(shifted_target, load_signals=False).conditions["recording"][0]
+    for k, recordings_per_class in ((1, 1), (6, 1), (7, 2)):
+        labelled, held, chosen = finetune_split(dataset, recordings, np.arange(3), k, seed=4)
+        assert [len(ids) for ids in chosen.values()] == [recordings_per_class] * 3
+        assert np.bincount(dataset.labels[labelled]).tolist() == [k] * 3
+        assert set(dataset.samples[labelled]) <= set(held)
+        assert set(recordings[held]) == {i for ids in chosen.values() for i in ids}
+        again = finetune_split(dataset, recordings, np.arange(3), k, seed=4)
+        assert np.array_equal(again[0], labelled) and again[2] == chosen
+
+
+def test_a_prediction_of_a_class_the_target_lacks_is_an_error(train_file, tmp_path):
+    # the source's own inner-race records, labelled "outer" in a target without "inner": a
+    # model that learnt the source calls them inner, a class the target lacks
+    data = read_dataset(train_file)
+    inner = np.flatnonzero(data.labels == CLASSES.index("inner"))
+    target = write_like(
+        tmp_path / "no_inner.h5",
+        data,
+        inner,
+        label_names=["healthy", "outer"],
+        labels=np.ones(inner.size, dtype=np.int64),
+    )
+    config = TransferConfig(method="none", training=TRAINING)
+    metrics = transfer(train_file, target, tmp_path / "run", config, log=quiet)
+    report = metrics["report"]
+    assert metrics["labels"] == {
+        "common": ["healthy", "outer"],
+        "source_only": ["inner"],
+        "target_only": [],
+    }
+    assert report["labels"] == CLASSES  # the model keeps all source classes
+    confusion = np.array(report["confusion"])
+    as_inner = confusion[CLASSES.index("outer"), CLASSES.index("inner")]
+    assert as_inner >= 0.8 * inner.size * 3  # nearly all windows predicted inner ...
+    assert report["accuracy"] == pytest.approx(confusion[2, 2] / (inner.size * 3))  # ... errors
+    assert report["accuracy"] <= 0.2
+    assert report["per_class"]["inner"]["absent"] and report["per_class"]["inner"]["f1"] == 0.0
+
+
+def test_losses_vanish_for_identical_domains_and_grow_with_a_shift():
+    generator = torch.Generator().manual_seed(0)
+    source = torch.randn(64, 8, generator=generator)
+    target = torch.randn(64, 8, generator=generator)
+    assert float(coral_loss(source, source)) == 0.0
+    assert float(coral_loss(source, 3 * target)) > 10 * float(coral_loss(source, target))
+    assert abs(float(multi_kernel_mmd(source, source))) < 1e-6
+    assert float(multi_kernel_mmd(source, target + 2)) > 10 * float(
+        multi_kernel_mmd(source, target)
+    )
+    assert dann_coefficient(0.0) == 0.0 and dann_coefficient(1.0) == pytest.approx(1, abs=1e-4)
+
+
+# ---- input errors ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def bad_targets(train_file, tmp_path_factory):
+    """Targets that transfer refuses: no class in common, no recording id."""
+    root = tmp_path_factory.mktemp("bad-targets")
+    data = read_dataset(train_file)
+    keep = np.arange(6)
+    write_like(root / "ball.h5", data, keep, label_names=["ball"], labels=np.zeros(6, np.int64))
+    write_like(root / "no_recording.h5", data, keep, recordings=False)
+    return root
+
+
+FINETUNE = ["--method", "finetune", "--target-labels", "1"]
+ERRORS = [
+    # (argv after the command, with {source}, {target}, {bad}, {out}; message)
+    (["--source", "{out}/missing.h5", "--target", "{target}", *FINETUNE], "--source"),
+    (
+        ["--source", "{source}", "--target", "{out}/missing.h5", "--method", "none"],
+        "missing.h5: no such dataset",
+    ),
+    (
+        ["--source", "{source}", "--target", "{bad}/ball.h5", "--method", "coral"],
+        "ball.h5: no class in common with the source",
+    ),
+    (
+        ["--source", "{source}", "--target", "{target}", *FINETUNE[:3], "100"],
+        "--target-labels 100: class 'healthy' has only 93 windows",
+    ),
+    (
+        ["--source", "{source}", "--target", "{bad}/no_recording.h5", *FINETUNE],
+        "no_recording.h5: method 'finetune' needs the condition 'recording'",
+    ),
+    (
+        ["--source", "{source}", "--target", "{target}", *FINETUNE[:2]],
+        "'finetune' needs --target-labels",
+    ),
+    (
+        ["--source", "{source}", "--target", "{target}", "--method", "coral", *FINETUNE[2:]],
+        "--target-labels applies to method 'finetune'",
+    ),
+    (["--source", "{source}", "--target", "{target}", "--method", "mixup"], "invalid choice"),
+    (
+        ["--source", "{source}", "--target", "{target}", "--method", "none", "--model", "rf"],
+        "argument --model: invalid choice: 'rf'",
+    ),
+]
+
+
+@pytest.mark.parametrize(("argv", "message"), ERRORS, ids=[e[1][:30] for e in ERRORS])
+def test_input_errors_are_one_line_with_status_2_and_write_nothing(
+    argv, message, train_file, shifted_target, bad_targets, tmp_path
+):
+    out = tmp_path / "out"
+    values = {"source": train_file, "target": shifted_target, "bad": bad_targets, "out": out}
+    argv = ["transfer", *[arg.format(**values) for arg in argv]]
+    status, stdout, stderr = run([*argv, "--out", out / "run", *QUICK])
+    assert status == 2, stderr
+    assert stderr.count("\n") == 1 and stderr.startswith("diagnosis: error: "), stderr
+    assert message in stderr
+    assert not out.exists() and stdout == ""
