@@ -200,7 +200,7 @@ DEFAULTS: dict[str, dict] = {
         "resonance_gain": [0.5, 3.0],
         "unbalance": [0.0, 0.2],
         "misalignment": [0.0, 0.1],
-        "snr_db": [-5.0, 30.0],
+        "snr_db": [-10.0, 30.0],
         "noise_colour": [0.0, 1.0],
         "sensor_gain": [0.8, 1.25],
     },

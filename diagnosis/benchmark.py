@@ -7,7 +7,10 @@ a copy of the test file whose signals got white Gaussian noise at that SNR per c
 (`datagen.sensor.add_noise`, relative to the power of the stored signal, which may already
 hold the generator's own noise). The noise of sample i is drawn from
 ``default_rng([seed, i])``, the same draw at every level (only its scale changes), and the
-same for every method. It writes ``benchmark.md`` (accuracy table, methods x levels),
+same for every method. Each method's run directory also gets ``reports.json``: the
+`diagnosis evaluate` report (per-class precision/recall, confusion, by condition) at every
+level, a list in level order with its ``snr_db``. It writes ``benchmark.md`` (accuracy
+table, methods x levels),
 ``benchmark.csv`` (method, snr_db, accuracy, macro_f1; snr_db "clean" for the unchanged file)
 and ``benchmark.png`` (accuracy vs SNR per method, the clean accuracy dashed), atomically.
 """
@@ -28,7 +31,13 @@ from datagen.sensor import add_noise
 from .baselines import BASELINES
 from .checkpoint import load_checkpoint
 from .data import WindowDataset
-from .evaluation import DEFAULT_BANDS, check_baseline_input, dataset_report, predict_proba
+from .evaluation import (
+    DEFAULT_BANDS,
+    check_baseline_input,
+    dataset_report,
+    predict_proba,
+    write_json,
+)
 from .training import METHODS, TrainConfig, log_to_stderr, resolve_device, train
 
 CLEAN = "clean"
@@ -122,10 +131,12 @@ def benchmark(
         for method in methods:
             train(train_file, out / method, _method_config(base, method), log)
             trained = load_checkpoint(out / method)
+            reports = []
             for level, path in levels:
                 dataset = trained.dataset(path)
                 proba = predict_proba(trained, dataset, device=device)
                 report = dataset_report(dataset, proba, trained.label_names, DEFAULT_BANDS)
+                reports.append({"snr_db": level, **report})
                 rows.append(
                     {
                         "method": method,
@@ -138,6 +149,7 @@ def benchmark(
                     f"{method} on {test_file.name} ({_level_name(level)}): accuracy "
                     f"{report['accuracy']:.4f}"
                 )
+            write_json(out / method / "reports.json", reports)
     _write_csv(rows, out / "benchmark.csv")
     with atomic_output(out / "benchmark.md") as temporary:
         temporary.write_text(markdown_table(rows) + "\n")

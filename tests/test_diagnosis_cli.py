@@ -174,6 +174,12 @@ def test_benchmark_writes_its_table_csv_and_plot(train_file, test_file, tmp_path
     assert table.splitlines()[0] == "| method | clean | -5 dB | 10 dB |"
     assert len(table.splitlines()) == 4
     assert (out / "benchmark.png").read_bytes()[:4] == b"\x89PNG"
+    reports = json.loads((out / "rf" / "reports.json").read_text())
+    assert [report["snr_db"] for report in reports] == ["clean", -5.0, 10.0]
+    assert [report["accuracy"] for report in reports] == [
+        accuracy["rf", level] for level in ("clean", "-5.0", "10.0")
+    ]
+    assert set(REPORT_KEYS) <= set(reports[0])
 
 
 def test_version():
