@@ -52,7 +52,8 @@ def test_cwru_config_is_the_6205_at_12_khz_on_the_radial_channel():
     assert r["rpm"][0] <= 1721 and r["rpm"][1] >= 1797  # speeds measured in the CWRU files
     for key in ("outer_width", "inner_width", "ball_diameter"):
         assert r[key][0] < CWRU_PITS[0] and r[key][1] >= CWRU_PITS[1], key
-    assert r["outer_clock_spread"] == 6.0  # pits at 3, 6 and 12 o'clock
+    # CWRU's pits sit at 3, 6 and 12 o'clock; the model loads only the lower half of the race
+    assert 0 < r["outer_clock_spread"] <= 3.0
     assert r["resonance_frequency"][1] < spec.fs / 2 and r["snr_db"][0] < 0
 
 
