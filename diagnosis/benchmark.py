@@ -93,7 +93,10 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
 
 
 def _method_config(base: TrainConfig, method: str) -> TrainConfig:
-    return replace(base, model=method, input="raw" if method in BASELINES else base.input)
+    """`base` for `method`: the baselines read raw windows, without noise augmentation."""
+    if method in BASELINES:
+        return replace(base, model=method, input="raw", augment_snr=None)
+    return replace(base, model=method)
 
 
 def benchmark(

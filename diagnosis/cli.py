@@ -79,6 +79,16 @@ def _snr_levels(text: str) -> list[float]:
         ) from None
 
 
+def _snr_range(text: str) -> list[float]:
+    try:
+        low, high = (float(value) for value in _names(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--augment-snr takes two comma-separated numbers LOW,HIGH (dB); got {text!r}"
+        ) from None
+    return [low, high]
+
+
 def _method_list(text: str) -> list[str]:
     methods = _names(text)
     unknown = [method for method in methods if method not in METHODS]
@@ -156,6 +166,13 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
     add("--hop", type=int, help="points between window starts (default: the window)")
     add("--channels", type=_names, help="comma-separated channel names (default: all)")
     add("--workers", type=int, default=d.workers, help="DataLoader worker processes (default 0)")
+    add(
+        "--augment-snr",
+        type=_snr_range,
+        metavar="LOW,HIGH",
+        help="add white noise to every training window (raw input) at an SNR drawn from "
+        "LOW..HIGH dB, anew every epoch (default: off)",
+    )
     _threads_option(parser)
 
 
@@ -178,6 +195,7 @@ def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
         seed=args.seed,
         device=args.device,
         workers=args.workers,
+        augment_snr=args.augment_snr,
     )
 
 

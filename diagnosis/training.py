@@ -87,8 +87,11 @@ class TrainConfig:
     patience: epochs without a lower validation loss before stopping; split: "random" or
     "by-condition", holding out whole bands of `split_condition` (`split_bins` equal-width
     bands; 0: one group per distinct value) for validation; val_fraction: the share held
-    out; seed: the split, the initial weights and the shuffling; device: "cpu" or "cuda";
-    workers: DataLoader worker processes (0: load in the training process)."""
+    out; seed: the split, the initial weights, the shuffling and the augmentation noise;
+    device: "cpu" or "cuda"; workers: DataLoader worker processes (0: load in the training
+    process); augment_snr: [low, high] dB, or None: every training window (raw input) gets
+    white Gaussian noise at an SNR drawn uniformly from that range, anew every epoch
+    (`with_noise`); the validation windows are left as they are."""
 
     model: str = "wdcnn"
     input: str = "raw"
@@ -107,6 +110,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     workers: int = 0
+    augment_snr: list[float] | None = None
 
     def __post_init__(self):
         choices = {
@@ -134,6 +138,16 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if self.fs is not None and not self.fs > 0:
             raise ValueError(f"fs must be > 0 Hz, got {self.fs}")
+        if self.augment_snr is not None:
+            if len(self.augment_snr) != 2 or not self.augment_snr[0] <= self.augment_snr[1]:
+                raise ValueError(
+                    f"augment_snr must be [low, high] dB with low <= high, got {self.augment_snr}"
+                )
+            if self.input != "raw" or self.model in BASELINES:
+                raise ValueError(
+                    "augment_snr: noise augmentation applies to the neural models' raw input, "
+                    f"not to model {self.model!r} with input {self.input!r}"
+                )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -362,6 +376,7 @@ def fit_network(
     if objective is not None:
         parameters += list(objective.to(device).parameters())
     optimizer = torch.optim.Adam(parameters, lr=config.lr)
+    noise = torch.Generator(device=device).manual_seed(config.seed + world.rank)
     history, best_loss, best_epoch, best_state = [], float("inf"), 0, None
     for epoch in range(1, config.epochs + 1):
         started = time.perf_counter()
@@ -370,6 +385,8 @@ def fit_network(
         sums = torch.zeros(3, dtype=torch.float64, device=device)  # loss x n, correct, n
         for step, (x, y) in enumerate(loader):
             x, y = x.to(device), y.to(device)
+            if config.augment_snr is not None:
+                x = with_noise(x, config.augment_snr, noise)
             optimizer.zero_grad(set_to_none=True)
             if objective is None:
                 logits = wrapped(x)
@@ -416,6 +433,17 @@ def fit_network(
     if world.rank == 0:
         log(f"best epoch {best_epoch}: val loss {best_loss:.4f}")
     return model.cpu().eval(), history, best_epoch
+
+
+def with_noise(x: torch.Tensor, snr_range, generator: torch.Generator) -> torch.Tensor:
+    """Raw windows x [N, C, L], z-scored (unit power per channel), plus white Gaussian noise
+    at an SNR drawn uniformly from snr_range = (low, high) dB per window, z-scored again."""
+    low, high = snr_range
+    draw = torch.rand(x.shape[0], 1, 1, generator=generator, device=x.device, dtype=x.dtype)
+    scale = 10 ** (-(low + (high - low) * draw) / 20)
+    noisy = x + scale * torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+    centred = noisy - noisy.mean(dim=-1, keepdim=True)
+    return centred / centred.std(dim=-1, correction=0, keepdim=True)
 
 
 def _batch_sums(logits: torch.Tensor, y: torch.Tensor, loss_sum: torch.Tensor) -> torch.Tensor:

@@ -27,7 +27,8 @@ from diagnosis.cli import main
 from diagnosis.data import WindowDataset
 from diagnosis.evaluation import classification_report, dataset_report, predict_proba
 from diagnosis.models import build_model
-from diagnosis.training import TrainConfig, resolve_device, train
+from diagnosis.representations import zscore
+from diagnosis.training import TrainConfig, resolve_device, train, with_noise
 
 from .conftest import CLASSES, WINDOW
 
@@ -299,11 +300,33 @@ def test_accuracy_by_condition_bands_is_nan_safe():
         ({"epochs": 0}, "epochs must be >= 1"),
         ({"lr": 0.0}, "lr must be > 0"),
         ({"device": "tpu"}, "device 'tpu' is not one of cpu, cuda"),
+        ({"fs": 0.0}, "fs must be > 0 Hz"),
+        ({"augment_snr": [5.0, -5.0]}, r"augment_snr must be \[low, high\] dB"),
+        ({"augment_snr": [-5.0, 5.0], "input": "order"}, "applies to the neural models' raw"),
     ],
 )
 def test_train_config_names_the_bad_field(change, message):
     with pytest.raises(ValueError, match=message):
         TrainConfig(**change)
+
+
+def test_noise_augmentation_has_the_drawn_snr_and_keeps_windows_z_scored():
+    """with_noise: SNR of the added noise within the range (window power 1), the result
+    z-scored again, the same draw for the same generator seed and a new one on the next call."""
+    x = torch.from_numpy(zscore(np.random.default_rng(0).standard_normal((400, 2, 8192))))
+    generator = torch.Generator().manual_seed(0)
+    noisy = with_noise(x, (-5.0, 5.0), generator)
+    assert torch.allclose(noisy.mean(-1), torch.zeros(400, 2, dtype=x.dtype), atol=1e-9)
+    assert torch.allclose(noisy.std(-1, correction=0), torch.ones(400, 2, dtype=x.dtype))
+    # noisy = (x + n) / sqrt(1 + p_n), so the correlation with x gives the noise power p_n
+    noise_power = 1 / (noisy * x).mean(-1) ** 2 - 1
+    snr = -10 * torch.log10(noise_power)
+    assert -6 < snr.min() < -4 and 4 < snr.max() < 6  # estimates: +/- 0.5 dB
+    # one draw per window: channel estimates agree (independent draws: 3.3 dB apart on average)
+    assert (snr[:, 0] - snr[:, 1]).abs().mean() < 0.3
+    again = with_noise(x, (-5.0, 5.0), torch.Generator().manual_seed(0))
+    assert torch.equal(noisy, again)
+    assert not torch.equal(noisy, with_noise(x, (-5.0, 5.0), generator))
 
 
 def test_wdcnn_on_an_input_shorter_than_its_minimum_is_refused(train_file, tmp_path):
