@@ -8,15 +8,16 @@ points, and the training time of 5,000 windows x 20 epochs.
    1500-1800 rpm and 20-110 N and a test set at 1800-1900 rpm and 110-150 N (both held out
    of training), the test set at the top of the config's noise range (30 dB: "clean"), each
    with its own seed.
-2. Runs `diagnosis benchmark` on them twice: WDCNN on raw windows with the random-forest and
-   SVM baselines, and the 1-D ResNet on the order-normalized envelope spectrum (on raw
-   windows it takes 2.5 min an epoch on two cores). Every method is trained on the training
+2. Runs `diagnosis benchmark` on them twice: WDCNN on raw windows (trained with white-noise
+   augmentation, `--augment-snr -5,30`) with the random-forest and SVM baselines, and the 1-D
+   ResNet on the order-normalized envelope spectrum (on raw windows it takes 2.5 min an epoch
+   on two cores). Every method is trained on the training
    set (random 80/20 split of its samples for early stopping) and scored on the clean test
    set and with white noise added at each SNR (per channel, relative to the stored signal).
    Windows: 4096 points at 12.8 kHz (0.32 s, four cage revolutions at 1800 rpm: a ball pit
    that strikes on half of its revolutions leaves impacts in nearly every window).
-3. Times `diagnosis train` of WDCNN on 5,000 training windows for 20 epochs (no early stop),
-   as a whole process.
+3. Times `diagnosis train` of WDCNN (augmented) on 5,000 training windows for 20 epochs (no
+   early stop), as a whole process.
 
 Prints the commands, the markdown table (methods x levels, accuracy), the WDCNN
 per-class recall at each level and the timing, with the machine.
@@ -42,7 +43,11 @@ BIN = Path(sys.executable).parent
 TRAIN_BAND = ("randomize.rpm=[1500,1800]", "randomize.load=[20,110]")
 TEST_BAND = ("randomize.rpm=[1800,1900]", "randomize.load=[110,150]", "randomize.snr_db=[30,30]")
 MODEL_INPUT = ("--fs", "12800", "--window", "4096")
-RUNS = (("wdcnn,rf,svm", "raw"), ("resnet1d", "order"))  # methods, input of the neural ones
+AUGMENT = "--augment-snr=-5,30"  # white noise on the raw training windows, dB
+RUNS = (  # methods, the neural ones' input and options
+    ("wdcnn,rf,svm", "raw", (AUGMENT,)),
+    ("resnet1d", "order", ()),
+)
 TIMED_WINDOWS = 5000
 TIMED_EPOCHS = 20
 WINDOWS_PER_SAMPLE = 3  # 1 s at 12.8 kHz in 4096-point windows
@@ -80,12 +85,12 @@ def main() -> None:
         generate(train, args.train_samples, 0, TRAIN_BAND)
         generate(test, args.test_samples, 1, TEST_BAND)
         tables = []
-        for methods, representation in RUNS:
+        for methods, representation, options in RUNS:
             results = work / f"benchmark_{representation}"
             run(
                 [str(BIN / "diagnosis"), "benchmark", "--train", str(train), "--test", str(test)]
                 + ["--methods", methods, "--input", representation, "--snr", args.snr]
-                + ["--out", str(results), "--epochs", "20", *MODEL_INPUT]
+                + ["--out", str(results), "--epochs", "20", *MODEL_INPUT, *options]
             )
             tables.append((representation, (results / "benchmark.md").read_text()))
         recalls = _recalls(work / "benchmark_raw")
@@ -97,7 +102,7 @@ def main() -> None:
             seconds = run(
                 [str(BIN / "diagnosis"), "train", "--data", str(timed), "--out"]
                 + [str(work / "timed"), "--epochs", str(TIMED_EPOCHS)]
-                + ["--patience", str(TIMED_EPOCHS), *MODEL_INPUT]
+                + ["--patience", str(TIMED_EPOCHS), *MODEL_INPUT, AUGMENT]
             )
             metrics = json.loads((work / "timed" / "metrics.json").read_text())
             timing = (metrics, seconds)

@@ -41,7 +41,13 @@ from .evaluation import (
 from .models import MODELS
 from .representations import REPRESENTATIONS
 from .training import DEVICES, METHODS, TrainConfig, resolve_device, train
-from .transfer import FINETUNE_LR_FACTOR, TRANSFER_METHODS, TransferConfig, transfer
+from .transfer import (
+    FINETUNE_LR_FACTOR,
+    FINETUNE_STEPS,
+    TRANSFER_METHODS,
+    TransferConfig,
+    transfer,
+)
 
 DEFAULTS = TrainConfig()
 DEFAULT_SNR = "-10,-5,0,5,10"
@@ -457,6 +463,12 @@ def _add_transfer(commands) -> None:
         type=float,
         help=f"finetune: Adam learning rate (default {FINETUNE_LR_FACTOR:g} x --lr)",
     )
+    parser.add_argument(
+        "--finetune-steps",
+        type=int,
+        default=FINETUNE_STEPS,
+        help=f"finetune: Adam steps (default {FINETUNE_STEPS})",
+    )
     _training_options(parser)
     parser.set_defaults(run=_transfer)
 
@@ -469,6 +481,7 @@ def _transfer(args: argparse.Namespace) -> int:
             target_labels=args.target_labels,
             adapt_weight=args.adapt_weight,
             finetune_lr=args.finetune_lr,
+            finetune_steps=args.finetune_steps,
         )
         metrics = transfer(args.source, args.target, args.out, config)
     print(format_report(metrics["report"]))

@@ -20,7 +20,10 @@ Methods (`TRANSFER_METHODS`):
   coefficient ramped 2 / (1 + exp(-10 p)) - 1 over the share p of training done (Ganin et
   al., "Domain-Adversarial Training of Neural Networks", JMLR 17(59), 2016);
 - ``finetune``: the source-only model fine-tuned on `target_labels` labelled target windows
-  per class, drawn from whole recordings held out of the test set (`finetune_split`).
+  per class, drawn from whole recordings held out of the test set (`finetune_split`), by
+  `finetune_network`: the whole network, a fixed number of Adam steps, each on a class-balanced
+  batch of the labelled windows (at random offsets within their samples) plus a source batch,
+  batch-norm statistics kept at the source's.
 
 The unsupervised methods are transductive (the standard protocol): the unlabelled windows they
 adapt to are the target windows they are scored on; their labels are never read. The run
@@ -39,7 +42,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import ConcatDataset, DataLoader, RandomSampler, Subset, WeightedRandomSampler
 
 from datagen.io import atomic_output, read_dataset
 
@@ -75,8 +78,13 @@ MMD_BANDWIDTHS = (0.25, 0.5, 1.0, 2.0, 4.0)
 pairwise feature distance."""
 DOMAIN_HIDDEN = 100
 """Hidden units of DANN's domain classifier."""
-FINETUNE_LR_FACTOR = 0.1
+FINETUNE_LR_FACTOR = 1.0
 """Default fine-tuning learning rate, as a share of the source training's."""
+FINETUNE_STEPS = 200
+"""Default number of fine-tuning steps (batches)."""
+FINETUNE_OFFSETS = 16
+"""Fine-tuning augmentation: the labelled windows' samples are cut into windows every
+window // FINETUNE_OFFSETS points, each a labelled window of its sample's class."""
 TRANSDUCTIVE = (
     "transductive: the unlabelled target windows used for adaptation are the target windows "
     "evaluated (their labels are not read)"
@@ -90,13 +98,14 @@ class TransferConfig:
     source's order); target_labels: labelled target windows per class, finetune only;
     adapt_weight: weight of the coral / mmd / dann loss next to the cross-entropy;
     finetune_lr: Adam learning rate of the fine-tuning (default: FINETUNE_LR_FACTOR x
-    training.lr), which runs training.epochs epochs at most."""
+    training.lr); finetune_steps: its number of steps (`finetune_network`)."""
 
     method: str
     training: TrainConfig = field(default_factory=TrainConfig)
     target_labels: int | None = None
     adapt_weight: float = 1.0
     finetune_lr: float | None = None
+    finetune_steps: int = FINETUNE_STEPS
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -120,6 +129,8 @@ class TransferConfig:
             raise ValueError(f"adapt_weight must be > 0, got {self.adapt_weight}")
         if self.finetune_lr is not None and not self.finetune_lr > 0:
             raise ValueError(f"finetune_lr must be > 0, got {self.finetune_lr}")
+        if self.finetune_steps < 1:
+            raise ValueError(f"finetune_steps must be >= 1, got {self.finetune_steps}")
 
     def parameters(self) -> dict:
         """The method's own parameters (JSON), as recorded in the checkpoint and metrics."""
@@ -132,7 +143,15 @@ class TransferConfig:
             return parameters
         if self.method == "finetune":
             lr = self.finetune_lr or FINETUNE_LR_FACTOR * self.training.lr
-            return {"target_labels": self.target_labels, "lr": lr, "epochs": self.training.epochs}
+            return {
+                "target_labels": self.target_labels,
+                "lr": lr,
+                "steps": self.finetune_steps,
+                "batch": "class-balanced labelled target windows + source windows, "
+                f"{self.training.batch_size} each",
+                "offsets": f"window // {FINETUNE_OFFSETS}",
+                "batch_norm": "source statistics (eval mode)",
+            }
         return {}
 
 
@@ -276,6 +295,11 @@ class _Relabelled(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return self.positions.size
 
+    @property
+    def labels(self) -> np.ndarray:
+        """The model's class index of each window (no signal read)."""
+        return self.to_model[self.dataset.labels[self.positions]]
+
     def __getitem__(self, index):
         x, label = self.dataset[int(self.positions[index])]
         return x, torch.tensor(self.to_model[int(label)])
@@ -342,6 +366,79 @@ def finetune_split(
         held_recordings[name] = sorted(int(i) for i in chosen)
     held = np.isin(recordings, [i for ids in held_recordings.values() for i in ids])
     return np.concatenate(labelled), np.flatnonzero(held), held_recordings
+
+
+def offset_windows(
+    target_set: WindowDataset, labelled: np.ndarray, to_model: np.ndarray
+) -> torch.utils.data.Dataset:
+    """The fine-tuning windows: the labelled windows `labelled` of `target_set` and every window
+    of their samples at a hop of window // FINETUNE_OFFSETS, labels mapped by `to_model` (each
+    window is of its sample's class). Only the labelled windows' samples are read."""
+    input_config = {**target_set.input_config, "hop": max(1, target_set.window // FINETUNE_OFFSETS)}
+    samples = np.unique(target_set.samples[labelled])
+    shifted = WindowDataset(target_set.path, samples=samples, **input_config)
+    return ConcatDataset(
+        [
+            _Relabelled(target_set, labelled, to_model),
+            _Relabelled(shifted, np.arange(len(shifted)), to_model),
+        ]
+    )
+
+
+def finetune_network(
+    model: nn.Module,
+    labelled: ConcatDataset,
+    source_set,
+    config: TrainConfig,
+    lr: float,
+    steps: int,
+    device,
+    log: Log = log_to_stderr,
+) -> tuple[nn.Module, list[dict]]:
+    """(`model` fine-tuned, history): `steps` Adam steps at `lr` on the whole network, each on
+    the cross-entropy of `config.batch_size` windows of `labelled` (the `_Relabelled` parts of
+    `offset_windows`; drawn with replacement, each class equally often) plus that of
+    `config.batch_size` windows of `source_set` (drawn with replacement, so that the source
+    classes are not forgotten), batch norm in eval mode (the source statistics: a few labelled
+    windows are too few to estimate them). No early stopping: no labelled target window is left
+    to validate on. Seeded by `config.seed`; history: the mean losses of every tenth of the
+    steps. Modifies and returns `model`, on the CPU, in eval mode."""
+    labels = torch.from_numpy(np.concatenate([part.labels for part in labelled.datasets]))
+    counts = torch.bincount(labels)
+    generator = torch.Generator().manual_seed(config.seed)
+    draws = steps * config.batch_size
+    target_batches = DataLoader(
+        labelled,
+        batch_size=config.batch_size,
+        sampler=WeightedRandomSampler(1.0 / counts[labels], draws, generator=generator),
+        num_workers=config.workers,
+    )
+    source_batches = DataLoader(
+        source_set,
+        batch_size=config.batch_size,
+        sampler=RandomSampler(source_set, replacement=True, num_samples=draws, generator=generator),
+        num_workers=config.workers,
+    )
+    model.to(device).eval()
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    history, sums, every = [], torch.zeros(2, dtype=torch.float64), max(1, steps // 10)
+    for step, ((x, y), (xs, ys)) in enumerate(zip(target_batches, source_batches, strict=True), 1):
+        target_loss = nn.functional.cross_entropy(model(x.to(device)), y.to(device))
+        source_loss = nn.functional.cross_entropy(model(xs.to(device)), ys.to(device))
+        optimizer.zero_grad(set_to_none=True)
+        (target_loss + source_loss).backward()
+        optimizer.step()
+        sums += torch.tensor([target_loss.item(), source_loss.item()], dtype=torch.float64)
+        if step % every == 0 or step == steps:
+            n = (step - 1) % every + 1
+            target_mean, source_mean = (sums / n).tolist()
+            history.append({"step": step, "target_loss": target_mean, "source_loss": source_mean})
+            log(
+                f"fine-tune step {step}/{steps}: target loss {target_mean:.4f}, source loss "
+                f"{source_mean:.4f}"
+            )
+            sums.zero_()
+    return model.cpu().eval(), history
 
 
 # ---- the run ---------------------------------------------------------------------------------
@@ -447,16 +544,24 @@ def transfer(
         adaptation = dict(zip(("history", "best_epoch"), run, strict=True))
     elif config.method == "finetune":
         parameters = config.parameters()
-        labelled_set = _Relabelled(target_set, labelled, to_model)
-        log(f"fine-tuning on {len(labelled_set)} labelled target windows, lr {parameters['lr']:g}")
-        adapted, *run = fit_network(
-            meta,
-            labelled_set,
-            **{**fit, "val_set": labelled_set, "config": replace(training, lr=parameters["lr"])},
-            initial_state=source_only.state_dict(),
+        windows = offset_windows(target_set, labelled, to_model)
+        log(
+            f"fine-tuning on {labelled.size} labelled target windows ({len(windows)} with "
+            f"offsets), {parameters['steps']} steps, lr {parameters['lr']:g}"
+        )
+        adapted, finetune_history = finetune_network(
+            copy.deepcopy(source_only),
+            windows,
+            train_set,
+            training,
+            parameters["lr"],
+            parameters["steps"],
+            device,
+            log,
         )
         adaptation = {
-            **dict(zip(("history", "best_epoch"), run, strict=True)),
+            "history": finetune_history,
+            "training_windows": len(windows),
             "labelled_windows": [
                 {"sample": int(target_set.samples[i]), "start": int(target_set.starts[i])}
                 for i in labelled

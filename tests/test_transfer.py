@@ -145,7 +145,7 @@ def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
 ):
     out = tmp_path / "finetune"
     argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method"]
-    argv += ["finetune", "--target-labels", 5, "--out", out, *QUICK]
+    argv += ["finetune", "--target-labels", 5, "--finetune-steps", 20, "--out", out, *QUICK]
     status, _, stderr = run(argv)
     assert status == 0, stderr
     assert sorted(p.name for p in out.iterdir()) == OUTPUTS
@@ -162,6 +162,20 @@ def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
     assert len(test) + len(adaptation["held_samples"]) == 90
     assert metrics["report"]["labels"] == CLASSES
     assert sum(map(sum, metrics["report"]["confusion"])) == metrics["test"]["windows"]
+
+
+def test_finetune_with_k_labels_beats_the_source_only_model_on_a_shifted_domain(
+    train_file, shifted_target, tmp_path
+):
+    config = TransferConfig(method="finetune", training=TRAINING, target_labels=5)
+    metrics = transfer(train_file, shifted_target, tmp_path / "run", config, log=quiet)
+    accuracy, source_only = metrics["report"]["accuracy"], metrics["source_only_accuracy"]
+    print(f"finetune K=5: {accuracy:.4f}, source only on the same windows {source_only:.4f}")
+    # measured: 0.885 against 0.687 (seed 0, one thread)
+    assert accuracy >= source_only + 0.15
+    assert metrics["parameters"]["steps"] == 200 and len(metrics["adaptation"]["history"]) == 10
+    # 5 labelled windows per class plus every window // 16 offset in their samples
+    assert metrics["adaptation"]["training_windows"] > 15
 
 
 def test_finetune_split_draws_whole_recordings_until_k_windows_per_class(shifted_target):
