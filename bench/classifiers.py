@@ -96,7 +96,8 @@ def main() -> None:
         recalls = _recalls(work / "benchmark_raw")
         timing = None
         if not args.skip_timing:
-            samples = math.ceil(TIMED_WINDOWS / WINDOWS_PER_SAMPLE / (1 - VAL_FRACTION))
+            # 1 % more: the class-stratified split rounds each class's share down
+            samples = math.ceil(1.01 * TIMED_WINDOWS / WINDOWS_PER_SAMPLE / (1 - VAL_FRACTION))
             timed = work / "timed.h5"
             generate(timed, samples, 2, TRAIN_BAND)
             seconds = run(
