@@ -85,7 +85,7 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
             channels=config.channels,
             window=config.window,
             hop=config.hop,
-            representation=config.input,
+            representation=config.representation,
             fs=fs,
         )
         if method in BASELINES:
@@ -95,7 +95,7 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
 def _method_config(base: TrainConfig, method: str) -> TrainConfig:
     """`base` for `method`: the baselines read raw windows, without noise augmentation."""
     if method in BASELINES:
-        return replace(base, model=method, input="raw", augment_snr=None)
+        return replace(base, model=method, input="raw", augment_snr=None, band=None)
     return replace(base, model=method)
 
 

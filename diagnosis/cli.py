@@ -85,14 +85,23 @@ def _snr_levels(text: str) -> list[float]:
         ) from None
 
 
-def _snr_range(text: str) -> list[float]:
-    try:
-        low, high = (float(value) for value in _names(text))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--augment-snr takes two comma-separated numbers LOW,HIGH (dB); got {text!r}"
-        ) from None
-    return [low, high]
+def _pair(option: str, units: str):
+    """An argparse type: two comma-separated numbers LOW,HIGH -> [low, high]."""
+
+    def parse(text: str) -> list[float]:
+        try:
+            low, high = (float(value) for value in _names(text))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{option} takes two comma-separated numbers LOW,HIGH ({units}); got {text!r}"
+            ) from None
+        return [low, high]
+
+    return parse
+
+
+_snr_range = _pair("--augment-snr", "dB")
+_band = _pair("--band", "Hz")
 
 
 def _method_list(text: str) -> list[str]:
@@ -173,6 +182,13 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
     add("--channels", type=_names, help="comma-separated channel names (default: all)")
     add("--workers", type=int, default=d.workers, help="DataLoader worker processes (default 0)")
     add(
+        "--band",
+        type=_band,
+        metavar="LOW,HIGH",
+        help="envelope / order input: band-pass LOW..HIGH Hz before the envelope (default: the "
+        "whole band)",
+    )
+    add(
         "--augment-snr",
         type=_snr_range,
         metavar="LOW,HIGH",
@@ -202,6 +218,7 @@ def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
         device=args.device,
         workers=args.workers,
         augment_snr=args.augment_snr,
+        band=args.band,
     )
 
 

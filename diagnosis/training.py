@@ -61,7 +61,10 @@ from .evaluation import (
     write_json,
 )
 from .models import MODELS, build_model
-from .representations import REPRESENTATIONS
+from .representations import REPRESENTATIONS, make_representation
+
+ENVELOPE_INPUTS = ("envelope", "order")
+"""The inputs that band-pass before their Hilbert envelope (`TrainConfig.band`)."""
 
 METHODS = (*MODELS, *BASELINES)
 """Names `TrainConfig.model` accepts: the neural models, then the baselines."""
@@ -91,7 +94,9 @@ class TrainConfig:
     device: "cpu" or "cuda"; workers: DataLoader worker processes (0: load in the training
     process); augment_snr: [low, high] dB, or None: every training window (raw input) gets
     white Gaussian noise at an SNR drawn uniformly from that range, anew every epoch
-    (`with_noise`); the validation windows are left as they are."""
+    (`with_noise`); the validation windows are left as they are; band: [low, high] Hz, or
+    None: the band-pass before the Hilbert envelope of the envelope and order inputs (around
+    the structural resonances the impacts excite; None: the whole band)."""
 
     model: str = "wdcnn"
     input: str = "raw"
@@ -111,6 +116,7 @@ class TrainConfig:
     device: str = "cpu"
     workers: int = 0
     augment_snr: list[float] | None = None
+    band: list[float] | None = None
 
     def __post_init__(self):
         choices = {
@@ -138,6 +144,12 @@ class TrainConfig:
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if self.fs is not None and not self.fs > 0:
             raise ValueError(f"fs must be > 0 Hz, got {self.fs}")
+        if self.band is not None and (self.input not in ENVELOPE_INPUTS or self.model in BASELINES):
+            raise ValueError(
+                f"band applies to the neural models' inputs {', '.join(ENVELOPE_INPUTS)}, not to "
+                f"model {self.model!r} with input {self.input!r}"
+            )
+        make_representation(self.representation)  # a bad band fails here, naming itself
         if self.augment_snr is not None:
             if len(self.augment_snr) != 2 or not self.augment_snr[0] <= self.augment_snr[1]:
                 raise ValueError(
@@ -148,6 +160,13 @@ class TrainConfig:
                     "augment_snr: noise augmentation applies to the neural models' raw input, "
                     f"not to model {self.model!r} with input {self.input!r}"
                 )
+
+    @property
+    def representation(self) -> dict:
+        """The input representation's config (`diagnosis.representations`)."""
+        if self.band is None:
+            return {"name": self.input}
+        return {"name": self.input, "band": list(self.band)}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -231,7 +250,7 @@ def window_dataset(data: Path, config: TrainConfig, samples: np.ndarray) -> Wind
         channels=config.channels,
         window=config.window,
         hop=config.hop,
-        representation=config.input,
+        representation=config.representation,
         fs=config.fs,
         samples=samples,
     )

@@ -28,7 +28,13 @@ from diagnosis.data import WindowDataset
 from diagnosis.evaluation import classification_report, dataset_report, predict_proba
 from diagnosis.models import build_model
 from diagnosis.representations import zscore
-from diagnosis.training import TrainConfig, resolve_device, train, with_noise
+from diagnosis.training import (
+    TrainConfig,
+    resolve_device,
+    train,
+    window_dataset,
+    with_noise,
+)
 
 from .conftest import CLASSES, WINDOW
 
@@ -303,11 +309,27 @@ def test_accuracy_by_condition_bands_is_nan_safe():
         ({"fs": 0.0}, "fs must be > 0 Hz"),
         ({"augment_snr": [5.0, -5.0]}, r"augment_snr must be \[low, high\] dB"),
         ({"augment_snr": [-5.0, 5.0], "input": "order"}, "applies to the neural models' raw"),
+        ({"band": [500.0, 4000.0]}, "band applies to the neural models' inputs envelope, order"),
+        ({"band": [4000.0, 500.0], "input": "order"}, r"band must be \(low, high\) Hz"),
     ],
 )
 def test_train_config_names_the_bad_field(change, message):
     with pytest.raises(ValueError, match=message):
         TrainConfig(**change)
+
+
+def test_a_band_reaches_the_representation_and_the_checkpoint_input(train_file):
+    """--band: the order input of the training windows is band-passed (it differs from the
+    whole-band one) and the band is part of the input config a checkpoint stores."""
+    whole = TrainConfig(input="order", window=WINDOW)
+    banded = TrainConfig(input="order", window=WINDOW, band=[1000.0, 4000.0])
+    assert banded.representation == {"name": "order", "band": [1000.0, 4000.0]}
+    samples = np.arange(3)
+    plain = window_dataset(train_file, whole, samples)
+    passed = window_dataset(train_file, banded, samples)
+    assert passed.input_config["representation"]["band"] == [1000.0, 4000.0]
+    assert passed.item_shape == plain.item_shape
+    assert not np.allclose(passed[0][0].numpy(), plain[0][0].numpy())
 
 
 def test_noise_augmentation_has_the_drawn_snr_and_keeps_windows_z_scored():
