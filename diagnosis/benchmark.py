@@ -30,7 +30,6 @@ from datagen.sensor import add_noise
 
 from .baselines import BASELINES
 from .checkpoint import load_checkpoint
-from .data import WindowDataset
 from .evaluation import (
     DEFAULT_BANDS,
     check_baseline_input,
@@ -38,7 +37,14 @@ from .evaluation import (
     predict_proba,
     write_json,
 )
-from .training import METHODS, TrainConfig, log_to_stderr, resolve_device, train
+from .training import (
+    METHODS,
+    TrainConfig,
+    log_to_stderr,
+    resolve_device,
+    train,
+    window_dataset,
+)
 
 CLEAN = "clean"
 """The snr_db entry of the unchanged test file."""
@@ -79,15 +85,7 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
     """Fail before any training when the test file cannot feed a method."""
     fs = base.fs or read_dataset(train_file, load_signals=False).fs  # the models' rate
     for method in methods:
-        config = _method_config(base, method)
-        dataset = WindowDataset(
-            test,
-            channels=config.channels,
-            window=config.window,
-            hop=config.hop,
-            representation=config.representation,
-            fs=fs,
-        )
+        dataset = window_dataset(test, replace(_method_config(base, method), fs=fs))
         if method in BASELINES:
             check_baseline_input(dataset)
 

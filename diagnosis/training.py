@@ -243,8 +243,9 @@ def split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndarr
     )
 
 
-def window_dataset(data: Path, config: TrainConfig, samples: np.ndarray) -> WindowDataset:
-    """The windows of `samples` of `data` as `config` sets them (channels, window, hop, input)."""
+def window_dataset(data: Path, config: TrainConfig, samples=None) -> WindowDataset:
+    """The windows of `samples` of `data` (default: all) as `config` sets them (channels,
+    window, hop, rate, input)."""
     return WindowDataset(
         data,
         channels=config.channels,
