@@ -29,17 +29,14 @@ import math
 import os
 import platform
 import shlex
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-from common import cpu_model  # bench/common.py, beside this script
+from common import cpu_model, run, tool  # bench/common.py, beside this script
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "default.toml"
-BIN = Path(sys.executable).parent
 TRAIN_BAND = ("randomize.rpm=[1500,1800]", "randomize.load=[20,110]")
 TEST_BAND = ("randomize.rpm=[1800,1900]", "randomize.load=[110,150]", "randomize.snr_db=[30,30]")
 MODEL_INPUT = ("--fs", "12800", "--window", "4096")
@@ -54,18 +51,10 @@ WINDOWS_PER_SAMPLE = 3  # 1 s at 12.8 kHz in 4096-point windows
 VAL_FRACTION = 0.2
 
 
-def run(command: list[str]) -> float:
-    """Run `command` (echoed), failing loudly; returns its wall time, s."""
-    print("$", shlex.join(command), flush=True)
-    start = time.perf_counter()
-    subprocess.run(command, check=True)
-    return time.perf_counter() - start
-
-
 def generate(out: Path, samples: int, seed: int, band) -> None:
     sets = [part for setting in band for part in ("--set", setting)]
     run(
-        [str(BIN / "datagen"), "generate", "--config", str(CONFIG), "--samples", str(samples)]
+        [tool("datagen"), "generate", "--config", str(CONFIG), "--samples", str(samples)]
         + ["--seed", str(seed), "--out", str(out), *sets]
     )
 
@@ -88,7 +77,7 @@ def main() -> None:
         for methods, representation, options in RUNS:
             results = work / f"benchmark_{representation}"
             run(
-                [str(BIN / "diagnosis"), "benchmark", "--train", str(train), "--test", str(test)]
+                [tool("diagnosis"), "benchmark", "--train", str(train), "--test", str(test)]
                 + ["--methods", methods, "--input", representation, "--snr", args.snr]
                 + ["--out", str(results), "--epochs", "20", *MODEL_INPUT, *options]
             )
@@ -101,7 +90,7 @@ def main() -> None:
             timed = work / "timed.h5"
             generate(timed, samples, 2, TRAIN_BAND)
             seconds = run(
-                [str(BIN / "diagnosis"), "train", "--data", str(timed), "--out"]
+                [tool("diagnosis"), "train", "--data", str(timed), "--out"]
                 + [str(work / "timed"), "--epochs", str(TIMED_EPOCHS)]
                 + ["--patience", str(TIMED_EPOCHS), *MODEL_INPUT, AUGMENT]
             )

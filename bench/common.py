@@ -1,8 +1,14 @@
 """Shared by the benchmarks: timing by interleaved medians, and the machine they ran on."""
 
 import platform
+import shlex
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
+
+BIN = Path(sys.executable).parent  # the environment's datagen / diagnosis entry points
 
 
 def cpu_model() -> str:
@@ -27,3 +33,18 @@ def median_wall_times(repeats: int, calls: dict) -> dict:
             call()
             times[name].append(time.perf_counter() - start)
     return {name: statistics.median(values) for name, values in times.items()}
+
+
+def tool(name: str) -> str:
+    """The environment's console script `name` (datagen, diagnosis), else `name` on PATH."""
+    path = BIN / name
+    return str(path) if path.exists() else name
+
+
+def run(command: list) -> float:
+    """Run a command line, echoing it to stderr, stopping on failure; its wall time, s."""
+    command = [str(part) for part in command]
+    print("$ " + shlex.join(command), file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    subprocess.run(command, check=True)
+    return time.perf_counter() - start

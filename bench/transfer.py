@@ -29,7 +29,6 @@ import argparse
 import os
 import platform
 import shlex
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from common import cpu_model  # bench/common.py, beside this script
+from common import cpu_model, run, tool  # bench/common.py, beside this script
 
 from datagen.io import read_dataset
 from diagnosis.checkpoint import load_checkpoint
@@ -48,21 +47,9 @@ from diagnosis.training import TrainConfig
 from diagnosis.transfer import TransferConfig, transfer
 
 ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent  # the environment's datagen / diagnosis entry points
 CWRU_CONFIG = ROOT / "configs" / "cwru_6205.toml"
 MFPT_CONFIG = ROOT / "configs" / "mfpt_nice.toml"
 UNSUPERVISED = ("none", "adabn", "coral", "mmd", "dann")
-
-
-def run(command: list[str]) -> None:
-    """Run a command line, echoing it to stderr; stop on failure."""
-    print("$ " + shlex.join(str(part) for part in command), file=sys.stderr, flush=True)
-    subprocess.run([str(part) for part in command], check=True)
-
-
-def tool(name: str) -> str:
-    path = BIN / name
-    return str(path) if path.exists() else name
 
 
 @dataclass
