@@ -40,7 +40,7 @@ from .evaluation import (
 )
 from .models import MODELS
 from .representations import REPRESENTATIONS
-from .training import DEVICES, METHODS, TrainConfig, resolve_device, train
+from .training import DEVICES, LR_SCHEDULES, METHODS, TrainConfig, resolve_device, train
 from .transfer import (
     FINETUNE_LR_FACTOR,
     FINETUNE_STEPS,
@@ -138,6 +138,12 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
     add("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
     add("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
     add(
+        "--lr-schedule",
+        choices=LR_SCHEDULES,
+        default=d.lr_schedule,
+        help=f"constant, or cosine: annealed to 0 over --epochs (default {d.lr_schedule})",
+    )
+    add(
         "--patience",
         type=int,
         default=d.patience,
@@ -209,6 +215,7 @@ def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
         epochs=args.epochs,
         batch_size=args.batch_size,
         lr=args.lr,
+        lr_schedule=args.lr_schedule,
         patience=args.patience,
         split=args.split,
         split_condition=args.split_condition,

@@ -69,6 +69,7 @@ ENVELOPE_INPUTS = ("envelope", "order")
 METHODS = (*MODELS, *BASELINES)
 """Names `TrainConfig.model` accepts: the neural models, then the baselines."""
 DEVICES = ("cpu", "cuda")
+LR_SCHEDULES = ("constant", "cosine")
 METRICS_FILE = "metrics.json"
 CURVE_FILE = "training_curve.png"
 Log = Callable[[str], None]
@@ -87,7 +88,9 @@ class TrainConfig:
     sampling rate, Hz, the file's signals resampled to it (None: the training file's rate);
     window, hop: points at the model's rate (hop None: window); epochs: at most this many passes;
     batch_size: windows per step (per process under torchrun); lr: Adam's learning rate;
-    patience: epochs without a lower validation loss before stopping; split: "random" or
+    lr_schedule: "constant" (Adam at lr throughout) or "cosine" (lr annealed to 0 over the
+    `epochs`, step by step: Loshchilov & Hutter 2017, SGDR without restarts); patience: epochs
+    without a lower validation loss before stopping; split: "random" or
     "by-condition", holding out whole bands of `split_condition` (`split_bins` equal-width
     bands; 0: one group per distinct value) for validation; val_fraction: the share held
     out; seed: the split, the initial weights, the shuffling and the augmentation noise;
@@ -107,6 +110,7 @@ class TrainConfig:
     epochs: int = 30
     batch_size: int = 64
     lr: float = 1e-3
+    lr_schedule: str = "constant"
     patience: int = 5
     split: str = "random"
     split_condition: str = "rpm"
@@ -124,6 +128,7 @@ class TrainConfig:
             "input": tuple(REPRESENTATIONS),
             "split": SPLIT_METHODS,
             "device": DEVICES,
+            "lr_schedule": LR_SCHEDULES,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -396,6 +401,11 @@ def fit_network(
     if objective is not None:
         parameters += list(objective.to(device).parameters())
     optimizer = torch.optim.Adam(parameters, lr=config.lr)
+    schedule = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * len(loader))
+        if config.lr_schedule == "cosine"
+        else None
+    )
     noise = torch.Generator(device=device).manual_seed(config.seed + world.rank)
     history, best_loss, best_epoch, best_state = [], float("inf"), 0, None
     for epoch in range(1, config.epochs + 1):
@@ -416,6 +426,8 @@ def fit_network(
                 logits, loss = objective(wrapped, x, y, progress)
             loss.backward()
             optimizer.step()
+            if schedule is not None:
+                schedule.step()
             sums += _batch_sums(logits.detach(), y, loss.detach() * len(y))
         train_loss, train_accuracy = _means(_sum_over_world(sums, world))
         _share_rank0_buffers(model, world)
@@ -428,6 +440,7 @@ def fit_network(
             "train_accuracy": train_accuracy,
             "val_loss": val_loss,
             "val_accuracy": val_accuracy,
+            "lr": optimizer.param_groups[0]["lr"],  # after the epoch's last step
             "seconds": round(time.perf_counter() - started, 3),
         }
         history.append(entry)

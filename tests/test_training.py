@@ -128,6 +128,20 @@ def test_training_is_reproducible_for_a_seed(train_file, tmp_path):
         torch.testing.assert_close(value, b["state_dict"][key], rtol=0, atol=0)
 
 
+def test_cosine_schedule_anneals_the_lr_to_zero_and_constant_keeps_it(train_file, tmp_path):
+    lrs = {}
+    for schedule in ("constant", "cosine"):
+        config = TrainConfig(
+            model="wdcnn", window=WINDOW, epochs=3, patience=3, lr=2e-3, lr_schedule=schedule
+        )
+        metrics = train(train_file, tmp_path / schedule, config, log=quiet)
+        lrs[schedule] = [entry["lr"] for entry in metrics["history"]]
+    assert lrs["constant"] == [2e-3] * 3
+    cosine = lrs["cosine"]
+    # after epoch e of 3 (steps counted whole): 2e-3 (1 + cos(pi e / 3)) / 2
+    np.testing.assert_allclose(cosine, [1.5e-3, 0.5e-3, 0.0], atol=1e-12)
+
+
 # ---- checkpoints -----------------------------------------------------------------------------
 
 
@@ -306,6 +320,7 @@ def test_accuracy_by_condition_bands_is_nan_safe():
         ({"epochs": 0}, "epochs must be >= 1"),
         ({"lr": 0.0}, "lr must be > 0"),
         ({"device": "tpu"}, "device 'tpu' is not one of cpu, cuda"),
+        ({"lr_schedule": "step"}, "lr_schedule 'step' is not one of constant, cosine"),
         ({"fs": 0.0}, "fs must be > 0 Hz"),
         ({"augment_snr": [5.0, -5.0]}, r"augment_snr must be \[low, high\] dB"),
         ({"augment_snr": [-5.0, 5.0], "input": "order"}, "applies to the neural models' raw"),
