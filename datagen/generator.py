@@ -69,6 +69,11 @@ CONDITION_UNITS: dict[str, str] = {
     **{f"resonance_frequency_{k}": "Hz" for k in range(1, MAX_RESONANCES + 1)},
     **{f"resonance_damping_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
     **{f"resonance_gain_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
+    "background_rms": "m/s^2",
+    "n_background_resonances": "1",
+    **{f"background_resonance_frequency_{k}": "Hz" for k in range(1, MAX_RESONANCES + 1)},
+    **{f"background_resonance_damping_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
+    **{f"background_resonance_gain_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
     "snr_db": "dB",
     "noise_colour": "1",
     "sensor_gain": "1",
@@ -207,7 +212,7 @@ def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
                 f"randomize.{key} reaches {ranges[key][1]} m, not smaller than the ball "
                 f"diameter {ball_diameter} m (an impossible defect)"
             )
-    for key in ("ball_strike_probability", "noise_colour"):
+    for key in ("ball_strike_probability", "ball_strike_share", "noise_colour"):
         if ranges[key][1] > 1:
             raise ValueError(f"randomize.{key} must lie in [0, 1], got {table[key]!r}")
     if ranges["resonances"][1] > MAX_RESONANCES:
@@ -281,10 +286,44 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
             [draw[f"resonance_damping_{k}"] for k in range(1, n + 1)],
             [draw[f"resonance_gain_{k}"] for k in range(1, n + 1)],
         )
+        signal = signal + _background(spec, seed, index, signal.shape, conditions)
         if noise:
             signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
         signal = signal * draw["sensor_gain"]
     return Sample(label, signal.astype(np.float32), conditions)
+
+
+def _background(spec: DatasetSpec, seed: int, index: int, shape, conditions: dict) -> np.ndarray:
+    """The machine's background vibration at the housing, m/s^2 [C, L]: white Gaussian
+    noise (the broadband forces of the motor, coupling and load machine) through its own
+    direct path and 0-3 resonances drawn from the transmission-path ranges (it reaches the
+    sensor along other structural paths than the bearing's impacts), scaled to an rms of
+    `randomize.background` m/s^2 per channel: an absolute level, independent of the
+    bearing's signal, so a small defect's signal sinks into it as on a real machine (Randall
+    & Antoni, MSSP 25 (2011) 485, sec. 1). Drawn from a stream of its own (spawn key
+    (index, 1)): the rest of the sample is the same with or without it. Records its draws
+    in `conditions`; zeros when the range is [0, 0]."""
+    r = spec.randomize
+    level_range = r["background"]
+    conditions["background_rms"] = 0.0
+    if level_range[1] == 0:
+        return np.zeros(shape)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 1)))
+    level = _uniform(rng, level_range)
+    n = int(rng.integers(r["resonances"][0], r["resonances"][1] + 1))
+    path = {
+        name: [_uniform(rng, r[f"resonance_{name}"]) for _ in range(n)]
+        for name in ("frequency", "damping", "gain")
+    }
+    conditions["background_rms"] = level
+    conditions["n_background_resonances"] = float(n)
+    for name, values in path.items():
+        for k, value in enumerate(values, start=1):
+            conditions[f"background_resonance_{name}_{k}"] = value
+    background = transmission_path(
+        rng.standard_normal(shape), spec.fs, path["frequency"], path["damping"], path["gain"]
+    )
+    return background * level / np.sqrt(np.mean(background**2, axis=-1, keepdims=True))
 
 
 def generate_samples(spec: DatasetSpec, seed: int, indices, workers: int = 1) -> list[Sample]:
@@ -326,6 +365,7 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         "ball_depth": _uniform(rng, r["ball_depth"]),
         "ball_angle_deg": _uniform(rng, (0, 360)),
         "ball_strike_probability": _uniform(rng, r["ball_strike_probability"]),
+        "ball_strike_share": r["ball_strike_share"],
         "cage_angle_deg": _uniform(rng, (0, 360)),
         "clearance": _uniform(rng, r["clearance"]),
         "hertz_constant": scaled(_hertz(spec)),
@@ -542,6 +582,11 @@ def _run_with_motion(setup: SimulationSetup, motion):
     )
     revolutions = int(bsf(geometry, shaft_hz) * (1 + 5 * amplitude) * span) + 16
     strikes = (rng.random(revolutions) < draw["ball_strike_probability"]).astype(float)
+    low, high = draw["ball_strike_share"]
+    if high > low:  # the share of the pit's full drop, anew every revolution
+        strikes *= rng.uniform(low, high, revolutions)
+    else:
+        strikes *= low
     return simulate(
         geometry,
         operating,

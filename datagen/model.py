@@ -152,8 +152,9 @@ class Scratch:
 
     pitch_cos, pitch_sin: cos/sin of each ball's pitch angle 2 pi j / Z (constant);
     ball_cos, ball_sin: cos/sin of the ball angles theta_j at the current instant;
-    phases: [n_defects, 3] cos/sin of each defect's current angle, and 1 where the defect can
-    strike now (0 for a ball pit that misses the races during this ball revolution);
+    phases: [n_defects, 3] cos/sin of each defect's current angle, and the share of its full
+    drop the defect makes now (1 for race defects; for a ball pit, its share this ball
+    revolution: 0 where it misses the races);
     loads: ball loads Q_j, N, of the last force evaluation.
     """
 
@@ -186,10 +187,11 @@ def place_elements(
     an inner-race position turning with the shaft, a pit angle turning at the ball spin rate)
     as (cos, sin) pairs, from the cage/shaft/spin `angles`.
 
-    A ball pit strikes only in the ball revolutions marked 1 in strikes[k, n] (n counts
-    revolutions of the pit from angle -pi/2, so that one revolution holds its outer-race
-    strike at 0 and its inner-race strike at pi); `spin_angle` is the absolute spin angle,
-    rad. A spin axis that wanders keeps a real pit off the races on some turns."""
+    A ball pit drops strikes[k, n] x its full drop in ball revolution n (n counts revolutions
+    of the pit from angle -pi/2, so that one revolution holds its outer-race strike at 0 and
+    its inner-race strike at pi; 0: no strike); `spin_angle` is the absolute spin angle, rad.
+    A spin axis that wanders keeps a real pit off the races on some turns, and on others
+    moves its track off the centre line of the contact, where the race meets less of it."""
     c0, s0 = angles[A_CAGE, 0], angles[A_CAGE, 1]
     for j in range(pitch_cos.shape[0]):
         ball_cos[j] = c0 * pitch_cos[j] - s0 * pitch_sin[j]
@@ -243,10 +245,11 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
             ):
                 continue
             edge = _edge_distance(defects, k, r, abs(sin_def))
+            share = phases[k, 2]  # of the full drop, this revolution
             if cos_def > 0.0:
-                total += defect_drop(edge, r, defects[k, OUTER_RADIUS], True, depth)
+                total += share * defect_drop(edge, r, defects[k, OUTER_RADIUS], True, depth)
             else:
-                total += defect_drop(edge, r, defects[k, INNER_RADIUS], False, depth)
+                total += share * defect_drop(edge, r, defects[k, INNER_RADIUS], False, depth)
         elif cos_ball * cos_def + sin_ball * sin_def > defects[k, COS_HALF_WIDTH]:
             outer = kind == OUTER_KIND
             race = defects[k, OUTER_RADIUS] if outer else defects[k, INNER_RADIUS]

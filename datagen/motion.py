@@ -37,7 +37,8 @@ class Motion:
     """Departures from steady rolling, each on a coarse time grid from t = 0 (start of settling)
     with spacing `step` (s), linearly interpolated to the RK4 stage times: `speed_ratio`
     (instantaneous shaft speed / nominal, > 0), `cage_offset` (cage slip jitter j(t), rad); and
-    `ball_strikes` (0/1 per ball revolution: whether a pit meets the races). None = steady.
+    `ball_strikes` (per ball revolution, the share of a pit's full drop in [0, 1]: 0 where it
+    misses the races). None = steady.
     A series must reach the end of the simulated span (in integrator.simulate: settle + duration
     + the anti-alias filter tail of 16 output samples)."""
 
@@ -130,9 +131,10 @@ def ornstein_uhlenbeck(
 
 
 def strike_table(defects: np.ndarray, track: np.ndarray, pattern=None) -> np.ndarray:
-    """Per packed defect and ball revolution, 1.0 where the defect can strike: ones for race
-    defects; for ball pits `pattern` (a 1-D 0/1 array over the pit's revolutions, ones when
-    None). Shape [n_defects, n_revolutions]."""
+    """Per packed defect and ball revolution, the share of its full drop the defect makes:
+    ones for race defects; for ball pits `pattern` (a 1-D array of shares in [0, 1] over the
+    pit's revolutions, 0 where it misses the races; ones when None). Shape [n_defects,
+    n_revolutions]."""
     n_revolutions = 1
     for k in range(defects.shape[0]):
         if defects[k, KIND] == BALL_KIND:

@@ -24,7 +24,7 @@ from datagen.generator import (
 from datagen.geometry import characteristic_frequencies
 from datagen.io import read_dataset
 from datagen.sensor import transmission_path
-from datagen.signals import amplitude_at, envelope_spectrum
+from datagen.signals import amplitude_at, amplitude_spectrum, envelope_spectrum
 
 SMALL = ["simulation.duration=0.25", "simulation.fs=12000", "simulation.settle=0.1"]
 """Short samples: 0.25 s at 12 kHz after 0.1 s of settling."""
@@ -75,6 +75,7 @@ RANGES = {
     "resonance_gain": [1, 2],
     "unbalance": [0.05, 0.1],
     "misalignment": [0.02, 0.04],
+    "background": [0.1, 0.5],
     "snr_db": [5, 15],
     "noise_colour": [0.2, 0.4],
     "sensor_gain": [0.9, 1.1],
@@ -84,11 +85,14 @@ CLOCK_SPREAD, TOLERANCE = 0.5, 0.05
 DRAWN = {
     "load_n": "load",
     "n_resonances": "resonances",
+    "n_background_resonances": "resonances",
+    "background_rms": "background",
     **{name: name for name in RANGES if name in CONDITION_UNITS},
     **{
-        f"resonance_{quantity}_{k}": f"resonance_{quantity}"
+        f"{prefix}resonance_{quantity}_{k}": f"resonance_{quantity}"
         for quantity in ("frequency", "damping", "gain")
         for k in range(1, RANGES["resonances"][1] + 1)
+        for prefix in ("", "background_")
     },
 }
 LABELLED = [
@@ -128,13 +132,17 @@ def test_defect_quantities_are_nan_exactly_where_the_class_lacks_the_defect(labe
     _, data, _ = labelled
     for row, label in enumerate(data.labels):
         kinds = class_defects(data.label_names[label])
-        n_resonances = int(data.conditions["n_resonances"][0][row])
+        n_resonances = {
+            path: int(data.conditions[f"n_{path}resonances"][0][row])
+            for path in ("", "background_")
+        }
         for name, (values, _) in data.conditions.items():
             kind = name.split("_")[0]
             if kind in DEFECT_KINDS:
                 applies = kind in kinds
-            elif name.startswith("resonance_"):
-                applies = int(name.rsplit("_", 1)[1]) <= n_resonances
+            elif name.startswith(("resonance_", "background_resonance_")):
+                path = "background_" if name.startswith("background_") else ""
+                applies = int(name.rsplit("_", 1)[1]) <= n_resonances[path]
             elif name == "compound_size_ratio":
                 applies = len(kinds) > 1
             else:
@@ -325,6 +333,56 @@ def test_noise_has_the_drawn_snr_per_channel():
         np.testing.assert_allclose(snr, noisy.conditions["snr_db"], atol=0.5)
 
 
+def test_background_has_its_absolute_level_and_leaves_the_bearing_signal_alone():
+    # An absolute level: the same rms whatever the bearing's signal, drawn from its own stream,
+    # so the bearing part of the sample is unchanged; its spectrum peaks at a drawn resonance.
+    quiet = small_spec("dataset.samples=6", "randomize.resonances=[1, 1]")
+    loud = small_spec(
+        "dataset.samples=6", "randomize.resonances=[1, 1]", "randomize.background=[0.5, 2.0]"
+    )
+    levels = []
+    for index in range(6):
+        alone = generate_sample(quiet, 3, index, noise=False)
+        mixed = generate_sample(loud, 3, index, noise=False)
+        c = mixed.conditions
+        assert np.isnan(alone.conditions["n_background_resonances"])
+        assert alone.conditions["background_rms"] == 0
+        assert 0.5 <= c["background_rms"] <= 2.0 and c["n_background_resonances"] == 1
+        bearing = {k: v for k, v in c.items() if not k.startswith(("background", "n_background"))}
+        np.testing.assert_equal(bearing, {k: alone.conditions[k] for k in bearing})
+        background = (mixed.signal.astype(float) - alone.signal) / c["sensor_gain"]
+        rms = np.sqrt(np.mean(background**2, axis=-1))  # at the housing, before the sensor
+        np.testing.assert_allclose(rms, c["background_rms"], rtol=1e-3)
+        freqs, amplitudes = amplitude_spectrum(background, quiet.fs)
+        smooth = np.convolve(amplitudes.mean(axis=0), np.ones(25) / 25, mode="same")
+        peak = freqs[np.argmax(smooth)]
+        assert abs(peak - c["background_resonance_frequency_1"]) < 150, (peak, c)
+        levels.append(c["background_rms"])
+    assert np.ptp(levels) > 0.3  # drawn per sample
+
+
+def test_a_pit_strikes_with_the_share_of_its_full_drop():
+    # share 0: the pit never meets the races, so the signal is the healthy bearing's; a
+    # larger share, a larger departure from it (the same draws otherwise: a constant share
+    # takes nothing from the random stream).
+    common = [
+        "randomize.ball_strike_probability=[1, 1]",
+        "randomize.ball_diameter=[0.3e-3, 0.3e-3]",
+        "randomize.resonances=[0, 0]",
+        "randomize.background=[0, 0]",
+    ]
+    signals = {}
+    for share in (0.0, 0.5, 1.0):
+        spec = small_spec(
+            *common, 'dataset.classes=["ball"]', f"randomize.ball_strike_share=[{share}, {share}]"
+        )
+        signals[share] = generate_sample(spec, 4, 0, noise=False).signal.astype(float)
+    healthy = generate_sample(small_spec(*common, 'dataset.classes=["healthy"]'), 4, 0, noise=False)
+    np.testing.assert_allclose(signals[0.0], healthy.signal, rtol=1e-6, atol=1e-9)
+    departure = {s: np.sqrt(np.mean((x - healthy.signal) ** 2)) for s, x in signals.items()}
+    assert departure[1.0] > 1.5 * departure[0.5] > 0, departure
+
+
 # --- nominal mode -----------------------------------------------------------------------------
 
 
@@ -369,6 +427,8 @@ def test_nominal_mode_uses_the_configured_values():
         ("randomize.profile=round", ["randomize.profile", "rectangular", "smoothed"]),
         ("randomize.speed_fluctuation_frequency=[0, 0]", ["speed_fluctuation_frequency", "> 0"]),
         ("randomize.resonance_frequency=[1000, 7000]", ["resonance_frequency", "6000"]),
+        ("randomize.background=[-1, 1]", ["randomize.background", ">= 0"]),
+        ("randomize.ball_strike_share=[0.5, 1.5]", ["randomize.ball_strike_share", "[0, 1]"]),
     ],
 )
 def test_config_errors_exit_2_and_write_nothing(tmp_path, capsys, override, fragments):
