@@ -24,6 +24,8 @@ from datagen.io import Dataset, read_dataset
 from .representations import Representation, make_representation
 
 DEFAULT_WINDOW = 2048
+FEATURE_CACHE_BYTES = 256 * 2**20
+"""The most bytes of computed features a WindowDataset keeps (its representation not raw)."""
 """Default window length, samples at the model's rate."""
 MAX_DENOMINATOR = 1000
 """Largest up/down factor of the rational approximation of a rate ratio: the resampled rate
@@ -88,7 +90,10 @@ class WindowDataset(torch.utils.data.Dataset):
     Lazy: `__init__` reads only labels and conditions; the file is opened on first access in
     each process (a DataLoader worker opens its own handle, including after a fork) and one
     sample at a time is read (a whole sample, the file's chunk, kept until another is read).
-    No h5py handle is pickled.
+    The features of a representation other than raw are kept once computed (they are
+    deterministic and small: an order spectrum is a few hundred values a channel; at most
+    FEATURE_CACHE_BYTES in all, else none are kept), so later epochs do not recompute them.
+    No h5py handle or cache is pickled.
 
     Per-window metadata for evaluation, arrays of length M = len(self): `samples` (int64
     sample index in the file), `starts` (int64 first point, at the model's rate), `labels`
@@ -151,6 +156,9 @@ class WindowDataset(torch.utils.data.Dataset):
         self._handle: h5py.File | None = None
         self._owner: int | None = None  # id of the process that opened _handle
         self._cache: tuple[int, np.ndarray] | None = None  # (sample, resampled [C', L'])
+        feature_bytes = 4 * len(self) * int(np.prod(self.item_shape))
+        keep = self.representation.name != "raw" and feature_bytes <= FEATURE_CACHE_BYTES
+        self._features: dict[int, np.ndarray] | None = {} if keep else None
 
     def _check_representation(self) -> None:
         rpm = None
@@ -193,10 +201,15 @@ class WindowDataset(torch.utils.data.Dataset):
         return self.samples.size
 
     def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        kept = None if self._features is None else self._features.get(index)
+        if kept is not None:  # a copy: the caller may change its tensor in place
+            return torch.from_numpy(kept.copy()), torch.tensor(self.labels[index])
         start = int(self.starts[index])
         window = self._resampled(int(self.samples[index]))[:, start : start + self.window]
         rpm = self.conditions["rpm"][index] if self.representation.needs_rpm else None
         features = self.representation(window, self.fs, rpm)
+        if self._features is not None:
+            self._features[index] = features.copy()
         return torch.from_numpy(features), torch.tensor(self.labels[index])
 
     def _resampled(self, sample: int) -> np.ndarray:
@@ -212,6 +225,8 @@ class WindowDataset(torch.utils.data.Dataset):
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         state.update(_handle=None, _owner=None, _cache=None)
+        if state["_features"] is not None:
+            state["_features"] = {}
         return state
 
 

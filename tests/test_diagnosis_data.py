@@ -132,6 +132,26 @@ def test_lazy_pickling_and_dataloader_workers(small_file):
     assert np.concatenate([labels for _, labels in serial]).tolist() == dataset.labels.tolist()
 
 
+def test_computed_features_are_kept_and_served_unchanged(small_file, monkeypatch):
+    dataset = WindowDataset(small_file, window=250, representation="order")
+    first = [dataset[i][0].numpy().copy() for i in range(len(dataset))]
+    dataset[0][0].zero_()  # a caller's in-place change does not reach the kept features
+
+    def refuse(*args):
+        raise AssertionError("recomputed a kept window")
+
+    monkeypatch.setattr(dataset.representation.__class__, "__call__", refuse)
+    for index, features in enumerate(first):
+        np.testing.assert_array_equal(dataset[index][0].numpy(), features)
+    clone = pickle.loads(pickle.dumps(dataset))
+    assert clone._features == {}  # the cache does not travel
+    monkeypatch.undo()
+    np.testing.assert_array_equal(clone[3][0].numpy(), first[3])
+    assert WindowDataset(small_file, window=250)._features is None  # raw: not kept
+    monkeypatch.setattr("diagnosis.data.FEATURE_CACHE_BYTES", 16)
+    assert WindowDataset(small_file, window=250, representation="order")._features is None
+
+
 def test_input_config_round_trip(small_file):
     dataset = WindowDataset(
         small_file,
