@@ -11,13 +11,15 @@ points, and the training time of 5,000 windows x 20 epochs.
 2. Runs `diagnosis benchmark` on them twice: WDCNN on raw windows (trained with white-noise
    augmentation, `--augment-snr -5,30`) with the random-forest and SVM baselines, and the 1-D
    ResNet on the order-normalized envelope spectrum (on raw windows it takes 2.5 min an epoch
-   on two cores). Every method is trained on the training
-   set (random 80/20 split of its samples for early stopping) and scored on the clean test
-   set and with white noise added at each SNR (per channel, relative to the stored signal).
-   Windows: 4096 points at 12.8 kHz (0.32 s, four cage revolutions at 1800 rpm: a ball pit
-   that strikes on half of its revolutions leaves impacts in nearly every window).
-3. Times `diagnosis train` of WDCNN (augmented) on 5,000 training windows for 20 epochs (no
-   early stop), as a whole process.
+   on two cores). Every method is trained on the training set (random 80/20 split of its
+   samples; the neural models keep the epoch of the lowest validation loss) and scored on the
+   clean test set and with white noise added at each SNR (per channel, relative to the stored
+   signal). Windows: 8192 points at 12.8 kHz (0.64 s, about eight cage revolutions at 1800
+   rpm: a ball pit that strikes on half of its revolutions leaves impacts in every window)
+   every 4096 points; neural models: 30 epochs, Adam's lr annealed to 0 (`--lr-schedule
+   cosine`), no early stop.
+3. Times `diagnosis train` of WDCNN (augmented) on 5,000 training windows of 4096 points for
+   20 epochs (no early stop, constant lr), as a whole process.
 
 Prints the commands, the markdown table (methods x levels, accuracy), the WDCNN
 per-class recall at each level and the timing, with the machine.
@@ -39,7 +41,9 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "default.toml"
 TRAIN_BAND = ("randomize.rpm=[1500,1800]", "randomize.load=[20,110]")
 TEST_BAND = ("randomize.rpm=[1800,1900]", "randomize.load=[110,150]", "randomize.snr_db=[30,30]")
-MODEL_INPUT = ("--fs", "12800", "--window", "4096")
+MODEL_INPUT = ("--fs", "12800", "--window", "8192", "--hop", "4096")
+FIT = ("--epochs", "30", "--patience", "30", "--lr-schedule", "cosine")
+TIMED_INPUT = ("--fs", "12800", "--window", "4096")
 AUGMENT = "--augment-snr=-5,30"  # white noise on the raw training windows, dB
 RUNS = (  # methods, the neural ones' input and options
     ("wdcnn,rf,svm", "raw", (AUGMENT,)),
@@ -47,7 +51,7 @@ RUNS = (  # methods, the neural ones' input and options
 )
 TIMED_WINDOWS = 5000
 TIMED_EPOCHS = 20
-WINDOWS_PER_SAMPLE = 3  # 1 s at 12.8 kHz in 4096-point windows
+WINDOWS_PER_SAMPLE = 3  # 1 s at 12.8 kHz in the timed run's 4096-point windows
 VAL_FRACTION = 0.2
 
 
@@ -62,7 +66,7 @@ def generate(out: Path, samples: int, seed: int, band) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, help="directory for the data and runs (default: temp)")
-    parser.add_argument("--train-samples", type=int, default=3000)
+    parser.add_argument("--train-samples", type=int, default=6000)
     parser.add_argument("--test-samples", type=int, default=500)
     parser.add_argument("--snr", default="-10,-5,0,5,10")
     parser.add_argument("--skip-timing", action="store_true")
@@ -79,7 +83,7 @@ def main() -> None:
             run(
                 [tool("diagnosis"), "benchmark", "--train", str(train), "--test", str(test)]
                 + ["--methods", methods, "--input", representation, "--snr", args.snr]
-                + ["--out", str(results), "--epochs", "20", *MODEL_INPUT, *options]
+                + ["--out", str(results), *FIT, *MODEL_INPUT, *options]
             )
             tables.append((representation, (results / "benchmark.md").read_text()))
         recalls = _recalls(work / "benchmark_raw")
@@ -92,7 +96,7 @@ def main() -> None:
             seconds = run(
                 [tool("diagnosis"), "train", "--data", str(timed), "--out"]
                 + [str(work / "timed"), "--epochs", str(TIMED_EPOCHS)]
-                + ["--patience", str(TIMED_EPOCHS), *MODEL_INPUT, AUGMENT]
+                + ["--patience", str(TIMED_EPOCHS), *TIMED_INPUT, AUGMENT]
             )
             metrics = json.loads((work / "timed" / "metrics.json").read_text())
             timing = (metrics, seconds)
