@@ -44,6 +44,7 @@ from .training import DEVICES, LR_SCHEDULES, METHODS, TrainConfig, resolve_devic
 from .transfer import (
     FINETUNE_LR_FACTOR,
     FINETUNE_STEPS,
+    LABEL_RECORDINGS,
     TRANSFER_METHODS,
     TransferConfig,
     transfer,
@@ -493,6 +494,13 @@ def _add_transfer(commands) -> None:
         default=FINETUNE_STEPS,
         help=f"finetune: Adam steps (default {FINETUNE_STEPS})",
     )
+    parser.add_argument(
+        "--label-recordings",
+        choices=LABEL_RECORDINGS,
+        default="fewest",
+        help="finetune: a class's labelled windows from the fewest recordings that hold them, "
+        "or spread over up to K recordings, one window each in turn (default fewest)",
+    )
     _training_options(parser)
     parser.set_defaults(run=_transfer)
 
@@ -506,6 +514,7 @@ def _transfer(args: argparse.Namespace) -> int:
             adapt_weight=args.adapt_weight,
             finetune_lr=args.finetune_lr,
             finetune_steps=args.finetune_steps,
+            label_recordings=args.label_recordings,
         )
         metrics = transfer(args.source, args.target, args.out, config)
     print(format_report(metrics["report"]))

@@ -82,6 +82,8 @@ FINETUNE_LR_FACTOR = 1.0
 """Default fine-tuning learning rate, as a share of the source training's."""
 FINETUNE_STEPS = 200
 """Default number of fine-tuning steps (batches)."""
+LABEL_RECORDINGS = ("fewest", "spread")
+"""How `finetune_split` picks the recordings that give a class's labelled windows."""
 FINETUNE_OFFSETS = 16
 """Fine-tuning augmentation: the labelled windows' samples are cut into windows every
 window // FINETUNE_OFFSETS points, each a labelled window of its sample's class."""
@@ -98,7 +100,9 @@ class TransferConfig:
     source's order); target_labels: labelled target windows per class, finetune only;
     adapt_weight: weight of the coral / mmd / dann loss next to the cross-entropy;
     finetune_lr: Adam learning rate of the fine-tuning (default: FINETUNE_LR_FACTOR x
-    training.lr); finetune_steps: its number of steps (`finetune_network`)."""
+    training.lr); finetune_steps: its number of steps (`finetune_network`); label_recordings:
+    where a class's labelled windows come from (`finetune_split`): "fewest" recordings that
+    hold them, or "spread" over as many recordings as there are labels."""
 
     method: str
     training: TrainConfig = field(default_factory=TrainConfig)
@@ -106,6 +110,7 @@ class TransferConfig:
     adapt_weight: float = 1.0
     finetune_lr: float | None = None
     finetune_steps: int = FINETUNE_STEPS
+    label_recordings: str = "fewest"
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -131,6 +136,11 @@ class TransferConfig:
             raise ValueError(f"finetune_lr must be > 0, got {self.finetune_lr}")
         if self.finetune_steps < 1:
             raise ValueError(f"finetune_steps must be >= 1, got {self.finetune_steps}")
+        if self.label_recordings not in LABEL_RECORDINGS:
+            raise ValueError(
+                f"label_recordings {self.label_recordings!r} is not one of "
+                f"{', '.join(LABEL_RECORDINGS)}"
+            )
 
     def parameters(self) -> dict:
         """The method's own parameters (JSON), as recorded in the checkpoint and metrics."""
@@ -151,6 +161,7 @@ class TransferConfig:
                 f"{self.training.batch_size} each",
                 "offsets": f"window // {FINETUNE_OFFSETS}",
                 "batch_norm": "source statistics (eval mode)",
+                "label_recordings": self.label_recordings,
             }
         return {}
 
@@ -340,13 +351,16 @@ def finetune_split(
     to_model: np.ndarray,
     per_class: int,
     seed: int,
+    spread: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, list[int]]]:
     """(labelled window positions into `target_set`, held-out sample indices, class -> held
     recording ids): for each target class the model knows (`to_model` >= 0), its recordings
     (`recordings`: id per sample of the file) in a seeded random order until they hold
-    `per_class` windows; `per_class` of their windows, drawn at random, are labelled, and every
-    sample of those recordings leaves the test set. Raises ValueError when a class has fewer
-    than `per_class` windows."""
+    `per_class` windows, or with `spread` the first min(per_class, number of recordings) of
+    them (one labelled window from each in turn, so the labels span as many recordings, i.e.
+    fault sizes and loads, as they can); `per_class` of their windows, drawn at random, are
+    labelled, and every sample of those recordings leaves the test set. Raises ValueError when
+    a class has fewer than `per_class` windows."""
     rng = np.random.default_rng(seed)
     window_recordings = recordings[target_set.samples]
     labelled, held_recordings = [], {}
@@ -361,9 +375,20 @@ def finetune_split(
                 f"{target_set.path}: --target-labels {per_class}: class {name!r} has only "
                 f"{counts.sum()} windows (in {ids.size} recording(s))"
             )
-        chosen = ids[: np.searchsorted(np.cumsum(counts), per_class) + 1]
-        pool = np.flatnonzero(of_class & np.isin(window_recordings, chosen))
-        labelled.append(np.sort(rng.choice(pool, per_class, replace=False)))
+        if spread:
+            chosen = ids[:per_class]
+            pools = [
+                rng.permutation(np.flatnonzero(of_class & (window_recordings == i))) for i in chosen
+            ]
+            # round robin over the chosen recordings, a recording's windows in random order
+            turns = [
+                pool[n] for n in range(max(map(len, pools))) for pool in pools if n < len(pool)
+            ]
+            labelled.append(np.sort(np.array(turns[:per_class])))
+        else:
+            chosen = ids[: np.searchsorted(np.cumsum(counts), per_class) + 1]
+            pool = np.flatnonzero(of_class & np.isin(window_recordings, chosen))
+            labelled.append(np.sort(rng.choice(pool, per_class, replace=False)))
         held_recordings[name] = sorted(int(i) for i in chosen)
     held = np.isin(recordings, [i for ids in held_recordings.values() for i in ids])
     return np.concatenate(labelled), np.flatnonzero(held), held_recordings
@@ -495,7 +520,12 @@ def transfer(
     held_out = np.array([], dtype=np.int64)
     if config.method == "finetune":
         labelled, held_out, held_recordings = finetune_split(
-            target_set, target_recordings(target), to_model, config.target_labels, training.seed
+            target_set,
+            target_recordings(target),
+            to_model,
+            config.target_labels,
+            training.seed,
+            spread=config.label_recordings == "spread",
         )
     test_samples = np.setdiff1d(np.unique(target_set.samples), held_out)
     if test_samples.size == 0:

@@ -191,6 +191,28 @@ def test_finetune_split_draws_whole_recordings_until_k_windows_per_class(shifted
         assert np.array_equal(again[0], labelled) and again[2] == chosen
 
 
+def test_spread_labels_come_one_window_each_from_as_many_recordings(shifted_target):
+    dataset = WindowDataset(shifted_target, window=WINDOW)
+    recordings = read_dataset(shifted_target, load_signals=False).conditions["recording"][0]
+    window_recordings = recordings[dataset.samples]
+    available = {  # recordings per class
+        label: np.unique(window_recordings[dataset.labels == label]).size for label in range(3)
+    }
+    for k in (1, 2, 3):
+        labelled, held, chosen = finetune_split(
+            dataset, recordings, np.arange(3), k, seed=4, spread=True
+        )
+        assert np.bincount(dataset.labels[labelled]).tolist() == [k] * 3
+        for label, name in enumerate(dataset.label_names):
+            of_class = labelled[dataset.labels[labelled] == label]
+            used = window_recordings[of_class]
+            assert len(chosen[name]) == min(k, available[label])
+            # one window per recording until every chosen recording has one
+            assert np.unique(used).size == min(k, available[label]), (k, name, used)
+        assert set(recordings[held]) == {i for ids in chosen.values() for i in ids}
+    assert min(available.values()) >= 2  # the fixture exercises more than one recording
+
+
 def test_a_prediction_of_a_class_the_target_lacks_is_an_error(train_file, tmp_path):
     # the source's own inner-race records, labelled "outer" in a target without "inner": a
     # model that learnt the source calls them inner, a class the target lacks
