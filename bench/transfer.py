@@ -2,21 +2,27 @@
 
     python bench/transfer.py [--cwru DIR] [--mfpt DIR] [--work DIR] [--samples N]
         [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10] [--model resnet1d]
-        [--input order] [--window 4096] [--epochs 8] [--seed 0] [--threads 1]
+        [--input order] [--window 4096] [--epochs 8] [--seeds 0,1,2] [--threads 1]
+        [--label-recordings fewest|spread]
         [--figures docs/figures] [--set KEY=VALUE ...]
 
 1. imports the real sets (`diagnosis import cwru DIR`, `diagnosis import mfpt DIR`);
-2. generates the simulated source sets matched to them (`datagen generate --config
-   configs/cwru_6205.toml --match cwru.h5`, `datagen generate --config configs/mfpt_nice.toml
-   --match mfpt.h5`; `--set` options go to the CWRU one);
+2. for each of `--seeds`, generates the simulated source sets matched to them with that seed
+   (`datagen generate --config configs/cwru_6205.toml --match cwru.h5 --seed S`, `datagen
+   generate --config configs/mfpt_nice.toml --match mfpt.h5 --seed S`; `--set` options go to
+   the CWRU one) and trains with that seed: the spread between seeds is the run-to-run
+   uncertainty of every figure (about +/- 5 points on CWRU);
 3. runs `diagnosis transfer` (the Python API, `diagnosis.transfer.transfer`) for every method
    on CWRU (finetune with K = 1, 5, 10 labelled windows per class) and `none` on MFPT; no real
    label is read for training except the finetune's K per class;
 4. scores each adapted model per window on the target's test windows and groups them by the
-   conditions `diagnosis import` stores per sample: all recordings, the ball recordings
-   (B007/B014/B021), the OR014@6 recordings (outer, `fault_size_in` 0.014, `clock` 6), the
-   0 hp files and the 1-3 hp files (`load_hp`), and every class's recall;
-5. copies each run's confusion matrix and embedding plot into `--figures` as
+   conditions `diagnosis import` stores per sample: all recordings; the 25 recordings where
+   envelope analysis shows the labelled fault ("visible": healthy, every inner-race file,
+   every outer-race file but OR014@6; the issue's measurement); the ball recordings, also by
+   pit size (B007, B014, B021); the OR014@6 recordings (outer, `fault_size_in` 0.014,
+   `clock` 6); the 0 hp files and the 1-3 hp files (`load_hp`); and every class's recall;
+   each cell is the mean over the seeds, the `all` column also each seed's value;
+5. copies the first seed's confusion matrix and embedding plot of each run into `--figures` as
    `transfer_<method>_confusion.png` / `transfer_<method>_embedding.png` (finetune:
    `transfer_finetune<K>_...`; MFPT: `transfer_mfpt_none_...`).
 
@@ -84,33 +90,46 @@ def score(run_dir: Path, target: Path, test_samples: list[int], groups: dict) ->
     return Scores(grouped, recall)
 
 
+def _or014_at_6(c, y):
+    return (y == "outer") & np.isclose(c["fault_size_in"], 0.014) & np.isclose(c["clock"], 6.0)
+
+
+def _ball_of_size(inches: float):
+    return lambda c, y: (y == "ball") & np.isclose(c["fault_size_in"], inches)
+
+
 CWRU_GROUPS = {
     "all": lambda c, y: np.ones(y.size, bool),
+    "visible": lambda c, y: (y != "ball") & ~_or014_at_6(c, y),
     "ball": lambda c, y: y == "ball",
-    "OR014@6": lambda c, y: (
-        (y == "outer") & np.isclose(c["fault_size_in"], 0.014) & np.isclose(c["clock"], 6.0)
-    ),
+    "B007": _ball_of_size(0.007),
+    "B014": _ball_of_size(0.014),
+    "B021": _ball_of_size(0.021),
+    "OR014@6": _or014_at_6,
     "0 hp": lambda c, y: c["load_hp"] == 0,
     "1-3 hp": lambda c, y: c["load_hp"] > 0,
 }
 MFPT_GROUPS = {"all": lambda c, y: np.ones(y.size, bool)}
 
 
-def percent(pair) -> str:
-    correct, total = pair
-    return "-" if total == 0 else f"{100 * correct / total:.1f}"
+def percent(pairs) -> str:
+    """Mean over the seeds of the accuracy (correct, windows) of each, in %."""
+    shares = [100 * correct / total for correct, total in pairs if total]
+    return f"{np.mean(shares):.1f}" if shares else "-"
 
 
-def transfer_run(args, method, source, target, out, k=None, window=None) -> dict:
+def transfer_run(args, method, source, target, out, seed, k=None, window=None) -> dict:
     training = TrainConfig(
         model=args.model,
         input=args.input,
         window=window or args.window,
         epochs=args.epochs,
-        seed=args.seed,
+        seed=seed,
         lr=args.lr,
     )
-    config = TransferConfig(method=method, training=training, target_labels=k)
+    config = TransferConfig(
+        method=method, training=training, target_labels=k, label_recordings=args.label_recordings
+    )
     start = time.perf_counter()
     metrics = transfer(source, target, out, config)
     metrics["seconds"] = time.perf_counter() - start
@@ -137,6 +156,11 @@ def main(argv=None) -> int:
     parser.add_argument("--mfpt-samples", type=int, default=400, help="simulated MFPT samples")
     parser.add_argument("--methods", default=",".join(UNSUPERVISED))
     parser.add_argument("--finetune", default="1,5,10", help="K values ('' for none)")
+    parser.add_argument(
+        "--label-recordings",
+        default="fewest",
+        help="finetune: labels from the fewest recordings or spread (diagnosis transfer)",
+    )
     parser.add_argument("--model", default="resnet1d")
     parser.add_argument("--input", default="order")
     parser.add_argument("--window", type=int, default=4096, help="CWRU window, points")
@@ -145,7 +169,9 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--epochs", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seeds", default="0", help="comma-separated seeds of the simulated sets and training"
+    )
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures")
     parser.add_argument("--no-figures", action="store_true")
@@ -170,83 +196,68 @@ def main(argv=None) -> int:
 
 
 def _bench(args, work: Path) -> int:
-    cwru, sim_cwru = work / "cwru.h5", work / "sim_cwru.h5"
-    sets = [(args.cwru, "cwru", cwru, args.config, sim_cwru, args.samples, args.overrides)]
+    seeds = [int(seed) for seed in args.seeds.split(",")]
+    cwru, mfpt = work / "cwru.h5", work / "mfpt.h5"
+    real_sets = [(args.cwru, "cwru", cwru, args.config, args.samples, args.overrides)]
     if not args.no_mfpt:
-        sets.append(
-            (
-                args.mfpt,
-                "mfpt",
-                work / "mfpt.h5",
-                MFPT_CONFIG,
-                work / "sim_mfpt.h5",
-                args.mfpt_samples,
-                [],
-            )
-        )
-    for directory, kind, real, config, sim, samples, overrides in sets:
+        real_sets.append((args.mfpt, "mfpt", mfpt, MFPT_CONFIG, args.mfpt_samples, []))
+    for directory, kind, real, *_ in real_sets:
         run([tool("diagnosis"), "import", kind, directory, "--out", real])
-        sets_options = [part for o in overrides for part in ("--set", o)]
-        run(
-            [
-                tool("datagen"),
-                "generate",
-                "--config",
-                config,
-                "--match",
-                real,
-                "--samples",
-                samples,
-                "--seed",
-                args.seed,
-                "--out",
-                sim,
-                *sets_options,
-            ]
-        )
 
-    rows = []
     jobs = [(m, None) for m in args.methods.split(",") if m]
     jobs += [("finetune", int(k)) for k in args.finetune.split(",") if k]
-    for method, k in jobs:
-        stem = method if k is None else f"{method}{k}"
-        out = work / f"run_{stem}"
-        metrics = transfer_run(args, method, sim_cwru, cwru, out, k)
-        scores = score(out, cwru, metrics["test"]["samples"], CWRU_GROUPS)
-        rows.append(("CWRU", stem, scores, metrics))
-        if not args.no_figures:
-            copy_figures(out, args.figures, stem)
-    if not args.no_mfpt:
-        out = work / "run_mfpt_none"
-        metrics = transfer_run(
-            args, "none", work / "sim_mfpt.h5", work / "mfpt.h5", out, window=args.mfpt_window
-        )
-        scores = score(out, work / "mfpt.h5", metrics["test"]["samples"], MFPT_GROUPS)
-        rows.append(("MFPT", "none", scores, metrics))
-        if not args.no_figures:
-            copy_figures(out, args.figures, "mfpt_none")
+    rows = {}  # (target, stem) -> [(scores, metrics) per seed]
+    for seed in seeds:
+        for _, kind, real, config, samples, overrides in real_sets:
+            sets_options = [part for o in overrides for part in ("--set", o)]
+            run(
+                [tool("datagen"), "generate", "--config", config, "--match", real]
+                + ["--samples", samples, "--seed", seed]
+                + ["--out", work / f"sim_{kind}_{seed}.h5", *sets_options]
+            )
+        figures = not args.no_figures and seed == seeds[0]
+        for method, k in jobs:
+            stem = method if k is None else f"{method}{k}"
+            out = work / f"run_{stem}_{seed}"
+            metrics = transfer_run(args, method, work / f"sim_cwru_{seed}.h5", cwru, out, seed, k)
+            scores = score(out, cwru, metrics["test"]["samples"], CWRU_GROUPS)
+            rows.setdefault(("CWRU", stem), []).append((scores, metrics))
+            if figures:
+                copy_figures(out, args.figures, stem)
+        if not args.no_mfpt:
+            out = work / f"run_mfpt_none_{seed}"
+            source = work / f"sim_mfpt_{seed}.h5"
+            metrics = transfer_run(args, "none", source, mfpt, out, seed, window=args.mfpt_window)
+            scores = score(out, mfpt, metrics["test"]["samples"], MFPT_GROUPS)
+            rows.setdefault(("MFPT", "none"), []).append((scores, metrics))
+            if figures:
+                copy_figures(out, args.figures, "mfpt_none")
 
     classes = ["healthy", "inner", "outer", "ball"]
     print()
     print(
         f"Sim-to-real accuracy, % of windows ({args.model}, input {args.input}, window "
-        f"{args.window} (MFPT {args.mfpt_window}), {args.epochs} epochs, seed {args.seed}; "
-        f"source: {args.samples} simulated CWRU samples, {args.mfpt_samples} MFPT)"
+        f"{args.window} (MFPT {args.mfpt_window}), {args.epochs} epochs; source: "
+        f"{args.samples} simulated CWRU samples, {args.mfpt_samples} MFPT; mean over seeds "
+        f"{args.seeds}; finetune labels: {args.label_recordings} recordings)"
     )
     print()
-    head = ["target", "method", *CWRU_GROUPS, *(f"recall {c}" for c in classes), "s"]
+    head = ["target", "method", *CWRU_GROUPS, *(f"recall {c}" for c in classes)]
+    head += ["all, per seed", "s"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * 2 + "---:|" * (len(head) - 2))
-    for target, stem, scores, metrics in rows:
+    for (target, stem), runs in rows.items():
         cells = [target, stem]
-        cells += [percent(scores.groups.get(g, (0, 0))) for g in CWRU_GROUPS]
-        cells += [percent(scores.recall.get(c, (0, 0))) for c in classes]
-        cells.append(f"{metrics['seconds']:.0f}")
+        cells += [percent([s.groups.get(g, (0, 0)) for s, _ in runs]) for g in CWRU_GROUPS]
+        cells += [percent([s.recall.get(c, (0, 0)) for s, _ in runs]) for c in classes]
+        cells.append(" / ".join(percent([s.groups["all"]]) for s, _ in runs))
+        cells.append(f"{np.mean([m['seconds'] for _, m in runs]):.0f}")
         print("| " + " | ".join(cells) + " |")
     print()
+    first = next(iter(rows.values()))[0][0]
     print(
         "windows per group (CWRU): "
-        + ", ".join(f"{g} {rows[0][2].groups[g][1]}" for g in CWRU_GROUPS)
+        + ", ".join(f"{g} {first.groups[g][1]}" for g in CWRU_GROUPS)
         + "; finetune rows: the test windows left after its labelled recordings are held out"
     )
     print(
