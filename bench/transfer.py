@@ -2,7 +2,8 @@
 
     python bench/transfer.py [--cwru DIR] [--mfpt DIR] [--work DIR] [--samples N]
         [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10] [--model resnet1d]
-        [--input order] [--window 4096] [--epochs 8] [--seeds 0,1,2] [--threads 1]
+        [--input order] [--window 4096] [--epochs 8] [--patience 5]
+        [--lr-schedule constant|cosine] [--seeds 0,1,2] [--threads 1]
         [--label-recordings fewest|spread]
         [--figures docs/figures] [--set KEY=VALUE ...]
 
@@ -124,8 +125,10 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
         input=args.input,
         window=window or args.window,
         epochs=args.epochs,
+        patience=args.patience,
         seed=seed,
         lr=args.lr,
+        lr_schedule=args.lr_schedule,
     )
     config = TransferConfig(
         method=method, training=training, target_labels=k, label_recordings=args.label_recordings
@@ -169,6 +172,8 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--epochs", type=int, default=8)
     parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--lr-schedule", default="constant", help="constant or cosine")
+    parser.add_argument("--patience", type=int, default=5)
     parser.add_argument(
         "--seeds", default="0", help="comma-separated seeds of the simulated sets and training"
     )
