@@ -3,7 +3,7 @@
     python bench/transfer.py [--cwru DIR] [--mfpt DIR] [--work DIR] [--samples N]
         [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10] [--model resnet1d]
         [--input order] [--window 4096] [--epochs 8] [--patience 5]
-        [--lr-schedule constant|cosine] [--seeds 0,1,2] [--threads 1]
+        [--lr-schedule constant|cosine] [--band LOW,HIGH] [--seeds 0,1,2] [--threads 1]
         [--label-recordings fewest|spread]
         [--figures docs/figures] [--set KEY=VALUE ...]
 
@@ -129,6 +129,7 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
         seed=seed,
         lr=args.lr,
         lr_schedule=args.lr_schedule,
+        band=args.band,
     )
     config = TransferConfig(
         method=method, training=training, target_labels=k, label_recordings=args.label_recordings
@@ -174,6 +175,11 @@ def main(argv=None) -> int:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--lr-schedule", default="constant", help="constant or cosine")
     parser.add_argument("--patience", type=int, default=5)
+    parser.add_argument(
+        "--band",
+        type=lambda text: [float(value) for value in text.split(",")],
+        help="LOW,HIGH Hz: band-pass before the envelope of the order input (default: none)",
+    )
     parser.add_argument(
         "--seeds", default="0", help="comma-separated seeds of the simulated sets and training"
     )
