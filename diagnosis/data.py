@@ -24,9 +24,9 @@ from datagen.io import Dataset, read_dataset
 from .representations import Representation, make_representation
 
 DEFAULT_WINDOW = 2048
+"""Default window length, samples at the model's rate."""
 FEATURE_CACHE_BYTES = 256 * 2**20
 """The most bytes of computed features a WindowDataset keeps (its representation not raw)."""
-"""Default window length, samples at the model's rate."""
 MAX_DENOMINATOR = 1000
 """Largest up/down factor of the rational approximation of a rate ratio: the resampled rate
 is off by a relative 1e-5 or less for any pair of rates, exact for ratios such as 1/4 or 15/32."""

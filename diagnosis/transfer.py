@@ -276,7 +276,6 @@ def _endless(loader):
 
 
 @torch.no_grad()
-@torch.no_grad()
 def adapt_batch_norm(model: nn.Module, dataset, batch_size: int, device) -> nn.Module:
     """AdaBN (Li et al. 2016): `model` with every batch-norm layer's running mean and variance
     replaced by their averages over the batches of `dataset` (forward passes in training mode,
