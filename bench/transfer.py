@@ -4,7 +4,7 @@
         [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10] [--model resnet1d]
         [--input order] [--window 4096] [--epochs 8] [--patience 5]
         [--lr-schedule constant|cosine] [--band LOW,HIGH] [--seeds 0,1,2] [--threads 1]
-        [--label-recordings fewest|spread]
+        [--label-recordings fewest|spread] [--finetune-source-weight W]
         [--figures docs/figures] [--set KEY=VALUE ...]
 
 1. imports the real sets (`diagnosis import cwru DIR`, `diagnosis import mfpt DIR`);
@@ -51,7 +51,7 @@ from diagnosis.checkpoint import load_checkpoint
 from diagnosis.data import WindowDataset
 from diagnosis.evaluation import predict_proba
 from diagnosis.training import TrainConfig
-from diagnosis.transfer import TransferConfig, transfer
+from diagnosis.transfer import FINETUNE_SOURCE_WEIGHT, TransferConfig, transfer
 
 ROOT = Path(__file__).resolve().parents[1]
 CWRU_CONFIG = ROOT / "configs" / "cwru_6205.toml"
@@ -132,7 +132,11 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
         band=args.band,
     )
     config = TransferConfig(
-        method=method, training=training, target_labels=k, label_recordings=args.label_recordings
+        method=method,
+        training=training,
+        target_labels=k,
+        label_recordings=args.label_recordings,
+        finetune_source_weight=args.finetune_source_weight,
     )
     start = time.perf_counter()
     metrics = transfer(source, target, out, config)
@@ -164,6 +168,12 @@ def main(argv=None) -> int:
         "--label-recordings",
         default="fewest",
         help="finetune: labels from the fewest recordings or spread (diagnosis transfer)",
+    )
+    parser.add_argument(
+        "--finetune-source-weight",
+        type=float,
+        default=FINETUNE_SOURCE_WEIGHT,
+        help="finetune: weight of the source batches (diagnosis transfer)",
     )
     parser.add_argument("--model", default="resnet1d")
     parser.add_argument("--input", default="order")
@@ -250,7 +260,8 @@ def _bench(args, work: Path) -> int:
         f"Sim-to-real accuracy, % of windows ({args.model}, input {args.input}, window "
         f"{args.window} (MFPT {args.mfpt_window}), {args.epochs} epochs; source: "
         f"{args.samples} simulated CWRU samples, {args.mfpt_samples} MFPT; mean over seeds "
-        f"{args.seeds}; finetune labels: {args.label_recordings} recordings)"
+        f"{args.seeds}; finetune labels: {args.label_recordings} recordings, source weight "
+        f"{args.finetune_source_weight:g})"
     )
     print()
     head = ["target", "method", *CWRU_GROUPS, *(f"recall {c}" for c in classes)]

@@ -43,6 +43,7 @@ from .representations import REPRESENTATIONS
 from .training import DEVICES, LR_SCHEDULES, METHODS, TrainConfig, resolve_device, train
 from .transfer import (
     FINETUNE_LR_FACTOR,
+    FINETUNE_SOURCE_WEIGHT,
     FINETUNE_STEPS,
     LABEL_RECORDINGS,
     TRANSFER_METHODS,
@@ -495,6 +496,13 @@ def _add_transfer(commands) -> None:
         help=f"finetune: Adam steps (default {FINETUNE_STEPS})",
     )
     parser.add_argument(
+        "--finetune-source-weight",
+        type=float,
+        default=FINETUNE_SOURCE_WEIGHT,
+        help="finetune: weight of the source windows' cross-entropy next to the labelled "
+        f"target windows' (default {FINETUNE_SOURCE_WEIGHT:g}; 0: target labels only)",
+    )
+    parser.add_argument(
         "--label-recordings",
         choices=LABEL_RECORDINGS,
         default="fewest",
@@ -514,6 +522,7 @@ def _transfer(args: argparse.Namespace) -> int:
             adapt_weight=args.adapt_weight,
             finetune_lr=args.finetune_lr,
             finetune_steps=args.finetune_steps,
+            finetune_source_weight=args.finetune_source_weight,
             label_recordings=args.label_recordings,
         )
         metrics = transfer(args.source, args.target, args.out, config)

@@ -22,8 +22,8 @@ Methods (`TRANSFER_METHODS`):
 - ``finetune``: the source-only model fine-tuned on `target_labels` labelled target windows
   per class, drawn from whole recordings held out of the test set (`finetune_split`), by
   `finetune_network`: the whole network, a fixed number of Adam steps, each on a class-balanced
-  batch of the labelled windows (at random offsets within their samples) plus a source batch,
-  batch-norm statistics kept at the source's.
+  batch of the labelled windows (at random offsets within their samples) plus a weighted
+  source batch, batch-norm statistics kept at the source's.
 
 The unsupervised methods are transductive (the standard protocol): the unlabelled windows they
 adapt to are the target windows they are scored on; their labels are never read. The run
@@ -82,6 +82,11 @@ FINETUNE_LR_FACTOR = 1.0
 """Default fine-tuning learning rate, as a share of the source training's."""
 FINETUNE_STEPS = 200
 """Default number of fine-tuning steps (batches)."""
+FINETUNE_SOURCE_WEIGHT = 1.0
+"""Default weight of the source batches' cross-entropy next to the labelled target windows'
+during fine-tuning. Lower weights let the real labels overrule the simulated classes where
+the two disagree, and overfit the labelled recordings sooner; on CWRU no weight in 0-1 was
+better at every K and label protocol (docs/diagnosis.md)."""
 LABEL_RECORDINGS = ("fewest", "spread")
 """How `finetune_split` picks the recordings that give a class's labelled windows."""
 FINETUNE_OFFSETS = 16
@@ -100,7 +105,9 @@ class TransferConfig:
     source's order); target_labels: labelled target windows per class, finetune only;
     adapt_weight: weight of the coral / mmd / dann loss next to the cross-entropy;
     finetune_lr: Adam learning rate of the fine-tuning (default: FINETUNE_LR_FACTOR x
-    training.lr); finetune_steps: its number of steps (`finetune_network`); label_recordings:
+    training.lr); finetune_steps: its number of steps; finetune_source_weight: the weight of
+    the source batches' cross-entropy (`finetune_network`; 0: the labelled target windows
+    only); label_recordings:
     where a class's labelled windows come from (`finetune_split`): "fewest" recordings that
     hold them, or "spread" over as many recordings as there are labels."""
 
@@ -110,6 +117,7 @@ class TransferConfig:
     adapt_weight: float = 1.0
     finetune_lr: float | None = None
     finetune_steps: int = FINETUNE_STEPS
+    finetune_source_weight: float = FINETUNE_SOURCE_WEIGHT
     label_recordings: str = "fewest"
 
     def __post_init__(self):
@@ -136,6 +144,10 @@ class TransferConfig:
             raise ValueError(f"finetune_lr must be > 0, got {self.finetune_lr}")
         if self.finetune_steps < 1:
             raise ValueError(f"finetune_steps must be >= 1, got {self.finetune_steps}")
+        if not self.finetune_source_weight >= 0:
+            raise ValueError(
+                f"finetune_source_weight must be >= 0, got {self.finetune_source_weight}"
+            )
         if self.label_recordings not in LABEL_RECORDINGS:
             raise ValueError(
                 f"label_recordings {self.label_recordings!r} is not one of "
@@ -159,6 +171,7 @@ class TransferConfig:
                 "steps": self.finetune_steps,
                 "batch": "class-balanced labelled target windows + source windows, "
                 f"{self.training.batch_size} each",
+                "source_weight": self.finetune_source_weight,
                 "offsets": f"window // {FINETUNE_OFFSETS}",
                 "batch_norm": "source statistics (eval mode)",
                 "label_recordings": self.label_recordings,
@@ -419,15 +432,18 @@ def finetune_network(
     steps: int,
     device,
     log: Log = log_to_stderr,
+    source_weight: float = FINETUNE_SOURCE_WEIGHT,
 ) -> tuple[nn.Module, list[dict]]:
     """(`model` fine-tuned, history): `steps` Adam steps at `lr` on the whole network, each on
     the cross-entropy of `config.batch_size` windows of `labelled` (the `_Relabelled` parts of
-    `offset_windows`; drawn with replacement, each class equally often) plus that of
-    `config.batch_size` windows of `source_set` (drawn with replacement, so that the source
-    classes are not forgotten), batch norm in eval mode (the source statistics: a few labelled
-    windows are too few to estimate them). No early stopping: no labelled target window is left
-    to validate on. Seeded by `config.seed`; history: the mean losses of every tenth of the
-    steps. Modifies and returns `model`, on the CPU, in eval mode."""
+    `offset_windows`; drawn with replacement, each class equally often) plus `source_weight` x
+    that of `config.batch_size` windows of `source_set` (drawn with replacement: the simulation
+    keeps the features general, where the few labelled recordings alone would be memorized; a
+    weight below 1 lets the real labels win where the two disagree), batch norm in eval mode (the
+    source statistics: a few labelled windows are too few to estimate them). No early
+    stopping: no labelled target window is left to validate on. Seeded by `config.seed`;
+    history: the mean losses of every tenth of the steps. Modifies and returns `model`, on the
+    CPU, in eval mode."""
     labels = torch.from_numpy(np.concatenate([part.labels for part in labelled.datasets]))
     counts = torch.bincount(labels)
     generator = torch.Generator().manual_seed(config.seed)
@@ -451,7 +467,7 @@ def finetune_network(
         target_loss = nn.functional.cross_entropy(model(x.to(device)), y.to(device))
         source_loss = nn.functional.cross_entropy(model(xs.to(device)), ys.to(device))
         optimizer.zero_grad(set_to_none=True)
-        (target_loss + source_loss).backward()
+        (target_loss + source_weight * source_loss).backward()
         optimizer.step()
         sums += torch.tensor([target_loss.item(), source_loss.item()], dtype=torch.float64)
         if step % every == 0 or step == steps:
@@ -588,6 +604,7 @@ def transfer(
             parameters["steps"],
             device,
             log,
+            source_weight=config.finetune_source_weight,
         )
         adaptation = {
             "history": finetune_history,

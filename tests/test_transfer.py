@@ -178,6 +178,30 @@ def test_finetune_with_k_labels_beats_the_source_only_model_on_a_shifted_domain(
     assert metrics["adaptation"]["training_windows"] > 15
 
 
+def test_the_source_weight_decides_between_simulated_and_real_labels_where_they_disagree(
+    train_file, tmp_path
+):
+    """Target: the source's own records with 'inner' and 'outer' swapped. Fine-tuned on 5
+    labelled windows per class, a model follows the target's names the more, the less weight
+    the source batches (which say the opposite) get."""
+    data = read_dataset(train_file)
+    swapped = np.array([CLASSES.index(name) for name in ("healthy", "outer", "inner")])
+    target = write_like(
+        tmp_path / "swapped.h5", data, np.arange(len(data.labels)), labels=swapped[data.labels]
+    )
+    accuracy = {}
+    for weight in (0.0, 1.0):
+        config = TransferConfig(
+            method="finetune", training=TRAINING, target_labels=5, finetune_source_weight=weight
+        )
+        metrics = transfer(train_file, target, tmp_path / f"run{weight}", config, log=quiet)
+        assert metrics["parameters"]["source_weight"] == weight
+        accuracy[weight] = metrics["report"]["accuracy"]
+    print(f"swapped target, accuracy by source weight: {accuracy}")
+    # measured: 0.746 at weight 0, 0.345 at weight 1 (= the source-only model's)
+    assert accuracy[0.0] >= accuracy[1.0] + 0.25
+
+
 def test_finetune_split_draws_whole_recordings_until_k_windows_per_class(shifted_target):
     dataset = WindowDataset(shifted_target, window=WINDOW)  # 3 windows per sample
     recordings = read_dataset(shifted_target, load_signals=False).conditions["recording"][0]
@@ -296,6 +320,10 @@ ERRORS = [
     (
         ["--source", "{source}", "--target", "{target}", "--method", "coral", *FINETUNE[2:]],
         "--target-labels applies to method 'finetune'",
+    ),
+    (
+        ["--source", "{source}", "--target", "{target}", *FINETUNE, "--finetune-source-weight=-1"],
+        "finetune_source_weight must be >= 0, got -1.0",
     ),
     (["--source", "{source}", "--target", "{target}", "--method", "mixup"], "invalid choice"),
     (
