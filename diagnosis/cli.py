@@ -39,7 +39,7 @@ from .evaluation import (
     write_json,
 )
 from .models import MODELS
-from .representations import REPRESENTATIONS
+from .representations import REPRESENTATIONS, OrderSpectrum
 from .training import DEVICES, LR_SCHEDULES, METHODS, TrainConfig, resolve_device, train
 from .transfer import (
     FINETUNE_LR_FACTOR,
@@ -197,6 +197,17 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
         "whole band)",
     )
     add(
+        "--max-order",
+        type=float,
+        help=f"order input: highest order of its axis (default {OrderSpectrum.max_order:g}; "
+        "an order is a multiple of the shaft speed)",
+    )
+    add(
+        "--order-bins",
+        type=int,
+        help=f"order input: bins from order 0 to --max-order (default {OrderSpectrum.n_bins})",
+    )
+    add(
         "--augment-snr",
         type=_snr_range,
         metavar="LOW,HIGH",
@@ -228,6 +239,8 @@ def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
         workers=args.workers,
         augment_snr=args.augment_snr,
         band=args.band,
+        max_order=args.max_order,
+        order_bins=args.order_bins,
     )
 
 

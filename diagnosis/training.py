@@ -99,7 +99,10 @@ class TrainConfig:
     white Gaussian noise at an SNR drawn uniformly from that range, anew every epoch
     (`with_noise`); the validation windows are left as they are; band: [low, high] Hz, or
     None: the band-pass before the Hilbert envelope of the envelope and order inputs (around
-    the structural resonances the impacts excite; None: the whole band)."""
+    the structural resonances the impacts excite; None: the whole band); max_order,
+    order_bins: the order input's highest order and number of bins (None: the
+    representation's defaults, `diagnosis.representations.OrderSpectrum`; a bearing whose
+    fault orders or their harmonics lie above order 10 needs a higher max_order)."""
 
     model: str = "wdcnn"
     input: str = "raw"
@@ -121,6 +124,8 @@ class TrainConfig:
     workers: int = 0
     augment_snr: list[float] | None = None
     band: list[float] | None = None
+    max_order: float | None = None
+    order_bins: int | None = None
 
     def __post_init__(self):
         choices = {
@@ -154,7 +159,15 @@ class TrainConfig:
                 f"band applies to the neural models' inputs {', '.join(ENVELOPE_INPUTS)}, not to "
                 f"model {self.model!r} with input {self.input!r}"
             )
-        make_representation(self.representation)  # a bad band fails here, naming itself
+        order_options = [
+            name for name in ("max_order", "order_bins") if getattr(self, name) is not None
+        ]
+        if order_options and (self.input != "order" or self.model in BASELINES):
+            raise ValueError(
+                f"{', '.join(order_options)}: options of the neural models' input 'order', not "
+                f"of model {self.model!r} with input {self.input!r}"
+            )
+        make_representation(self.representation)  # a bad band or order axis fails here
         if self.augment_snr is not None:
             if len(self.augment_snr) != 2 or not self.augment_snr[0] <= self.augment_snr[1]:
                 raise ValueError(
@@ -169,9 +182,14 @@ class TrainConfig:
     @property
     def representation(self) -> dict:
         """The input representation's config (`diagnosis.representations`)."""
-        if self.band is None:
-            return {"name": self.input}
-        return {"name": self.input, "band": list(self.band)}
+        config = {"name": self.input}
+        if self.band is not None:
+            config["band"] = list(self.band)
+        if self.max_order is not None:
+            config["max_order"] = self.max_order
+        if self.order_bins is not None:
+            config["n_bins"] = self.order_bins
+        return config
 
     def to_dict(self) -> dict:
         return asdict(self)

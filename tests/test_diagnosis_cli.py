@@ -246,6 +246,11 @@ ERRORS = [
         "input 'fft': the baselines",
     ),
     (["train", "--data", "{train}", "--epochs", "0"], "epochs must be >= 1"),
+    (["train", "--data", "{train}", "--max-order", "20"], "max_order: options of the neural"),
+    (
+        ["train", "--data", "{train}", "--input", "order", "--order-bins", "1"],
+        "order: n_bins must be an integer >= 2",
+    ),
     (["evaluate", "--model", "{future}", "--data", "{test}"], "format_version 99 is not supported"),
     (["evaluate", "--model", "{out}/nothing", "--data", "{test}"], "no such run directory"),
     (["evaluate", "--model", "{run}", "--data", "{bad}/bare.h5"], "missing attribute"),

@@ -326,6 +326,10 @@ def test_accuracy_by_condition_bands_is_nan_safe():
         ({"augment_snr": [-5.0, 5.0], "input": "order"}, "applies to the neural models' raw"),
         ({"band": [500.0, 4000.0]}, "band applies to the neural models' inputs envelope, order"),
         ({"band": [4000.0, 500.0], "input": "order"}, r"band must be \(low, high\) Hz"),
+        ({"max_order": 20.0, "input": "envelope"}, "max_order: options of the .* input 'order'"),
+        ({"order_bins": 401, "model": "rf"}, "order_bins: options of the neural models' input"),
+        ({"max_order": 0.0, "input": "order"}, "order: max_order must be > 0"),
+        ({"order_bins": 1, "input": "order"}, "order: n_bins must be an integer >= 2"),
     ],
 )
 def test_train_config_names_the_bad_field(change, message):
@@ -345,6 +349,22 @@ def test_a_band_reaches_the_representation_and_the_checkpoint_input(train_file):
     assert passed.input_config["representation"]["band"] == [1000.0, 4000.0]
     assert passed.item_shape == plain.item_shape
     assert not np.allclose(passed[0][0].numpy(), plain[0][0].numpy())
+
+
+def test_a_longer_order_axis_extends_the_default_one_without_moving_a_bin(train_file):
+    """max_order 20 with 401 bins keeps the default's spacing (0.05 orders), so its first 201
+    bins are the default axis's bins, value for value; the checkpoint input records both."""
+    samples = np.arange(3)
+    default = window_dataset(train_file, TrainConfig(input="order", window=WINDOW), samples)
+    longer_config = TrainConfig(input="order", window=WINDOW, max_order=20.0, order_bins=401)
+    longer = window_dataset(train_file, longer_config, samples)
+    stored = longer.input_config["representation"]
+    assert (stored["name"], stored["max_order"], stored["n_bins"]) == ("order", 20.0, 401)
+    assert default.item_shape[-1] == 201 and longer.item_shape[-1] == 401
+    for index in range(len(default)):
+        np.testing.assert_allclose(
+            longer[index][0].numpy()[:, :201], default[index][0].numpy(), atol=1e-4
+        )
 
 
 def test_noise_augmentation_has_the_drawn_snr_and_keeps_windows_z_scored():
