@@ -91,9 +91,18 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
 
 
 def _method_config(base: TrainConfig, method: str) -> TrainConfig:
-    """`base` for `method`: the baselines read raw windows, without noise augmentation."""
+    """`base` for `method`: the baselines read raw windows, without noise augmentation and
+    without the neural inputs' options (band, order axis)."""
     if method in BASELINES:
-        return replace(base, model=method, input="raw", augment_snr=None, band=None)
+        return replace(
+            base,
+            model=method,
+            input="raw",
+            augment_snr=None,
+            band=None,
+            max_order=None,
+            order_bins=None,
+        )
     return replace(base, model=method)
 
 

@@ -13,7 +13,7 @@ import torch.multiprocessing as mp
 from sklearn.metrics import f1_score
 
 from datagen.io import read_dataset
-from diagnosis.benchmark import noisy_copy
+from diagnosis.benchmark import _method_config, noisy_copy
 from diagnosis.checkpoint import (
     FORMAT,
     FORMAT_VERSION,
@@ -365,6 +365,23 @@ def test_a_longer_order_axis_extends_the_default_one_without_moving_a_bin(train_
         np.testing.assert_allclose(
             longer[index][0].numpy()[:, :201], default[index][0].numpy(), atol=1e-4
         )
+
+
+def test_a_benchmark_gives_the_baselines_raw_windows_without_the_neural_input_options():
+    """One set of options for every method of `diagnosis benchmark`: the baselines drop the
+    order input's band and axis (invalid for them), the neural models keep them."""
+    base = TrainConfig(
+        model="resnet1d", input="order", band=[1000.0, 4000.0], max_order=20.0, order_bins=401
+    )
+    rf = _method_config(base, "rf")
+    assert (rf.model, rf.input, rf.band, rf.max_order, rf.order_bins) == (
+        "rf",
+        "raw",
+        None,
+        None,
+        None,
+    )
+    assert _method_config(base, "wdcnn").representation == base.representation
 
 
 def test_noise_augmentation_has_the_drawn_snr_and_keeps_windows_z_scored():
