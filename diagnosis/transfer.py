@@ -107,9 +107,9 @@ class TransferConfig:
     finetune_lr: Adam learning rate of the fine-tuning (default: FINETUNE_LR_FACTOR x
     training.lr); finetune_steps: its number of steps; finetune_source_weight: the weight of
     the source batches' cross-entropy (`finetune_network`; 0: the labelled target windows
-    only); label_recordings:
-    where a class's labelled windows come from (`finetune_split`): "fewest" recordings that
-    hold them, or "spread" over as many recordings as there are labels."""
+    only); label_recordings: where a class's labelled windows come from (`finetune_split`):
+    "fewest" recordings that hold them, or "spread" over as many recordings as there are
+    labels."""
 
     method: str
     training: TrainConfig = field(default_factory=TrainConfig)
