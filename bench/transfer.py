@@ -22,7 +22,9 @@
    every outer-race file but OR014@6; the issue's measurement); the ball recordings, also by
    pit size (B007, B014, B021); the OR014@6 recordings (outer, `fault_size_in` 0.014,
    `clock` 6); the 0 hp files and the 1-3 hp files (`load_hp`); and every class's recall;
-   each cell is the mean over the seeds, the `all` column also each seed's value;
+   each cell is the mean over the seeds, the `all` column also each seed's value; with two
+   or more seeds, a row "<method> ensemble" scores the average of the seeds' models
+   (`diagnosis ensemble`; not for finetune, whose test windows differ between seeds);
 5. copies the first seed's confusion matrix and embedding plot of each run into `--figures` as
    `transfer_<method>_confusion.png` / `transfer_<method>_embedding.png` (finetune:
    `transfer_finetune<K>_...`; MFPT: `transfer_mfpt_none_...`).
@@ -144,6 +146,26 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
     return metrics
 
 
+def _with_ensembles(rows: dict, work: Path, targets: dict) -> dict:
+    """`rows` with, after each run of several seeds that share their test windows (every method
+    but finetune, whose labelled windows depend on the seed), a row "<method> ensemble": the
+    average of the seeds' models (`diagnosis ensemble`) scored on those windows."""
+    combined = {}
+    for (target, stem), runs in rows.items():
+        combined[(target, stem)] = runs
+        samples = [metrics["test"]["samples"] for _, metrics, _ in runs]
+        if any(other != samples[0] for other in samples):
+            continue
+        out = work / f"run_{target.lower()}_{stem}_ensemble"
+        start = time.perf_counter()
+        run([tool("diagnosis"), "ensemble", *(run_dir for *_, run_dir in runs), "--out", out])
+        real, groups = targets[target]
+        scores = score(out, real, samples[0], groups)
+        metrics = {"seconds": time.perf_counter() - start}
+        combined[(target, f"{stem} ensemble")] = [(scores, metrics, out)]
+    return combined
+
+
 def copy_figures(run_dir: Path, figures: Path, stem: str) -> None:
     from PIL import Image  # matplotlib's dependency
 
@@ -242,7 +264,7 @@ def _bench(args, work: Path) -> int:
             out = work / f"run_{stem}_{seed}"
             metrics = transfer_run(args, method, work / f"sim_cwru_{seed}.h5", cwru, out, seed, k)
             scores = score(out, cwru, metrics["test"]["samples"], CWRU_GROUPS)
-            rows.setdefault(("CWRU", stem), []).append((scores, metrics))
+            rows.setdefault(("CWRU", stem), []).append((scores, metrics, out))
             if figures:
                 copy_figures(out, args.figures, stem)
         if not args.no_mfpt:
@@ -250,9 +272,13 @@ def _bench(args, work: Path) -> int:
             source = work / f"sim_mfpt_{seed}.h5"
             metrics = transfer_run(args, "none", source, mfpt, out, seed, window=args.mfpt_window)
             scores = score(out, mfpt, metrics["test"]["samples"], MFPT_GROUPS)
-            rows.setdefault(("MFPT", "none"), []).append((scores, metrics))
+            rows.setdefault(("MFPT", "none"), []).append((scores, metrics, out))
             if figures:
                 copy_figures(out, args.figures, "mfpt_none")
+    if len(seeds) > 1:
+        rows = _with_ensembles(
+            rows, work, {"CWRU": (cwru, CWRU_GROUPS), "MFPT": (mfpt, MFPT_GROUPS)}
+        )
 
     classes = ["healthy", "inner", "outer", "ball"]
     print()
@@ -270,10 +296,10 @@ def _bench(args, work: Path) -> int:
     print("|" + "---|" * 2 + "---:|" * (len(head) - 2))
     for (target, stem), runs in rows.items():
         cells = [target, stem]
-        cells += [percent([s.groups.get(g, (0, 0)) for s, _ in runs]) for g in CWRU_GROUPS]
-        cells += [percent([s.recall.get(c, (0, 0)) for s, _ in runs]) for c in classes]
-        cells.append(" / ".join(percent([s.groups["all"]]) for s, _ in runs))
-        cells.append(f"{np.mean([m['seconds'] for _, m in runs]):.0f}")
+        cells += [percent([s.groups.get(g, (0, 0)) for s, *_ in runs]) for g in CWRU_GROUPS]
+        cells += [percent([s.recall.get(c, (0, 0)) for s, *_ in runs]) for c in classes]
+        cells.append(" / ".join(percent([s.groups["all"]]) for s, *_ in runs))
+        cells.append(f"{np.mean([m['seconds'] for _, m, _ in runs]):.0f}")
         print("| " + " | ".join(cells) + " |")
     print()
     first = next(iter(rows.values()))[0][0]

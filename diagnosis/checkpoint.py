@@ -22,6 +22,11 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
 
 `load_checkpoint` takes a run directory or a model file and rebuilds the model; a file of
 another format or format version raises `CheckpointError`.
+
+`ensemble_checkpoint` averages trained neural models of the same classes and input into one
+``model.pt`` of model ``"ensemble"`` (`diagnosis.models.Ensemble`), the same format: its
+``training`` and ``data`` are ``{"members": [...]}``, each member's own, and ``model.config``
+lists the members' models; every command that reads a model reads it.
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ from datagen import __version__
 from datagen.io import atomic_output, read_dataset
 
 from .data import WindowDataset
-from .models import build_model
+from .models import ENSEMBLE, Ensemble, build_model
 
 FORMAT = "bearingsim-diagnosis-model"
 FORMAT_VERSION = 1
@@ -136,6 +141,39 @@ class TrainedModel:
         return WindowDataset(path, samples=samples, **self.input_config)
 
 
+def ensemble_checkpoint(members: Sequence[TrainedModel]) -> tuple[dict, Ensemble]:
+    """The checkpoint metadata and the `Ensemble` of trained neural `members` (at least two),
+    with their weights, for `save_checkpoint`. Raises CheckpointError naming the member file
+    that is a scikit-learn baseline, or whose label names or input (channels, window, hop,
+    rate, representation) differ from the first member's."""
+    if len(members) < 2:
+        raise CheckpointError(f"an ensemble needs at least 2 models, got {len(members)}")
+    first = members[0]
+    for member in members:
+        if member.kind != "torch":
+            raise CheckpointError(
+                f"{member.path}: a scikit-learn baseline; an ensemble averages neural models"
+            )
+        for field in ("label_names", "input"):
+            if member.meta[field] != first.meta[field]:
+                raise CheckpointError(
+                    f"{member.path}: {field} {member.meta[field]!r} differ from those of "
+                    f"{first.path} ({first.meta[field]!r}); ensemble members must share them"
+                )
+    model = Ensemble([member.meta["model"] for member in members])
+    for target, member in zip(model.members, members, strict=True):
+        target.load_state_dict(member.model.state_dict())
+    meta = checkpoint_dict(
+        model_name=ENSEMBLE,
+        model_config=model.config,
+        label_names=first.label_names,
+        input_config=first.input_config,
+        training={"members": [member.meta["training"] for member in members]},
+        data={"members": [member.meta["data"] for member in members]},
+    )
+    return meta, model.eval()
+
+
 def _model_file(path: Path) -> Path:
     if path.is_dir():
         for name in MODEL_FILES:
@@ -192,7 +230,7 @@ def load_checkpoint(path: str | Path) -> TrainedModel:
     try:
         model = build_model(meta["model"]["name"], meta["model"]["config"])
         model.load_state_dict(content[weights])
-    except (KeyError, ValueError, RuntimeError) as error:
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
         message = " ".join(str(error).splitlines()[:1])
         raise CheckpointError(f"{path}: cannot rebuild the model: {message}") from None
     return TrainedModel(kind, model.eval(), meta, path)

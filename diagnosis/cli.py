@@ -1,5 +1,5 @@
-"""The ``diagnosis`` command line: train, evaluate, predict, benchmark, import, transfer
-(docs/diagnosis.md).
+"""The ``diagnosis`` command line: train, evaluate, predict, ensemble, benchmark, import,
+transfer (docs/diagnosis.md).
 
 Same conventions as ``datagen``: COMMANDS lists one function per subcommand, each adds its
 subparser and sets ``run``. Input errors (options, missing or malformed dataset and model
@@ -27,7 +27,7 @@ from datagen.io import atomic_output
 
 from . import importers
 from .benchmark import benchmark, markdown_table
-from .checkpoint import load_checkpoint
+from .checkpoint import TORCH_FILE, ensemble_checkpoint, load_checkpoint, save_checkpoint
 from .data import SPLIT_METHODS
 from .evaluation import (
     DEFAULT_BANDS,
@@ -358,6 +358,34 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_ensemble(commands) -> None:
+    parser = commands.add_parser(
+        "ensemble",
+        help="average trained neural models into one model",
+        description="Combine run directories (or model files) of neural models with the same "
+        "classes and input (e.g. the same command at several --seed values) into OUT/model.pt, "
+        "whose class probabilities are the mean of theirs; evaluate, predict and the "
+        "embedding read it like any model.",
+    )
+    parser.add_argument("models", type=Path, nargs="+", metavar="RUN", help="2 or more models")
+    parser.add_argument("--out", type=Path, required=True, help="run directory to write")
+    parser.set_defaults(run=_ensemble, threads=None)
+
+
+def _ensemble(args: argparse.Namespace) -> int:
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {str(args.out)!r} is a file, not a run directory")
+    if (args.out / TORCH_FILE).exists():
+        raise UsageError(f"--out {str(args.out)!r} holds a {TORCH_FILE} already")
+    with _input_errors():
+        meta, model = ensemble_checkpoint([load_checkpoint(path) for path in args.models])
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = save_checkpoint(args.out, meta, model)
+    names = ", ".join(member["name"] for member in meta["model"]["config"]["members"])
+    print(f"wrote {path}: the average of {len(args.models)} models ({names})", file=sys.stderr)
+    return 0
+
+
 def _add_benchmark(commands) -> None:
     parser = commands.add_parser(
         "benchmark",
@@ -543,7 +571,15 @@ def _transfer(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = (_add_train, _add_evaluate, _add_predict, _add_benchmark, _add_import, _add_transfer)
+COMMANDS = (
+    _add_train,
+    _add_evaluate,
+    _add_predict,
+    _add_ensemble,
+    _add_benchmark,
+    _add_import,
+    _add_transfer,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,6 +16,12 @@ makes them accept any length L >= `model.min_length`.
   the shape changes), as used for time series by Wang, Yan & Oates, "Time Series Classification
   from Scratch with Deep Neural Networks: A Strong Baseline", IJCNN 2017.
 
+- `Ensemble`: trained models of the same classes averaged (a deep ensemble: Lakshminarayanan,
+  Pritzel & Blundell, "Simple and Scalable Predictive Uncertainty Estimation using Deep
+  Ensembles", NeurIPS 2017): its class probabilities are the mean of its members' softmax
+  outputs, its embedding their embeddings side by side. Built from trained members
+  (`diagnosis ensemble`), not trained itself.
+
 Models are built by name from a plain dict (`build_model`), and `model.config` gives that dict
 back with every default filled in, so a checkpoint {"model": name, "config": model.config,
 "state_dict": model.state_dict()} loads with `torch.load(..., weights_only=True)` and rebuilds
@@ -250,19 +256,75 @@ class ResNet1d(_Classifier):
 
 
 MODELS: dict[str, type[_Classifier]] = {"wdcnn": WDCNN, "resnet1d": ResNet1d}
-"""Model classes by name; their constructor arguments are the keys of `build_model`'s config."""
+"""Trainable model classes by name; their constructor arguments are the keys of `build_model`'s
+config."""
+ENSEMBLE = "ensemble"
 
 
-def build_model(name: str, config: dict | None = None, seed: int | None = None) -> _Classifier:
+class Ensemble(nn.Module):
+    """The average of trained classifiers of the same classes and input channels (module
+    docstring): ``forward`` gives log(mean of the members' softmax) [N, n_classes], so a softmax
+    of it is the members' mean probability; ``features`` the members' embeddings concatenated
+    [N, sum of feature_dim].
+
+    members: ``[{"name": ..., "config": ...}, ...]``, each a `build_model` argument pair (at
+    least two, all with the same in_channels and n_classes)."""
+
+    def __init__(self, members: list[dict]):
+        super().__init__()
+        if len(members) < 2:
+            raise ValueError(f"an ensemble needs at least 2 members, got {len(members)}")
+        self.members = nn.ModuleList(
+            build_model(member["name"], member.get("config")) for member in members
+        )
+        self._names = [member["name"] for member in members]
+        shapes = {(m.in_channels, m.head.out_features) for m in self.members}
+        if len(shapes) > 1:
+            raise ValueError(
+                f"ensemble members differ in (in_channels, n_classes): {sorted(shapes)}"
+            )
+        self.in_channels = self.members[0].in_channels
+        self.min_length = max(m.min_length for m in self.members)
+        self.feature_dim = sum(m.feature_dim for m in self.members)
+
+    @property
+    def config(self) -> dict:
+        """``{"members": [{"name": ..., "config": ...}, ...]}`` (a copy)."""
+        return {
+            "members": [
+                {"name": name, "config": member.config}
+                for name, member in zip(self._names, self.members, strict=True)
+            ]
+        }
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The members' embeddings of windows x [N, C, L], side by side -> [N, feature_dim]."""
+        return torch.cat([member.features(x) for member in self.members], dim=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """log of the members' mean class probability [N, n_classes]."""
+        proba = torch.stack([torch.softmax(member(x), dim=1) for member in self.members])
+        return proba.mean(dim=0).log()
+
+
+def build_model(
+    name: str, config: dict | None = None, seed: int | None = None
+) -> _Classifier | Ensemble:
     """Build model `name` (a key of MODELS) from `config`, a plain dict of constructor
     arguments (missing ones take their defaults; see the class docstrings).
 
     With `seed`, the initial weights are drawn from torch.manual_seed(seed) without touching the
     caller's global random state, so the same name, config and seed give identical weights.
-    Raises ValueError for an unknown name or config key, naming the allowed ones."""
-    if name not in MODELS:
+    Raises ValueError for an unknown name or config key, naming the allowed ones.
+
+    Name `ENSEMBLE` rebuilds an `Ensemble` (config ``{"members": [...]}``) for loading its
+    trained weights; `seed` does not apply to it."""
+    if name == ENSEMBLE and seed is None:
+        cls = Ensemble
+    elif name not in MODELS:
         raise ValueError(f"unknown model {name!r}; allowed: {', '.join(MODELS)}")
-    cls = MODELS[name]
+    else:
+        cls = MODELS[name]
     config = dict(config or {})
     allowed = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
     unknown = sorted(set(config) - set(allowed))

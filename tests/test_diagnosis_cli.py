@@ -1,5 +1,5 @@
-"""The diagnosis command line: train, evaluate, predict and benchmark end to end, and the
-one-line input errors (exit status 2, nothing written)."""
+"""The diagnosis command line: train, evaluate, predict, ensemble and benchmark end to end, and
+the one-line input errors (exit status 2, nothing written)."""
 
 import contextlib
 import csv
@@ -147,6 +147,61 @@ def test_evaluate_matches_classes_by_name(run_dir, test_file, tmp_path):
     assert report["per_class"]["ball"]["recall"] == 0.0
     outer = renamed.count("outer") * WINDOWS_PER_SAMPLE
     assert report["accuracy"] == pytest.approx(confusion[2, 2] / (outer + confusion[3].sum()))
+
+
+def _probabilities(model, data, path) -> np.ndarray:
+    """`diagnosis predict` of `model` on `data`: the probability columns [windows, classes]."""
+    assert run(["predict", "--model", model, "--data", data, "--out", path])[0] == 0
+    with path.open() as stream:
+        return np.array([[float(p) for p in row[4:]] for row in list(csv.reader(stream))[1:]])
+
+
+def test_ensemble_predicts_the_mean_of_its_members_probabilities(
+    run_dir, train_file, test_file, tmp_path
+):
+    first, _ = run_dir
+    second = tmp_path / "seed1"
+    argv = ["train", "--data", train_file, "--out", second, "--input", "envelope"]
+    assert run([*argv, *TRAIN_OPTIONS, "--seed", 1])[0] == 0
+    status, _, stderr = run(["ensemble", first, second, "--out", tmp_path / "both"])
+    assert status == 0 and "the average of 2 models (wdcnn, wdcnn)" in stderr, stderr
+    members = [
+        _probabilities(m, test_file, tmp_path / f"{i}.csv") for i, m in enumerate((first, second))
+    ]
+    assert np.abs(members[0] - members[1]).max() > 0.05  # two different models
+    both = _probabilities(tmp_path / "both", test_file, tmp_path / "both.csv")
+    np.testing.assert_allclose(both, (members[0] + members[1]) / 2, atol=1e-5)
+    checkpoint = torch.load(tmp_path / "both" / "model.pt", weights_only=True)
+    assert checkpoint["model"]["name"] == "ensemble" and checkpoint["label_names"] == CLASSES
+    assert [m["seed"] for m in checkpoint["training"]["members"]] == [0, 1]
+
+
+def _changed_checkpoint(run_dir, out, **changes) -> None:
+    """A copy of `run_dir`'s model file in `out`, with `changes` to its metadata."""
+    content = torch.load(run_dir / "model.pt", weights_only=True)
+    out.mkdir()
+    torch.save({**content, **changes}, out / "model.pt")
+
+
+def test_ensemble_refuses_members_that_do_not_match(run_dir, train_file, tmp_path):
+    first, _ = run_dir
+    content = torch.load(first / "model.pt", weights_only=True)
+    _changed_checkpoint(first, tmp_path / "renamed", label_names=CLASSES[::-1])
+    _changed_checkpoint(first, tmp_path / "wider", input={**content["input"], "window": 2048})
+    forest = tmp_path / "rf"
+    assert run(["train", "--data", train_file, "--out", forest, "--model", "rf"])[0] == 0
+    cases = [
+        ([first], "an ensemble needs at least 2 models, got 1"),
+        ([first, tmp_path / "renamed"], "renamed/model.pt: label_names"),
+        ([first, tmp_path / "wider"], "wider/model.pt: input"),
+        ([first, forest], "rf/model.joblib: a scikit-learn baseline"),
+        ([first, tmp_path / "nothing"], "nothing: no such run directory"),
+    ]
+    for members, message in cases:
+        out = tmp_path / "out"
+        status, stdout, stderr = run(["ensemble", *members, "--out", out])
+        assert status == 2 and message in stderr, stderr
+        assert stderr.count("\n") == 1 and not out.exists() and stdout == ""
 
 
 def test_benchmark_writes_its_table_csv_and_plot(train_file, test_file, tmp_path):

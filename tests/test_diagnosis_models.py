@@ -1,4 +1,4 @@
-"""The diagnosis models (WDCNN, 1-D ResNet) and the classical feature baselines."""
+"""The diagnosis models (WDCNN, 1-D ResNet, their ensemble) and the classical feature baselines."""
 
 import numpy as np
 import pytest
@@ -15,7 +15,7 @@ from diagnosis.baselines import (
     make_baseline,
     time_features,
 )
-from diagnosis.models import MODELS, build_model, count_parameters
+from diagnosis.models import ENSEMBLE, MODELS, Ensemble, build_model, count_parameters
 
 FS = 25600.0  # Hz
 ORDERS = fault_orders(bearing("ER-16K"))
@@ -170,6 +170,44 @@ def test_checkpoint_round_trip_with_weights_only_loading(name, tmp_path):
     with torch.no_grad():
         assert torch.equal(rebuilt(x), model(x))
         assert torch.equal(rebuilt.features(x), model.features(x))
+
+
+def test_an_ensemble_averages_its_members_probabilities_and_reloads(tmp_path):
+    names = ["wdcnn", "resnet1d"]
+    members = [
+        build_model(names[0], {"in_channels": 2, "n_classes": 3}, seed=0),
+        build_model(names[1], {"in_channels": 2, "n_classes": 3, "width": 0.5}, seed=1),
+    ]
+    ensemble = Ensemble(
+        [{"name": n, "config": m.config} for n, m in zip(names, members, strict=True)]
+    )
+    for target, member in zip(ensemble.members, members, strict=True):
+        target.load_state_dict(member.state_dict())
+    path = tmp_path / "model.pt"
+    torch.save({"config": ensemble.config, "state_dict": ensemble.eval().state_dict()}, path)
+    saved = torch.load(path, weights_only=True)
+    rebuilt = build_model(ENSEMBLE, saved["config"])
+    rebuilt.load_state_dict(saved["state_dict"])
+    x = torch.randn(5, 2, 1200)
+    with torch.no_grad():
+        member_proba = [torch.softmax(member.eval()(x), dim=1) for member in members]
+        assert not torch.allclose(*member_proba, atol=1e-3)  # the average is not trivial
+        mean = (member_proba[0] + member_proba[1]) / 2
+        assert torch.allclose(torch.softmax(rebuilt.eval()(x), dim=1), mean, atol=1e-6)
+        embedding = rebuilt.features(x)
+        assert embedding.shape == (5, members[0].feature_dim + members[1].feature_dim)
+        assert torch.equal(embedding[:, : members[0].feature_dim], members[0].features(x))
+    assert rebuilt.min_length == max(m.min_length for m in members)
+
+
+def test_an_ensemble_of_one_or_of_different_classes_is_refused():
+    two = {"name": "wdcnn", "config": {"n_classes": 2}}
+    with pytest.raises(ValueError, match="at least 2 members, got 1"):
+        Ensemble([two])
+    with pytest.raises(ValueError, match=r"differ in \(in_channels, n_classes\)"):
+        Ensemble([two, {"name": "wdcnn", "config": {"n_classes": 3}}])
+    with pytest.raises(ValueError, match="unknown model 'ensemble'"):
+        build_model(ENSEMBLE, {"members": [two, two]}, seed=0)  # built from members, not seeds
 
 
 def test_unknown_model_or_config_key_is_refused():
