@@ -12,17 +12,16 @@ the largest amplitude within `--tolerance` Hz of the line over the median amplit
 ("x floor").
 
 The classical envelope rule (the issue's): the fault whose line among BPFI / BPFO / 2 x BSF
-stands highest, healthy when none reaches `--threshold` x floor. Applied to each recording's
-median line heights it says which recordings show their labelled fault ("shows": the rule
-names the label), and applied to each `--window`-point window it is a classifier with no
-training, scored like the models. Each `--model` (a run directory or model file of `diagnosis
-train | transfer | ensemble`) is scored per window on every recording.
+stands highest, healthy when none reaches `--threshold` x floor; "envelope rule + cage" takes
+the higher of 2 x BSF and FTF as the ball line. Applied to each recording's median line
+heights a rule says which recordings show their labelled fault, and applied to each
+`--window`-point window it is a classifier with no training, scored like the models. Each
+`--model` (a run directory or model file of `diagnosis train | transfer | ensemble`) is scored
+per window on every recording.
 
-Prints one row per recording, then the accuracy over all windows, over the windows of the
-recordings that show their fault, and the largest accuracy a classifier that follows the
-physics can reach (the windows of the recordings that show their fault, plus the largest
-group of recordings that share one signature without a fault line: those are told apart by
-nothing physical). A benchmark, not a test.
+Prints one row per recording, then, for each rule, how many recordings show their labelled
+fault, and for each rule and model the accuracy over all windows and over the windows of
+those recordings. A benchmark, not a test.
 """
 
 import argparse
