@@ -4,7 +4,7 @@
         [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10] [--model resnet1d]
         [--input order] [--window 4096] [--epochs 8] [--patience 5]
         [--lr-schedule constant|cosine] [--band LOW,HIGH] [--seeds 0,1,2] [--threads 1]
-        [--label-recordings fewest|spread] [--finetune-source-weight W]
+        [--label-recordings fewest|spread] [--finetune-source-weight W] [--label-seed S]
         [--figures docs/figures] [--set KEY=VALUE ...]
 
 1. imports the real sets (`diagnosis import cwru DIR`, `diagnosis import mfpt DIR`);
@@ -24,7 +24,8 @@
    `clock` 6); the 0 hp files and the 1-3 hp files (`load_hp`); and every class's recall;
    each cell is the mean over the seeds, the `all` column also each seed's value; with two
    or more seeds, a row "<method> ensemble" scores the average of the seeds' models
-   (`diagnosis ensemble`; not for finetune, whose test windows differ between seeds);
+   (`diagnosis ensemble`; for finetune only with `--label-seed`, which gives every seed's
+   run the same labelled and test windows);
 5. copies the first seed's confusion matrix and embedding plot of each run into `--figures` as
    `transfer_<method>_confusion.png` / `transfer_<method>_embedding.png` (finetune:
    `transfer_finetune<K>_...`; MFPT: `transfer_mfpt_none_...`).
@@ -139,6 +140,7 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
         target_labels=k,
         label_recordings=args.label_recordings,
         finetune_source_weight=args.finetune_source_weight,
+        label_seed=args.label_seed if method == "finetune" else None,
     )
     start = time.perf_counter()
     metrics = transfer(source, target, out, config)
@@ -148,8 +150,9 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
 
 def _with_ensembles(rows: dict, work: Path, targets: dict) -> dict:
     """`rows` with, after each run of several seeds that share their test windows (every method
-    but finetune, whose labelled windows depend on the seed), a row "<method> ensemble": the
-    average of the seeds' models (`diagnosis ensemble`) scored on those windows."""
+    but finetune without `--label-seed`, whose labelled windows depend on the seed), a row
+    "<method> ensemble": the average of the seeds' models (`diagnosis ensemble`) scored on
+    those windows."""
     combined = {}
     for (target, stem), runs in rows.items():
         combined[(target, stem)] = runs
@@ -196,6 +199,12 @@ def main(argv=None) -> int:
         type=float,
         default=FINETUNE_SOURCE_WEIGHT,
         help="finetune: weight of the source batches (diagnosis transfer)",
+    )
+    parser.add_argument(
+        "--label-seed",
+        type=int,
+        help="finetune: one seed for the labelled windows of every seed's run (default: each "
+        "run's seed)",
     )
     parser.add_argument("--model", default="resnet1d")
     parser.add_argument("--input", default="order")
@@ -281,13 +290,14 @@ def _bench(args, work: Path) -> int:
         )
 
     classes = ["healthy", "inner", "outer", "ball"]
+    drawn = "each run's seed" if args.label_seed is None else f"seed {args.label_seed}"
     print()
     print(
         f"Sim-to-real accuracy, % of windows ({args.model}, input {args.input}, window "
         f"{args.window} (MFPT {args.mfpt_window}), {args.epochs} epochs; source: "
         f"{args.samples} simulated CWRU samples, {args.mfpt_samples} MFPT; mean over seeds "
-        f"{args.seeds}; finetune labels: {args.label_recordings} recordings, source weight "
-        f"{args.finetune_source_weight:g})"
+        f"{args.seeds}; finetune labels: {args.label_recordings} recordings, drawn with "
+        f"{drawn}, source weight {args.finetune_source_weight:g})"
     )
     print()
     head = ["target", "method", *CWRU_GROUPS, *(f"recall {c}" for c in classes)]

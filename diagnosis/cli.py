@@ -550,6 +550,12 @@ def _add_transfer(commands) -> None:
         help="finetune: a class's labelled windows from the fewest recordings that hold them, "
         "or spread over up to K recordings, one window each in turn (default fewest)",
     )
+    parser.add_argument(
+        "--label-seed",
+        type=int,
+        help="finetune: seed of the labelled windows' draw (default: --seed); runs at several "
+        "--seed values with one --label-seed share their labels and test windows",
+    )
     _training_options(parser)
     parser.set_defaults(run=_transfer)
 
@@ -565,6 +571,7 @@ def _transfer(args: argparse.Namespace) -> int:
             finetune_steps=args.finetune_steps,
             finetune_source_weight=args.finetune_source_weight,
             label_recordings=args.label_recordings,
+            label_seed=args.label_seed,
         )
         metrics = transfer(args.source, args.target, args.out, config)
     print(format_report(metrics["report"]))

@@ -109,7 +109,9 @@ class TransferConfig:
     the source batches' cross-entropy (`finetune_network`; 0: the labelled target windows
     only); label_recordings: where a class's labelled windows come from (`finetune_split`):
     "fewest" recordings that hold them, or "spread" over as many recordings as there are
-    labels."""
+    labels; label_seed: the seed of that draw (default: training.seed), so that runs at
+    several training seeds can share their labelled windows and test windows (and be averaged
+    with `diagnosis ensemble`)."""
 
     method: str
     training: TrainConfig = field(default_factory=TrainConfig)
@@ -119,6 +121,7 @@ class TransferConfig:
     finetune_steps: int = FINETUNE_STEPS
     finetune_source_weight: float = FINETUNE_SOURCE_WEIGHT
     label_recordings: str = "fewest"
+    label_seed: int | None = None
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -138,6 +141,8 @@ class TransferConfig:
                 )
         elif self.target_labels is not None:
             raise ValueError(f"--target-labels applies to method 'finetune', not {self.method!r}")
+        elif self.label_seed is not None:
+            raise ValueError(f"--label-seed applies to method 'finetune', not {self.method!r}")
         if not self.adapt_weight > 0:
             raise ValueError(f"adapt_weight must be > 0, got {self.adapt_weight}")
         if self.finetune_lr is not None and not self.finetune_lr > 0:
@@ -175,6 +180,7 @@ class TransferConfig:
                 "offsets": f"window // {FINETUNE_OFFSETS}",
                 "batch_norm": "source statistics (eval mode)",
                 "label_recordings": self.label_recordings,
+                "label_seed": self.training.seed if self.label_seed is None else self.label_seed,
             }
         return {}
 
@@ -539,7 +545,7 @@ def transfer(
             target_recordings(target),
             to_model,
             config.target_labels,
-            training.seed,
+            config.parameters()["label_seed"],
             spread=config.label_recordings == "spread",
         )
     test_samples = np.setdiff1d(np.unique(target_set.samples), held_out)

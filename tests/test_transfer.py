@@ -164,6 +164,32 @@ def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
     assert sum(map(sum, metrics["report"]["confusion"])) == metrics["test"]["windows"]
 
 
+def test_a_label_seed_gives_runs_at_two_seeds_the_same_labels_and_they_average(
+    train_file, shifted_target, tmp_path
+):
+    dataset = WindowDataset(shifted_target, window=WINDOW)
+    recordings = read_dataset(shifted_target, load_signals=False).conditions["recording"][0]
+    drawn = {
+        seed: set(dataset.samples[finetune_split(dataset, recordings, np.arange(3), 5, seed)[0]])
+        for seed in (0, 3)
+    }
+    assert drawn[0] != drawn[3]  # the label seed, not the training seed, must decide
+    runs = []
+    for seed in (0, 1):
+        out = tmp_path / f"seed{seed}"
+        argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method"]
+        argv += ["finetune", "--target-labels", 5, "--finetune-steps", 20, "--label-seed", 3]
+        status, _, stderr = run([*argv, "--seed", seed, "--out", out, *QUICK])
+        assert status == 0, stderr
+        metrics = json.loads((out / "metrics.json").read_text())
+        labelled = {window["sample"] for window in metrics["adaptation"]["labelled_windows"]}
+        assert labelled == drawn[3] and metrics["parameters"]["label_seed"] == 3
+        runs.append((out, metrics["test"]["samples"]))
+    assert runs[0][1] == runs[1][1]
+    status, _, stderr = run(["ensemble", runs[0][0], runs[1][0], "--out", tmp_path / "both"])
+    assert status == 0, stderr
+
+
 def test_finetune_with_k_labels_beats_the_source_only_model_on_a_shifted_domain(
     train_file, shifted_target, tmp_path
 ):
@@ -320,6 +346,10 @@ ERRORS = [
     (
         ["--source", "{source}", "--target", "{target}", "--method", "coral", *FINETUNE[2:]],
         "--target-labels applies to method 'finetune'",
+    ),
+    (
+        ["--source", "{source}", "--target", "{target}", "--method", "none", "--label-seed", "1"],
+        "--label-seed applies to method 'finetune', not 'none'",
     ),
     (
         ["--source", "{source}", "--target", "{target}", *FINETUNE, "--finetune-source-weight=-1"],
