@@ -1,5 +1,6 @@
 """Shared by the benchmarks: timing by interleaved medians, and the machine they ran on."""
 
+import os
 import platform
 import shlex
 import statistics
@@ -21,6 +22,18 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
+
+
+def print_torch_provenance(script: str, threads: int) -> None:
+    """Print the machine (CPU, cores, Python, torch and its thread count) and the command line
+    of bench script `script` (its path from the project root), for the torch benchmarks."""
+    import torch
+
+    print(
+        f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"torch {torch.__version__}, {threads} torch thread(s)"
+    )
+    print("command: " + shlex.join(["python", script, *sys.argv[1:]]))
 
 
 def median_wall_times(repeats: int, calls: dict) -> dict:

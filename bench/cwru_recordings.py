@@ -25,16 +25,13 @@ those recordings. A benchmark, not a test.
 """
 
 import argparse
-import os
-import platform
-import shlex
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
-from common import cpu_model, run, tool  # bench/common.py, beside this script
+from common import print_torch_provenance, run, tool  # bench/common.py, beside this script
 from scipy import stats
 
 from datagen.io import read_dataset
@@ -183,11 +180,7 @@ def _bench(args, path: Path, band) -> int:
             for rule in RULES
         )
         print(f"{name}: {100 * correct.mean():.1f} % of {correct.size} windows; {per_rule}")
-    print(
-        f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"torch {torch.__version__}, {args.threads} torch thread(s)"
-    )
-    print("command: " + shlex.join(["python", "bench/cwru_recordings.py", *sys.argv[1:]]))
+    print_torch_provenance("bench/cwru_recordings.py", args.threads)
     return 0
 
 

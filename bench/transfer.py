@@ -36,9 +36,6 @@ figures. Prints a markdown table, the machine and the command. A benchmark, not 
 """
 
 import argparse
-import os
-import platform
-import shlex
 import sys
 import tempfile
 import time
@@ -47,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from common import cpu_model, run, tool  # bench/common.py, beside this script
+from common import print_torch_provenance, run, tool  # bench/common.py, beside this script
 
 from datagen.io import read_dataset
 from diagnosis.checkpoint import load_checkpoint
@@ -318,11 +315,7 @@ def _bench(args, work: Path) -> int:
         + ", ".join(f"{g} {first.groups[g][1]}" for g in CWRU_GROUPS)
         + "; finetune rows: the test windows left after its labelled recordings are held out"
     )
-    print(
-        f"machine: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"torch {torch.__version__}, {args.threads} torch thread(s)"
-    )
-    print("command: " + shlex.join(["python", "bench/transfer.py", *sys.argv[1:]]))
+    print_torch_provenance("bench/transfer.py", args.threads)
     return 0
 
 
