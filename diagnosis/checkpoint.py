@@ -144,8 +144,8 @@ class TrainedModel:
 def ensemble_checkpoint(members: Sequence[TrainedModel]) -> tuple[dict, Ensemble]:
     """The checkpoint metadata and the `Ensemble` of trained neural `members` (at least two),
     with their weights, for `save_checkpoint`. Raises CheckpointError naming the member file
-    that is a scikit-learn baseline, or whose label names or input (channels, window, hop,
-    rate, representation) differ from the first member's."""
+    that is a scikit-learn baseline or an ensemble, or whose label names or input (channels,
+    window, hop, rate, representation) differ from the first member's."""
     if len(members) < 2:
         raise CheckpointError(f"an ensemble needs at least 2 models, got {len(members)}")
     first = members[0]
@@ -153,6 +153,10 @@ def ensemble_checkpoint(members: Sequence[TrainedModel]) -> tuple[dict, Ensemble
         if member.kind != "torch":
             raise CheckpointError(
                 f"{member.path}: a scikit-learn baseline; an ensemble averages neural models"
+            )
+        if member.name == ENSEMBLE:
+            raise CheckpointError(
+                f"{member.path}: an ensemble already; list the runs of its members instead"
             )
         for field in ("label_names", "input"):
             if member.meta[field] != first.meta[field]:

@@ -159,6 +159,11 @@ class TransferConfig:
                 f"{', '.join(LABEL_RECORDINGS)}"
             )
 
+    @property
+    def label_draw_seed(self) -> int:
+        """The seed of finetune's draw of labelled windows: label_seed, else training.seed."""
+        return self.training.seed if self.label_seed is None else self.label_seed
+
     def parameters(self) -> dict:
         """The method's own parameters (JSON), as recorded in the checkpoint and metrics."""
         if self.method in FEATURE_ALIGNMENT_METHODS:
@@ -180,7 +185,7 @@ class TransferConfig:
                 "offsets": f"window // {FINETUNE_OFFSETS}",
                 "batch_norm": "source statistics (eval mode)",
                 "label_recordings": self.label_recordings,
-                "label_seed": self.training.seed if self.label_seed is None else self.label_seed,
+                "label_seed": self.label_draw_seed,
             }
         return {}
 
@@ -545,7 +550,7 @@ def transfer(
             target_recordings(target),
             to_model,
             config.target_labels,
-            config.parameters()["label_seed"],
+            config.label_draw_seed,
             spread=config.label_recordings == "spread",
         )
     test_samples = np.setdiff1d(np.unique(target_set.samples), held_out)

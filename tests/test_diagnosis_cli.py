@@ -190,11 +190,13 @@ def test_ensemble_refuses_members_that_do_not_match(run_dir, train_file, tmp_pat
     _changed_checkpoint(first, tmp_path / "wider", input={**content["input"], "window": 2048})
     forest = tmp_path / "rf"
     assert run(["train", "--data", train_file, "--out", forest, "--model", "rf"])[0] == 0
+    assert run(["ensemble", first, first, "--out", tmp_path / "twice"])[0] == 0
     cases = [
         ([first], "an ensemble needs at least 2 models, got 1"),
         ([first, tmp_path / "renamed"], "renamed/model.pt: label_names"),
         ([first, tmp_path / "wider"], "wider/model.pt: input"),
         ([first, forest], "rf/model.joblib: a scikit-learn baseline"),
+        ([first, tmp_path / "twice"], "twice/model.pt: an ensemble already"),
         ([first, tmp_path / "nothing"], "nothing: no such run directory"),
     ]
     for members, message in cases:
