@@ -27,7 +27,7 @@ from datagen.io import atomic_output
 
 from . import importers
 from .benchmark import benchmark, markdown_table
-from .checkpoint import TORCH_FILE, ensemble_checkpoint, load_checkpoint, save_checkpoint
+from .checkpoint import ensemble_checkpoint, load_checkpoint, save_checkpoint
 from .data import SPLIT_METHODS
 from .evaluation import (
     DEFAULT_BANDS,
@@ -375,10 +375,12 @@ def _add_ensemble(commands) -> None:
 def _ensemble(args: argparse.Namespace) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {str(args.out)!r} is a file, not a run directory")
-    if (args.out / TORCH_FILE).exists():
-        raise UsageError(f"--out {str(args.out)!r} holds a {TORCH_FILE} already")
     with _input_errors():
-        meta, model = ensemble_checkpoint([load_checkpoint(path) for path in args.models])
+        members = [load_checkpoint(path) for path in args.models]
+        meta, model = ensemble_checkpoint(members)
+    for member in members:
+        if member.path.parent.resolve() == args.out.resolve():
+            raise UsageError(f"--out {str(args.out)!r} is the run directory of {member.path}")
     args.out.mkdir(parents=True, exist_ok=True)
     path = save_checkpoint(args.out, meta, model)
     names = ", ".join(member["name"] for member in meta["model"]["config"]["members"])
