@@ -1,7 +1,8 @@
 """CWRU recording by recording: the fault physics each recording shows, and what models say.
 
     python bench/cwru_recordings.py [--data cwru.h5 | --cwru DIR] [--model RUN ...]
-        [--band 1000,5000] [--tolerance 1.5] [--threshold 4] [--window 4096]
+        [--simulated SIM.h5 ...] [--band 1000,5000] [--tolerance 1.5] [--threshold 4]
+        [--window 4096]
 
 For every recording of an imported CWRU file (`diagnosis import cwru DIR --out cwru.h5`; with
 `--cwru DIR` the import is done into a temporary directory), the median over its 1 s samples of:
@@ -21,7 +22,8 @@ per window on every recording.
 
 Prints one row per recording, then, for each rule, how many recordings show their labelled
 fault, and for each rule and model the accuracy over all windows and over the windows of
-those recordings. A benchmark, not a test.
+those recordings; with `--simulated FILE`, what each rule says of each class of a simulated
+set (1 s samples, channel 0). A benchmark, not a test.
 """
 
 import argparse
@@ -93,6 +95,13 @@ def main(argv=None) -> int:
     source.add_argument("--data", type=Path, help="an imported CWRU file")
     source.add_argument("--cwru", type=Path, default=ROOT.parent / "shared/realdata/cwru")
     parser.add_argument("--model", type=Path, action="append", default=[], help="repeatable")
+    parser.add_argument(
+        "--simulated",
+        type=Path,
+        action="append",
+        default=[],
+        help="a simulated set (datagen generate): the rules' verdicts per class; repeatable",
+    )
     parser.add_argument("--band", default="1000,5000", help="envelope band LOW,HIGH, Hz")
     parser.add_argument("--tolerance", type=float, default=1.5, help="line search, +/- Hz")
     parser.add_argument("--threshold", type=float, default=4.0, help="rule: healthy below")
@@ -180,8 +189,29 @@ def _bench(args, path: Path, band) -> int:
             for rule in RULES
         )
         print(f"{name}: {100 * correct.mean():.1f} % of {correct.size} windows; {per_rule}")
+    for simulated in args.simulated:
+        _rules_on_simulated(simulated, band, args)
     print_torch_provenance("bench/cwru_recordings.py", args.threads)
     return 0
+
+
+def _rules_on_simulated(path: Path, band, args) -> None:
+    """Print, per class of simulated set `path`, the share of its samples to which each rule
+    gives each verdict: what the simulator's classes show to envelope analysis."""
+    data = read_dataset(path)
+    names = np.array(data.label_names)[data.labels]
+    rpm = data.conditions["rpm"][0]
+    x = data.signals[:, 0].astype(float)
+    heights = line_heights(x, data.fs, rpm, fault_orders(data.bearing), band, args.tolerance)
+    for rule, cage in RULES.items():
+        verdicts = envelope_rule(heights, args.threshold, cage)
+        shares = []
+        for name in data.label_names:
+            said, counts = np.unique(verdicts[names == name], return_counts=True)
+            share = 100 * counts / counts.sum()
+            listed = ", ".join(f"{v} {x:.0f} %" for v, x in zip(said, share, strict=True))
+            shares.append(f"{name} ({counts.sum()}): {listed}")
+        print(f"{path.name}, {rule} says: " + "; ".join(shares))
 
 
 if __name__ == "__main__":
