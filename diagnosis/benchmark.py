@@ -39,6 +39,7 @@ from .evaluation import (
 )
 from .training import (
     METHODS,
+    NEURAL_INPUT_OPTIONS,
     TrainConfig,
     log_to_stderr,
     resolve_device,
@@ -94,15 +95,7 @@ def _method_config(base: TrainConfig, method: str) -> TrainConfig:
     """`base` for `method`: the baselines read raw windows, without noise augmentation and
     without the neural inputs' options (band, order axis)."""
     if method in BASELINES:
-        return replace(
-            base,
-            model=method,
-            input="raw",
-            augment_snr=None,
-            band=None,
-            max_order=None,
-            order_bins=None,
-        )
+        return replace(base, model=method, input="raw", **dict.fromkeys(NEURAL_INPUT_OPTIONS))
     return replace(base, model=method)
 
 

@@ -65,6 +65,9 @@ from .representations import REPRESENTATIONS, make_representation
 
 ENVELOPE_INPUTS = ("envelope", "order")
 """The inputs that band-pass before their Hilbert envelope (`TrainConfig.band`)."""
+NEURAL_INPUT_OPTIONS = ("augment_snr", "band", "max_order", "order_bins")
+"""`TrainConfig` fields that shape the neural models' input only: a baseline refuses them set
+(it reads raw windows), and `diagnosis benchmark` clears them for its baselines."""
 
 METHODS = (*MODELS, *BASELINES)
 """Names `TrainConfig.model` accepts: the neural models, then the baselines."""

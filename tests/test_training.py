@@ -29,6 +29,7 @@ from diagnosis.evaluation import classification_report, dataset_report, predict_
 from diagnosis.models import build_model
 from diagnosis.representations import zscore
 from diagnosis.training import (
+    NEURAL_INPUT_OPTIONS,
     TrainConfig,
     resolve_device,
     train,
@@ -365,6 +366,28 @@ def test_a_longer_order_axis_extends_the_default_one_without_moving_a_bin(train_
         np.testing.assert_allclose(
             longer[index][0].numpy()[:, :201], default[index][0].numpy(), atol=1e-4
         )
+
+
+NEURAL_INPUT_VALUES = {
+    "augment_snr": [0.0, 10.0],
+    "band": [1000.0, 4000.0],
+    "max_order": 20.0,
+    "order_bins": 401,
+}
+"""A valid value of each neural-only input option (valid for a ResNet on the matching input)."""
+
+
+@pytest.mark.parametrize(("option", "value"), NEURAL_INPUT_VALUES.items())
+def test_a_baseline_refuses_every_neural_input_option(option, value):
+    with pytest.raises(ValueError, match=option):
+        TrainConfig(model="rf", **{option: value})
+    TrainConfig(
+        model="resnet1d", input="raw" if option == "augment_snr" else "order", **{option: value}
+    )
+
+
+def test_the_neural_input_options_are_the_ones_tested():
+    assert set(NEURAL_INPUT_OPTIONS) == set(NEURAL_INPUT_VALUES)
 
 
 def test_a_benchmark_gives_the_baselines_raw_windows_without_the_neural_input_options():
