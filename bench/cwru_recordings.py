@@ -37,7 +37,7 @@ from common import print_torch_provenance, run, tool  # bench/common.py, beside 
 from scipy import stats
 
 from datagen.io import read_dataset
-from datagen.signals import envelope_spectrum
+from datagen.signals import amplitude_at, envelope_spectrum
 from diagnosis.baselines import fault_orders
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.evaluation import predict_proba
@@ -58,12 +58,12 @@ def line_heights(x, fs, rpm, orders, band, tolerance) -> np.ndarray:
     freqs, spectra = envelope_spectrum(x, fs, band)
     floor_mask = (freqs >= FLOOR_HZ[0]) & (freqs <= FLOOR_HZ[1])
     floor = np.median(spectra[:, floor_mask], axis=1)
-    resolution = freqs[1] - freqs[0]
+    tolerance = max(tolerance, freqs[1] - freqs[0])  # at least one bin either side
     heights = np.empty((x.shape[0], len(LINES)))
     for i, (spectrum, speed) in enumerate(zip(spectra, rpm / 60.0, strict=True)):
         for j, name in enumerate(LINES):
-            near = np.abs(freqs - orders[name] * speed) <= max(tolerance, resolution)
-            heights[i, j] = spectrum[near].max() / floor[i]
+            line = amplitude_at(freqs, spectrum, orders[name] * speed, tolerance)
+            heights[i, j] = line / floor[i]
     return heights
 
 
