@@ -2,10 +2,13 @@
 
 Layout (schema version 1; docs/schema.md):
 
-- ``signals``: float32 [N, C, L], one sample per chunk (1, C, L), lzf-compressed; attributes
-  ``units`` ("m/s^2"), ``fs`` (Hz) and ``channels`` (C names, e.g. ["x", "y"]).
+- ``signals``: float32 [N, C, L], one sample per chunk (1, C, L), shuffled and compressed
+  (gzip by default, `COMPRESSIONS`); attributes ``units`` ("m/s^2"), ``fs`` (Hz) and
+  ``channels`` (C names, e.g. ["x", "y"]).
 - ``labels``: int32 [N], an index into the root attribute ``label_names``.
 - ``conditions/<name>``: one 1-D [N] dataset per operating condition, attribute ``units``.
+- every dataset carries a fletcher32 checksum per chunk; the readers turn a checksum failure
+  or a non-finite signal value into a DatasetError naming the file and the sample.
 - root attributes: ``schema_version``, ``generator``, ``config`` (resolved config, TOML),
   ``seed`` (absent when None), ``bearing`` (geometry, JSON), ``created`` (ISO 8601 UTC),
   ``label_names`` and any extra attributes of the writer.
@@ -32,10 +35,70 @@ SCHEMA_VERSION = 1
 SIGNAL_UNITS = "m/s^2"
 RESERVED_ATTRS = ("schema_version", "generator", "config", "seed", "bearing", "created")
 _REQUIRED_ROOT_ATTRS = ("generator", "config", "bearing", "created", "label_names")
+COMPRESSIONS = ("gzip", "lzf")
+"""Signal compression: gzip (HDF5's deflate: every HDF5 tool reads it) or lzf (faster to
+write, but an h5py filter: h5dump, MATLAB or HDFView cannot read the signals)."""
+DEFAULT_COMPRESSION = "gzip"
+GZIP_LEVEL = 1
+"""Measured (docs/schema.md): with the byte shuffle, levels 4 and 6 shrink generated signals by
+0.7 and 1.1 % of their raw size more than level 1, for 15 % and twice the write time."""
 
 
 class DatasetError(ValueError):
-    """A file is not a readable dataset of this schema."""
+    """A file is not a readable dataset of this schema, or it is damaged."""
+
+
+def signal_filters(compression: str) -> dict:
+    """h5py create_dataset filter options of the signals for `compression` (COMPRESSIONS):
+    byte shuffle (float32 compresses better by byte plane), the compression and a fletcher32
+    checksum per chunk."""
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"unknown compression {compression!r}; allowed: {', '.join(COMPRESSIONS)}")
+    level = GZIP_LEVEL if compression == "gzip" else None
+    return {
+        "compression": compression,
+        "compression_opts": level,
+        "shuffle": True,
+        "fletcher32": True,
+    }
+
+
+def read_signals(node: h5py.Dataset, start: int, stop: int, where: str) -> np.ndarray:
+    """Signals of samples start..stop - 1 of the dataset `node` ([n, C, L]), checked:
+    a chunk that fails its checksum (or does not decompress) or a non-finite value raises
+    DatasetError naming `where` (the file) and the first damaged sample."""
+    try:
+        values = node[start:stop]
+    except OSError as error:
+        # h5py names neither the chunk nor the sample: read one chunk (sample) at a time
+        for index in range(start, stop):
+            try:
+                node[index]
+            except OSError as sample_error:
+                raise DatasetError(
+                    f"{where}: sample {index} is damaged ({sample_error}: a checksum or "
+                    "decompression failure); regenerate or re-import the file"
+                ) from None
+        raise DatasetError(f"{where}: signals {start}..{stop - 1} unreadable: {error}") from None
+    finite = np.isfinite(values).reshape(len(values), -1).all(axis=1)
+    if not finite.all():
+        index = start + int(np.argmin(finite))
+        raise DatasetError(
+            f"{where}: sample {index} holds NaN or infinite values: the file is damaged; "
+            "regenerate or re-import it"
+        )
+    return values
+
+
+SIGNAL_BLOCK = 64
+"""Samples read (and checked) at a time when reading every sample."""
+
+
+def _signal_blocks(node: h5py.Dataset, where: str) -> Iterator[tuple[int, np.ndarray]]:
+    """(start, signals of samples start..start + SIGNAL_BLOCK - 1) over every sample, checked
+    by `read_signals` (a block at a time, so the check needs little memory)."""
+    for start in range(0, node.shape[0], SIGNAL_BLOCK):
+        yield start, read_signals(node, start, min(start + SIGNAL_BLOCK, node.shape[0]), where)
 
 
 @dataclass(frozen=True)
@@ -97,11 +160,13 @@ def write_dataset(
     bearing: BearingGeometry,
     seed: int | None = None,
     extra_attrs: dict | None = None,
+    compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """Write N samples of C channels x L points (m/s^2, sampled at `fs` Hz) atomically.
 
     labels: [N] indices into `label_names`; conditions: name -> ([N] values, units);
-    extra_attrs: further root attributes (names must not clash with the schema's)."""
+    extra_attrs: further root attributes (names must not clash with the schema's);
+    compression: one of COMPRESSIONS."""
     signals = np.asarray(signals, dtype=np.float32)
     labels = np.asarray(labels)
     channels, label_names = list(channels), list(label_names)
@@ -139,6 +204,7 @@ def write_dataset(
         bearing=bearing,
         seed=seed,
         extra_attrs=extra_attrs,
+        compression=compression,
     )
     try:
         writer.write(0, signals, labels, {name: v for name, (v, _) in conditions.items()})
@@ -155,7 +221,8 @@ class DatasetWriter:
     ``completed_samples`` counts the rows written so far (always a prefix, flushed after every
     write). `finish` marks the file complete and renames it to `path`; a run that is killed
     leaves only the partial file, which `resume=True` continues if it was made by the same
-    config and seed (otherwise it is replaced)."""
+    config and seed (otherwise it is replaced). A continued file keeps the compression it
+    was started with (`compression` applies to a new file only)."""
 
     def __init__(
         self,
@@ -172,6 +239,7 @@ class DatasetWriter:
         seed: int | None = None,
         extra_attrs: dict | None = None,
         resume: bool = False,
+        compression: str = DEFAULT_COMPRESSION,
     ):
         self.path = Path(path)
         self.partial = self.path.with_name(f".{self.path.name}.partial")
@@ -181,6 +249,7 @@ class DatasetWriter:
         if resume and self.partial.exists():
             self.file = self._reopen(identity, n_samples, len(channels), length)
         if self.file is None:
+            filters = signal_filters(compression)  # a bad name fails before any file is made
             self.partial.unlink(missing_ok=True)
             self.file = h5py.File(self.partial, "w")
             try:
@@ -195,6 +264,7 @@ class DatasetWriter:
                     bearing,
                     seed,
                     extra_attrs or {},
+                    filters,
                 )
             except BaseException:
                 self.discard()
@@ -236,6 +306,7 @@ class DatasetWriter:
         bearing,
         seed,
         extra_attrs,
+        filters,
     ):
         file = self.file
         data = file.create_dataset(
@@ -243,18 +314,19 @@ class DatasetWriter:
             shape=(n_samples, len(channels), length),
             dtype=np.float32,
             chunks=(1, len(channels), length),
-            # lzf: a few times faster than gzip, so writing keeps pace with generation on all
-            # cores; noisy float32 signals compress little either way (8 % vs 15 %).
-            compression="lzf",
+            **filters,
         )
         data.attrs["units"] = SIGNAL_UNITS
         data.attrs["fs"] = float(fs)
         data.attrs["channels"] = channels
-        file.create_dataset("labels", shape=(n_samples,), dtype=np.int32, fillvalue=-1)
+        # checksums on the small datasets too: a damaged label is as wrong as a damaged signal
+        file.create_dataset(
+            "labels", shape=(n_samples,), dtype=np.int32, fillvalue=-1, fletcher32=True
+        )
         group = file.create_group("conditions")
         for name, units in condition_units.items():
             group.create_dataset(
-                name, shape=(n_samples,), dtype=np.float64, fillvalue=np.nan
+                name, shape=(n_samples,), dtype=np.float64, fillvalue=np.nan, fletcher32=True
             ).attrs["units"] = units
         file.attrs["schema_version"] = SCHEMA_VERSION
         file.attrs["generator"] = f"bearingsim {__version__}"
@@ -274,7 +346,14 @@ class DatasetWriter:
                 f"rows must be written in order: expected {self.completed}, got {start}"
             )
         stop = start + len(labels)
-        self.file["signals"][start:stop] = np.asarray(signals, dtype=np.float32)
+        signals = np.asarray(signals, dtype=np.float32)
+        finite = np.isfinite(signals).reshape(len(signals), -1).all(axis=1)
+        if not finite.all():  # the readers would take the file for damaged
+            raise ValueError(
+                f"{self.path}: signals of sample {start + int(np.argmin(finite))} are NaN or "
+                "infinite; a dataset holds finite values only"
+            )
+        self.file["signals"][start:stop] = signals
         self.file["labels"][start:stop] = np.asarray(labels, dtype=np.int32)
         for name, values in conditions.items():
             self.file["conditions"][name][start:stop] = values
@@ -334,61 +413,97 @@ def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
         file = h5py.File(path, "r")
     except OSError as error:
         raise DatasetError(f"{where}: cannot open as HDF5: {error}") from None
-    with file:
-        version = _attr(file, "schema_version", where)
-        if version != SCHEMA_VERSION:
-            raise DatasetError(
-                f"{where}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})"
-            )
-        attrs = {name: _plain(value) for name, value in file.attrs.items()}
-        for name in _REQUIRED_ROOT_ATTRS:
-            _attr(file, name, where)
-        signals = _dataset(file, "signals", 3, "f", where)
-        n_samples, n_channels, _ = signals.shape
-        units = _attr(signals, "units", where)
-        if units != SIGNAL_UNITS:
-            raise DatasetError(f"{where}: signals units must be {SIGNAL_UNITS!r}, got {units!r}")
-        channels = _attr(signals, "channels", where)
-        if not isinstance(channels, list) or len(channels) != n_channels:
-            raise DatasetError(
-                f"{where}: signals attribute 'channels' must name {n_channels} channels, "
-                f"got {channels!r}"
-            )
-        label_names = attrs["label_names"]
-        labels = _dataset(file, "labels", 1, "iu", where)[()]
-        if labels.shape != (n_samples,) or not np.all((labels >= 0) & (labels < len(label_names))):
-            raise DatasetError(
-                f"{where}: labels must be {n_samples} indices into label_names {label_names!r}"
-            )
-        group = file.get("conditions")
-        if not isinstance(group, h5py.Group):
-            raise DatasetError(f"{where}: missing group 'conditions'")
-        conditions = {}
-        for name in group:
-            values = _dataset(group, name, 1, "biuf", where)
-            if values.shape != (n_samples,):
-                raise DatasetError(
-                    f"{where}: condition {name!r} has {values.shape[0]} values, "
-                    f"expected {n_samples}"
-                )
-            conditions[name] = (values[()], _attr(values, "units", where))
-        try:
-            geometry = BearingGeometry(**json.loads(attrs["bearing"]))
-        except (TypeError, ValueError) as error:
-            raise DatasetError(f"{where}: attribute 'bearing' is not a bearing: {error}") from None
-        return Dataset(
-            signals=signals[()] if load_signals else None,
-            shape=signals.shape,
-            labels=labels,
-            fs=float(_attr(signals, "fs", where)),
-            channels=channels,
-            label_names=label_names,
-            conditions=conditions,
-            config=attrs["config"],
-            bearing=geometry,
-            seed=attrs.get("seed"),
-            attrs=attrs,
+    with file, _damage_reported(where):
+        return _read_open(file, where, load_signals)
+
+
+@contextmanager
+def _damage_reported(where: str) -> Iterator[None]:
+    """h5py's errors for a damaged chunk or damaged metadata as a DatasetError naming `where`."""
+    try:
+        yield
+    except (OSError, RuntimeError) as error:
+        raise DatasetError(
+            f"{where}: damaged, cannot be read ({error}); regenerate or re-import the file"
+        ) from None
+
+
+def _read_open(file: h5py.File, where: str, load_signals: bool) -> Dataset:
+    """`read_dataset` of the open `file`."""
+    version = _attr(file, "schema_version", where)
+    if version != SCHEMA_VERSION:
+        raise DatasetError(
+            f"{where}: schema_version {version!r} is not supported (expected {SCHEMA_VERSION})"
         )
+    attrs = {name: _plain(value) for name, value in file.attrs.items()}
+    for name in _REQUIRED_ROOT_ATTRS:
+        _attr(file, name, where)
+    signals = _dataset(file, "signals", 3, "f", where)
+    n_samples, n_channels, _ = signals.shape
+    units = _attr(signals, "units", where)
+    if units != SIGNAL_UNITS:
+        raise DatasetError(f"{where}: signals units must be {SIGNAL_UNITS!r}, got {units!r}")
+    channels = _attr(signals, "channels", where)
+    if not isinstance(channels, list) or len(channels) != n_channels:
+        raise DatasetError(
+            f"{where}: signals attribute 'channels' must name {n_channels} channels, "
+            f"got {channels!r}"
+        )
+    label_names = attrs["label_names"]
+    labels = _dataset(file, "labels", 1, "iu", where)[()]
+    if labels.shape != (n_samples,) or not np.all((labels >= 0) & (labels < len(label_names))):
+        raise DatasetError(
+            f"{where}: labels must be {n_samples} indices into label_names {label_names!r}"
+        )
+    group = file.get("conditions")
+    if not isinstance(group, h5py.Group):
+        raise DatasetError(f"{where}: missing group 'conditions'")
+    conditions = {}
+    for name in group:
+        values = _dataset(group, name, 1, "biuf", where)
+        if values.shape != (n_samples,):
+            raise DatasetError(
+                f"{where}: condition {name!r} has {values.shape[0]} values, expected {n_samples}"
+            )
+        conditions[name] = (values[()], _attr(values, "units", where))
+    try:
+        geometry = BearingGeometry(**json.loads(attrs["bearing"]))
+    except (TypeError, ValueError) as error:
+        raise DatasetError(f"{where}: attribute 'bearing' is not a bearing: {error}") from None
+    loaded = None
+    if load_signals:
+        loaded = np.empty(signals.shape, dtype=signals.dtype)
+        for start, block in _signal_blocks(signals, where):
+            loaded[start : start + len(block)] = block
+    return Dataset(
+        signals=loaded,
+        shape=signals.shape,
+        labels=labels,
+        fs=float(_attr(signals, "fs", where)),
+        channels=channels,
+        label_names=label_names,
+        conditions=conditions,
+        config=attrs["config"],
+        bearing=geometry,
+        seed=attrs.get("seed"),
+        attrs=attrs,
+    )
+
+
+def _storage(path: str | Path) -> str:
+    """How the signals are stored: compression and checksums."""
+    with h5py.File(path, "r") as file:
+        node = file["signals"]
+        compression, level, checksums = node.compression, node.compression_opts, node.fletcher32
+    if compression == "gzip":
+        text = f"gzip level {level}"
+    elif compression == "lzf":
+        text = "lzf (h5py only: h5dump, MATLAB and HDFView cannot read the signals)"
+    else:
+        text = compression or "uncompressed"
+    if checksums:
+        return f"{text}, fletcher32 checksums (datagen inspect --verify checks every chunk)"
+    return f"{text}, no checksums"
 
 
 def summarize(path: str | Path) -> str:
@@ -402,6 +517,7 @@ def summarize(path: str | Path) -> str:
         f"{length} points at {data.fs:g} Hz ({length / data.fs:g} s), {size / 1e6:.1f} MB",
         f"generator {data.attrs['generator']}, schema {data.attrs['schema_version']}, "
         f"seed {data.seed}, created {data.attrs['created']}, bearing {data.bearing.name}",
+        f"signals stored {_storage(path)}",
         "classes:",
     ]
     counts = np.bincount(data.labels, minlength=len(data.label_names))
@@ -413,3 +529,24 @@ def summarize(path: str | Path) -> str:
         span = f"{finite.min():.6g} .. {finite.max():.6g}" if finite.size else "n/a"
         lines.append(f"  {name:<28} {span:>28} {units}")
     return "\n".join(lines)
+
+
+def verify(path: str | Path) -> str:
+    """Read every chunk of a dataset file: its layout, labels and conditions (`read_dataset`)
+    and every sample's signals, each chunk checked against its checksum and every value for
+    finiteness. Returns a one-line report; raises DatasetError naming the file and the first
+    damaged sample."""
+    data = read_dataset(path, load_signals=False)
+    where = str(path)
+    with h5py.File(path, "r") as file, _damage_reported(where):
+        for _ in _signal_blocks(file["signals"], where):
+            pass
+        nodes = [file["signals"], file["labels"], *file["conditions"].values()]
+        unchecked = [node.name for node in nodes if not node.fletcher32]
+    checks = "every chunk's checksum matched, every signal value finite"
+    if unchecked:  # a file written before the checksums (or by another tool)
+        checks = (
+            f"every value readable and finite; no checksums in {', '.join(unchecked)}, so "
+            "damage that decodes cleanly cannot be detected there"
+        )
+    return f"{path}: OK, {data.shape[0]} samples: {checks}"

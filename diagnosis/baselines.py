@@ -15,7 +15,7 @@ Features per channel of a window (`feature_matrix`):
 "Random Forests", Machine Learning 45, 5-32, 2001) or an RBF support-vector machine with Platt
 probabilities (Platt, "Probabilistic Outputs for Support Vector Machines", in Advances in Large
 Margin Classifiers, MIT Press, 1999), as scikit-learn Pipelines (fit(X, y), predict,
-predict_proba).
+predict_proba). `check_fitted` checks a loaded one (`diagnosis.checkpoint`) before it predicts.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from sklearn.model_selection import StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
+from sklearn.tree._tree import TREE_LEAF
 
 from datagen.geometry import (
     BearingGeometry,
@@ -192,3 +193,64 @@ def make_baseline(name: str, seed: int) -> Pipeline:
     else:
         raise ValueError(f"unknown baseline {name!r}; allowed: {', '.join(BASELINES)}")
     return Pipeline([("scaler", StandardScaler()), ("classifier", classifier)])
+
+
+def check_fitted(estimator) -> None:
+    """Check that `estimator`, loaded from a file, is a fitted `make_baseline` Pipeline whose
+    arrays agree: scikit-learn's compiled predict code indexes decision-tree nodes and SVM
+    support vectors without bounds checks, so a crafted file could make it read out of
+    bounds (or loop, with a node that points back). Raises ValueError saying what is wrong."""
+    try:
+        steps = [name for name, _ in estimator.steps] if isinstance(estimator, Pipeline) else []
+        if steps != ["scaler", "classifier"]:
+            raise ValueError(f"not a baseline Pipeline (scaler, classifier): {estimator!r:.80}")
+        scaler, classifier = estimator.named_steps["scaler"], estimator.named_steps["classifier"]
+        n_features = scaler.n_features_in_
+        if not isinstance(scaler, StandardScaler) or scaler.scale_.shape != (n_features,):
+            raise ValueError(f"the scaler is not a StandardScaler of {n_features} features")
+        if isinstance(classifier, RandomForestClassifier):
+            for index, tree in enumerate(classifier.estimators_):
+                _check_tree(tree.tree_, n_features, len(classifier.classes_), index)
+        elif isinstance(classifier, CalibratedClassifierCV):
+            for calibrated in classifier.calibrated_classifiers_:
+                _check_svc(calibrated.estimator, n_features)
+        else:
+            raise ValueError(f"classifier {type(classifier).__name__} is not a baseline's")
+    except (AttributeError, TypeError, IndexError, KeyError) as error:
+        raise ValueError(f"not a fitted baseline ({type(error).__name__}: {error})") from None
+
+
+def _check_tree(tree, n_features: int, n_classes: int, index: int) -> None:
+    nodes = np.arange(tree.node_count)
+    left, right, feature = tree.children_left, tree.children_right, tree.feature
+    split = left != TREE_LEAF
+    sound = (
+        tree.node_count >= 1
+        and tree.n_features == n_features
+        and tree.value.shape == (tree.node_count, 1, n_classes)
+        and np.array_equal(split, right != TREE_LEAF)
+        # scikit-learn numbers a node's children after it: no cycle, nothing out of range
+        and np.all((left[split] > nodes[split]) & (left[split] < tree.node_count))
+        and np.all((right[split] > nodes[split]) & (right[split] < tree.node_count))
+        and np.all((feature[split] >= 0) & (feature[split] < n_features))
+    )
+    if not sound:
+        raise ValueError(f"tree {index}: node, feature or class indices out of range")
+
+
+def _check_svc(svc, n_features: int) -> None:
+    n_vectors, n_classes = svc.support_vectors_.shape[0], len(svc.classes_)
+    pairs = n_classes * (n_classes - 1) // 2
+    sound = (
+        svc.support_vectors_.shape == (n_vectors, n_features)
+        and svc.support_.shape == (n_vectors,)
+        and svc._n_support.shape == (n_classes,)
+        and svc._n_support.min() >= 0
+        and svc._n_support.sum() == n_vectors
+        and svc._dual_coef_.shape == (n_classes - 1, n_vectors)
+        and svc._intercept_.shape == (pairs,)
+        and svc._probA.size in (0, pairs)
+        and svc._probB.size in (0, pairs)
+    )
+    if not sound:
+        raise ValueError("SVM: support-vector arrays of inconsistent sizes")

@@ -5,9 +5,13 @@ A run directory (`diagnosis train --out DIR`) holds one model file:
 - ``model.pt`` for the neural models (`diagnosis.models`): a dict of plain Python values and
   tensors written with `torch.save`, loadable with ``torch.load(path, weights_only=True)``
   (no pickled code);
-- ``model.joblib`` for the scikit-learn baselines (`diagnosis.baselines`): the same dict with
+- ``model.skops`` for the scikit-learn baselines (`diagnosis.baselines`): the same dict with
   the fitted Pipeline under ``"estimator"`` in place of ``"state_dict"``, written with
-  `joblib.dump`. Loading it unpickles Python objects, so load only files you trust.
+  `skops.io.dump`. skops rebuilds objects without unpickling: loading refuses any type
+  outside its defaults and SKLEARN_TRUSTED_TYPES, and the loaded Pipeline is checked
+  (`diagnosis.baselines.check_fitted`) before it predicts. Run directories of older
+  versions hold ``model.joblib`` (a pickle, which can run code when loaded): they are refused
+  with a request to retrain, never loaded.
 
 The dict (``FORMAT``, version ``FORMAT_VERSION``):
 
@@ -17,7 +21,8 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
 - ``label_names``: class names, index = output unit;
 - ``input``: `WindowDataset.input_config` (channels, window, hop, model rate fs, representation
   config): ``WindowDataset(path, **input)`` prepares any file for the model;
-- ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict);
+- ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict), the
+  window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
 - ``data``: the training file's fingerprint (`data_fingerprint`).
 
 `load_checkpoint` takes a run directory or a model file and rebuilds the model; a file of
@@ -36,6 +41,7 @@ import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import torch
@@ -44,15 +50,28 @@ from torch import nn
 from datagen import __version__
 from datagen.io import atomic_output, read_dataset
 
+from .baselines import check_fitted
 from .data import WindowDataset
 from .models import ENSEMBLE, Ensemble, build_model
 
 FORMAT = "bearingsim-diagnosis-model"
 FORMAT_VERSION = 1
 TORCH_FILE = "model.pt"
-SKLEARN_FILE = "model.joblib"
+SKLEARN_FILE = "model.skops"
 MODEL_FILES = {TORCH_FILE: "torch", SKLEARN_FILE: "sklearn"}
 """Model file name in a run directory -> kind of model it holds."""
+JOBLIB_FILE = "model.joblib"
+"""The baselines' file of earlier bearingsim versions, a joblib pickle (refused, never
+loaded)."""
+SKLEARN_TRUSTED_TYPES = [
+    "sklearn.calibration._CalibratedClassifier",
+    "sklearn.calibration._SigmoidCalibration",
+    "sklearn.model_selection._split.StratifiedKFold",
+    "sklearn.tree._tree.Tree",  # its node indices are checked by check_fitted
+]
+"""The types in a baseline's file beyond skops' own trusted defaults (what
+`skops.io.get_untrusted_types` reports for the "rf" and "svm" Pipelines); a file with any
+other is refused."""
 
 
 class CheckpointError(ValueError):
@@ -94,7 +113,7 @@ def checkpoint_dict(
 
 def save_checkpoint(directory: str | Path, meta: dict, model) -> Path:
     """Write `meta` (`checkpoint_dict`) with `model`, an `nn.Module` (its CPU state_dict, to
-    ``model.pt``) or a fitted scikit-learn estimator (to ``model.joblib``), atomically into
+    ``model.pt``) or a fitted scikit-learn estimator (to ``model.skops``), atomically into
     `directory` (which must exist). Returns the file written."""
     directory = Path(directory)
     if isinstance(model, nn.Module):
@@ -103,11 +122,11 @@ def save_checkpoint(directory: str | Path, meta: dict, model) -> Path:
         with atomic_output(path) as temporary:
             torch.save({**meta, "state_dict": state}, temporary)
     else:
-        import joblib
+        import skops.io
 
         path = directory / SKLEARN_FILE
         with atomic_output(path) as temporary:
-            joblib.dump({**meta, "estimator": model}, temporary)
+            skops.io.dump({**meta, "estimator": model}, temporary)
     return path
 
 
@@ -183,36 +202,64 @@ def _model_file(path: Path) -> Path:
         for name in MODEL_FILES:
             if (path / name).is_file():
                 return path / name
+        if (path / JOBLIB_FILE).is_file():
+            _refuse_joblib(path / JOBLIB_FILE)
         raise CheckpointError(f"{path}: no {' or '.join(MODEL_FILES)} in this run directory")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such run directory or model file")
-    if path.name not in MODEL_FILES and path.suffix not in {".pt", ".joblib"}:
-        raise CheckpointError(f"{path}: a model file ends in .pt (torch) or .joblib (scikit-learn)")
+    if path.suffix == ".joblib":
+        _refuse_joblib(path)
+    if path.name not in MODEL_FILES and path.suffix not in {".pt", ".skops"}:
+        raise CheckpointError(f"{path}: a model file ends in .pt (torch) or .skops (scikit-learn)")
     return path
 
 
-def _read(path: Path) -> tuple[str, dict]:
-    kind = "torch" if path.suffix == ".pt" else "sklearn"
-    try:
-        if kind == "torch":
-            content = torch.load(path, map_location="cpu", weights_only=True)
-        else:
-            import joblib
+def _refuse_joblib(path: Path) -> NoReturn:
+    raise CheckpointError(
+        f"{path}: a baseline pickled by an older bearingsim; not loaded, since unpickling can "
+        f"run any code the file holds: retrain it with diagnosis train (it writes {SKLEARN_FILE})"
+    )
 
-            content = joblib.load(path)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, KeyError) as error:
-        reader = "torch.load(weights_only=True)" if kind == "torch" else "joblib.load"
+
+def _read_skops(path: Path) -> object:
+    """The content of a skops file, refusing types outside skops' defaults and
+    SKLEARN_TRUSTED_TYPES (skops rebuilds objects from a JSON schema; nothing is unpickled)."""
+    import skops.io
+    from skops.io.exceptions import UntrustedTypesFoundException
+
+    try:
+        return skops.io.load(path, trusted=SKLEARN_TRUSTED_TYPES)
+    except UntrustedTypesFoundException:
+        found = skops.io.get_untrusted_types(file=path)
+        extra = sorted(set(found) - set(SKLEARN_TRUSTED_TYPES))
         raise CheckpointError(
-            f"{path}: not a {FORMAT} file ({reader} failed: {type(error).__name__})"
+            f"{path}: refused: holds types a baseline never does ({', '.join(extra)})"
         ) from None
-    return kind, content
+    except Exception as error:  # any failure to parse an untrusted file: not a model file
+        raise CheckpointError(
+            f"{path}: not a {FORMAT} file (skops.io.load failed: {type(error).__name__})"
+        ) from None
+
+
+def _read(path: Path) -> tuple[str, dict]:
+    if path.suffix != ".pt":
+        return "sklearn", _read_skops(path)
+    try:
+        content = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, KeyError) as error:
+        raise CheckpointError(
+            f"{path}: not a {FORMAT} file (torch.load(weights_only=True) failed: "
+            f"{type(error).__name__})"
+        ) from None
+    return "torch", content
 
 
 def load_checkpoint(path: str | Path) -> TrainedModel:
-    """The model of a run directory (its ``model.pt`` or ``model.joblib``) or of a model
+    """The model of a run directory (its ``model.pt`` or ``model.skops``) or of a model
     file, rebuilt and in eval mode. Raises CheckpointError for a file of another format or
-    format version (naming both versions and the bearingsim that wrote it), FileNotFoundError
-    for a missing path."""
+    format version (naming both versions and the bearingsim that wrote it), a baseline that
+    holds untrusted types or inconsistent fitted arrays, or a ``model.joblib`` of an older
+    version (never loaded); FileNotFoundError for a missing path."""
     path = _model_file(Path(path))
     kind, content = _read(path)
     if not isinstance(content, dict) or content.get("format") != FORMAT:
@@ -230,6 +277,10 @@ def load_checkpoint(path: str | Path) -> TrainedModel:
         raise CheckpointError(f"{path}: no {weights!r} in the {kind} model file")
     meta = {key: value for key, value in content.items() if key != weights}
     if kind == "sklearn":
+        try:
+            check_fitted(content[weights])
+        except ValueError as error:
+            raise CheckpointError(f"{path}: refused: {error}") from None
         return TrainedModel(kind, content[weights], meta, path)
     try:
         model = build_model(meta["model"]["name"], meta["model"]["config"])

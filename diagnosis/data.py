@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from scipy.signal import resample_poly
 
-from datagen.io import Dataset, read_dataset
+from datagen.io import Dataset, read_dataset, read_signals
 
 from .representations import Representation, make_representation
 
@@ -218,7 +218,9 @@ class WindowDataset(torch.utils.data.Dataset):
             if self._handle is None or self._owner != os.getpid():
                 self._handle = h5py.File(self.path, "r")
                 self._owner = os.getpid()
-            signal = self._handle["signals"][sample][self._channel_index]
+            # checked: a damaged chunk or a non-finite value is a DatasetError naming the sample
+            signal = read_signals(self._handle["signals"], sample, sample + 1, str(self.path))
+            signal = signal[0, self._channel_index]
             self._cache = (sample, resample(signal, self.source_fs, self.fs))
         return self._cache[1]
 

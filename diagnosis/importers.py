@@ -26,7 +26,7 @@ import numpy as np
 import scipy.io
 
 from datagen.geometry import BearingGeometry, bearing
-from datagen.io import read_dataset, write_dataset
+from datagen.io import DEFAULT_COMPRESSION, read_dataset, write_dataset
 
 from .data import resample
 
@@ -102,6 +102,7 @@ def write_recordings(
     label_names: Sequence[str] = LABEL_NAMES,
     channel: str = "y",
     extra_attrs: dict | None = None,
+    compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """Cut each recording into consecutive samples of `length` points (default: 1 s; the
     remainder is dropped) and write them atomically as a dataset file of shape [N, 1, length].
@@ -112,7 +113,8 @@ def write_recordings(
     Conditions per sample: ``recording`` (id), ``rpm``, ``offset_s`` (start of the sample in its
     recording) and each recording's own conditions (NaN where a recording lacks one). Root
     attributes: ``source``, ``recordings`` (JSON: id, source, label, samples per recording)
-    and `extra_attrs`. All recordings must share one rate."""
+    and `extra_attrs`. All recordings must share one rate. `compression`: as in
+    `datagen.io.write_dataset`."""
     if not recordings:
         raise ValueError(f"{path}: no recordings to write")
     rates = sorted({float(r.fs) for r in recordings})
@@ -180,6 +182,7 @@ def write_recordings(
         config_toml=config,
         bearing=bearing,
         extra_attrs={"source": source, "recordings": json.dumps(summary), **(extra_attrs or {})},
+        compression=compression,
     )
 
 
@@ -337,6 +340,7 @@ def import_cwru(
     *,
     length: int | None = None,
     normal_fs: float = CWRU_NORMAL_FS,
+    compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """Every ``*.mat`` file of a CWRU 12 kHz drive-end directory as one dataset file at
     12 kHz; recording id = the file number."""
@@ -350,10 +354,17 @@ def import_cwru(
         source=CWRU_SOURCE,
         length=length,
         extra_attrs={"citation": CWRU_CITATION},
+        compression=compression,
     )
 
 
-def import_mfpt(directory: str | Path, out: str | Path, *, length: int | None = None) -> Path:
+def import_mfpt(
+    directory: str | Path,
+    out: str | Path,
+    *,
+    length: int | None = None,
+    compression: str = DEFAULT_COMPRESSION,
+) -> Path:
     """Every ``*.mat`` file under an MFPT directory (subfolders included, e.g. train_data/ and
     test_data/) as one dataset file; recording ids 1, 2, ... in sorted path order (the
     ``recordings`` attribute maps them to files)."""
@@ -369,6 +380,7 @@ def import_mfpt(directory: str | Path, out: str | Path, *, length: int | None = 
         source=MFPT_SOURCE,
         length=length,
         extra_attrs={"citation": MFPT_CITATION},
+        compression=compression,
     )
 
 
@@ -713,6 +725,7 @@ def import_manifest(
     *,
     length: int | None = None,
     bearing_name: str | None = None,
+    compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """The recordings a manifest lists (`read_manifest`) as one dataset file."""
     recordings, geometry = read_manifest(manifest, bearing_name=bearing_name)
@@ -730,4 +743,5 @@ def import_manifest(
         source=MANIFEST_SOURCE,
         length=length,
         extra_attrs={"manifest": Path(manifest).name},
+        compression=compression,
     )

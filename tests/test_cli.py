@@ -63,7 +63,7 @@ def test_simulate_writes_the_dataset_layout(outer_run):
     with h5py.File(out, "r") as file:
         signals = file["signals"]
         assert signals.shape == (1, 2, 2400) and signals.dtype == np.float32
-        assert signals.chunks == (1, 2, 2400) and signals.compression == "lzf"
+        assert signals.chunks == (1, 2, 2400) and signals.compression == "gzip"
         assert signals.attrs["units"] == "m/s^2" and signals.attrs["fs"] == 12000.0
         assert list(signals.attrs["channels"]) == ["x", "y"]
     data = read_dataset(out)

@@ -243,7 +243,7 @@ def test_file_layout(spec, reference):
         signals = file["signals"]
         assert signals.dtype == np.float32 and signals.shape == (N, 2, 3000)
         assert signals.chunks == (1, 2, 3000)
-        assert signals.compression == "lzf"
+        assert signals.compression == "gzip" and signals.shuffle and signals.fletcher32
         assert signals.attrs["units"] == "m/s^2" and signals.attrs["fs"] == 12000.0
         assert list(signals.attrs["channels"]) == ["x", "y"]
         assert file["labels"].dtype == np.int32 and file["labels"].shape == (N,)

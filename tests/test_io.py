@@ -68,7 +68,8 @@ def test_layout_for_outside_tools(tmp_path, contents):
         assert signals.shape == (N_SAMPLES, N_CHANNELS, LENGTH)
         assert signals.dtype == np.float32
         assert signals.chunks == (1, N_CHANNELS, LENGTH)
-        assert signals.compression == "lzf"
+        assert signals.compression == "gzip" and signals.shuffle and signals.fletcher32
+        assert file["labels"].fletcher32 and file["conditions/rpm"].fletcher32
         assert signals.attrs["units"] == "m/s^2" and signals.attrs["fs"] == 12_000.0
         assert list(signals.attrs["channels"]) == ["x", "y"]
         assert file["labels"].dtype == np.int32
