@@ -3,10 +3,16 @@
 `predict_proba` gives class probabilities per window (softmax of a neural model's logits, or
 a baseline's `predict_proba` on `window_features`). `classification_report` scores
 predictions against the file's labels, matching classes by name: the model's classes and the
-file's may differ in order and in membership. The report (`diagnosis evaluate --report`):
+file's may differ in order and in membership. Its counts and ratios are scikit-learn's
+(`confusion_matrix`, `precision_recall_fscore_support`, `recall_score`, with ``labels=``). The
+report (`diagnosis evaluate --report`):
 
+- ``balanced_accuracy``: mean recall over the classes present in the data (support > 0),
+  scikit-learn's `balanced_accuracy_score`: each class counts alike however few its windows;
+- ``false_alarm_rate``: share of the true ``healthy`` windows predicted as any other class,
+  1 - the healthy recall (null when the data has no healthy window);
 - ``accuracy``: share of windows whose predicted class name is the true one;
-- ``macro_f1``: mean F1 over the classes present in the data (support > 0);
+- ``macro_f1``: mean F1 over the classes present in the data;
 - ``labels``: the model's class names, then the file's classes the model lacks;
 - ``confusion``: counts [true][predicted] over ``labels``;
 - ``per_class``: name -> precision, recall, F1, support (true windows), predicted (windows
@@ -15,7 +21,10 @@ file's may differ in order and in membership. The report (`diagnosis evaluate --
   an error for the true class of each such window;
 - ``by_condition``: accuracy per band of the speed (``rpm``), load (``load_n``) and SNR
   (``snr_db``) conditions the file has: `bands` equal-width bands between the smallest and
-  largest finite value, and a band with null bounds for the windows whose value is NaN.
+  largest finite value, and a band with null bounds for the windows whose value is NaN;
+- ``by_group``: null, or with a group table (`diagnosis.groups`, ``--groups``) group name ->
+  ``recordings`` (ids), ``windows``, ``accuracy``, ``balanced_accuracy`` and ``recall``
+  (class -> recall, the classes present in the group) of the windows of its recordings.
 """
 
 from __future__ import annotations
@@ -26,16 +35,20 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from sklearn.metrics import confusion_matrix, precision_recall_fscore_support, recall_score
 
 from datagen.io import atomic_output, read_dataset
 
 from .baselines import fault_orders, feature_matrix
 from .checkpoint import TrainedModel
 from .data import WindowDataset, condition_groups
+from .groups import RECORDING_CONDITION, UNGROUPED
 
 REPORT_CONDITIONS = ("rpm", "load_n", "snr_db")
 """Conditions of `by_condition`: speed, load and SNR."""
 DEFAULT_BANDS = 3
+HEALTHY = "healthy"
+"""The class whose windows predicted as another are false alarms (`false_alarm_rate`)."""
 
 
 def window_features(dataset: WindowDataset) -> np.ndarray:
@@ -139,6 +152,42 @@ def _by_condition(correct: np.ndarray, conditions: dict, units: dict, bands: int
     return report
 
 
+def _null(value: float) -> float | None:
+    return None if np.isnan(value) else float(value)
+
+
+def _balanced_accuracy(true: np.ndarray, predicted: np.ndarray) -> float | None:
+    """Mean recall over the classes of `true` (scikit-learn's `balanced_accuracy_score`,
+    computed as the macro recall over those labels, which does not warn about predicted
+    classes the data lacks); None without windows."""
+    if true.size == 0:
+        return None
+    return float(recall_score(true, predicted, labels=np.unique(true), average="macro"))
+
+
+def _by_group(
+    true: np.ndarray, predicted: np.ndarray, labels: list[str], recordings, groups: dict
+) -> dict:
+    report = {}
+    for name, members in groups.items():
+        inside = np.isin(recordings, members)
+        group_true, group_predicted = true[inside], predicted[inside]
+        present = np.unique(group_true)
+        recall = (
+            recall_score(group_true, group_predicted, labels=present, average=None)
+            if present.size
+            else []
+        )
+        report[name] = {
+            "recordings": list(members),
+            "windows": int(inside.sum()),
+            "accuracy": _ratio((group_true == group_predicted).sum(), inside.sum()),
+            "balanced_accuracy": _balanced_accuracy(group_true, group_predicted),
+            "recall": {labels[k]: float(r) for k, r in zip(present, recall, strict=True)},
+        }
+    return report
+
+
 def classification_report(
     true: np.ndarray,
     data_labels: Sequence[str],
@@ -147,50 +196,71 @@ def classification_report(
     conditions: dict[str, np.ndarray] | None = None,
     condition_units: dict[str, str] | None = None,
     bands: int = DEFAULT_BANDS,
+    groups: dict[str, Sequence] | None = None,
 ) -> dict:
     """Score predictions, matching classes by name (module docstring for the keys).
 
     true: [M] indices into `data_labels` (the file's class names); predicted: [M] indices into
     `model_labels` (the model's); conditions: name -> [M] values per window (e.g.
     `WindowDataset.conditions`), units in `condition_units`; bands: number of equal-width
-    bands per condition. JSON-serializable (undefined ratios are None)."""
+    bands per condition; groups: group name -> recording ids (`diagnosis.groups.
+    recording_groups`), the windows' recordings being ``conditions["recording"]``.
+    JSON-serializable (undefined ratios are None)."""
     data_labels, model_labels = list(data_labels), list(model_labels)
+    conditions = conditions or {}
     if bands < 1:
         raise ValueError(f"bands must be >= 1, got {bands}")
+    if groups is not None and RECORDING_CONDITION not in conditions:
+        raise ValueError(f"groups need the windows' condition {RECORDING_CONDITION!r}")
     labels = model_labels + [name for name in data_labels if name not in model_labels]
     true_index = np.array([labels.index(name) for name in data_labels])[np.asarray(true)]
     predicted_index = np.asarray(predicted, dtype=np.int64)  # model labels lead `labels`
-    confusion = np.zeros((len(labels), len(labels)), dtype=np.int64)
-    np.add.at(confusion, (true_index, predicted_index), 1)
-
-    per_class = {}
-    for k, name in enumerate(labels):
-        hits, support, predicted_as = confusion[k, k], confusion[k].sum(), confusion[:, k].sum()
-        per_class[name] = {
-            "precision": _ratio(hits, predicted_as),
-            "recall": _ratio(hits, support),
-            "f1": _ratio(2 * hits, support + predicted_as),
-            "support": int(support),
-            "predicted": int(predicted_as),
-            "absent": bool(support == 0),
+    indices = np.arange(len(labels))
+    confusion = confusion_matrix(true_index, predicted_index, labels=indices)
+    precision, recall, f1, support = precision_recall_fscore_support(
+        true_index, predicted_index, labels=indices, zero_division=np.nan
+    )
+    per_class = {
+        name: {
+            "precision": _null(precision[k]),
+            "recall": _null(recall[k]),
+            "f1": _null(f1[k]),
+            "support": int(support[k]),
+            "predicted": int(confusion[:, k].sum()),
+            "absent": bool(support[k] == 0),
             "in_model": name in model_labels,
         }
-    present = [entry["f1"] for entry in per_class.values() if not entry["absent"]]
+        for k, name in enumerate(labels)
+    }
     correct = true_index == predicted_index
+    healthy = labels.index(HEALTHY) if HEALTHY in labels else None
+    alarms = 0 if healthy is None else support[healthy] - confusion[healthy, healthy]
     return {
+        "balanced_accuracy": _balanced_accuracy(true_index, predicted_index),
+        "false_alarm_rate": None if healthy is None else _ratio(alarms, support[healthy]),
         "accuracy": float(correct.mean()),
-        "macro_f1": float(np.mean(present)),
+        "macro_f1": float(np.mean(f1[support > 0])),
         "labels": labels,
         "confusion": confusion.tolist(),
         "per_class": per_class,
-        "by_condition": _by_condition(correct, conditions or {}, condition_units or {}, bands),
+        "by_condition": _by_condition(correct, conditions, condition_units or {}, bands),
+        "by_group": None
+        if groups is None
+        else _by_group(
+            true_index, predicted_index, labels, conditions[RECORDING_CONDITION], groups
+        ),
     }
 
 
 def dataset_report(
-    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str], bands: int
+    dataset: WindowDataset,
+    proba: np.ndarray,
+    model_labels: Sequence[str],
+    bands: int,
+    groups: dict[str, Sequence] | None = None,
 ) -> dict:
-    """`classification_report` of the probabilities `proba` [M, K] of `dataset`'s windows."""
+    """`classification_report` of the probabilities `proba` [M, K] of `dataset`'s windows
+    (groups: group name -> recording ids, `diagnosis.groups.recording_groups` of its file)."""
     return classification_report(
         dataset.labels,
         dataset.label_names,
@@ -199,13 +269,62 @@ def dataset_report(
         dataset.conditions,
         dataset.condition_units,
         bands,
+        groups,
     )
 
 
+def _share(value: float | None, digits: int = 3) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _recalls(recall: dict[str, float]) -> str:
+    return ", ".join(f"{name} {value:.3f}" for name, value in recall.items())
+
+
+def _summary_lines(report: dict) -> list[str]:
+    """Balanced accuracy, per-class recall and the healthy false alarms, then accuracy: the
+    figures that a rare healthy class cannot hide come first."""
+    present = {
+        name: entry["recall"] for name, entry in report["per_class"].items() if not entry["absent"]
+    }
+    lines = [
+        f"balanced accuracy {_share(report['balanced_accuracy'], 4)} (mean recall over the "
+        f"{len(present)} classes present)",
+        f"recall: {_recalls(present)}",
+    ]
+    if report["false_alarm_rate"] is None:
+        lines.append(f"{HEALTHY} false alarms: - (no {HEALTHY} windows)")
+    else:
+        k = report["labels"].index(HEALTHY)
+        row = report["confusion"][k]
+        lines.append(
+            f"{HEALTHY} false alarms {report['false_alarm_rate']:.4f} ({sum(row) - row[k]} of "
+            f"{sum(row)} {HEALTHY} windows predicted faulty)"
+        )
+    lines.append(f"accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}")
+    return lines
+
+
+def _group_lines(by_group: dict) -> list[str]:
+    width = max(len(name) for name in by_group) + 2
+    lines = ["", f"{'group':<{width}}windows  accuracy  balanced  recall"]
+    for name, entry in by_group.items():
+        lines.append(
+            f"{name:<{width}}{entry['windows']:>7}  {_share(entry['accuracy']):>8}  "
+            f"{_share(entry['balanced_accuracy']):>8}  {_recalls(entry['recall'])}"
+        )
+    if UNGROUPED in by_group:
+        recordings = ", ".join(f"{value:g}" for value in by_group[UNGROUPED]["recordings"])
+        lines.append(f"{UNGROUPED}: the recordings the group table does not name: {recordings}")
+    return lines
+
+
 def format_report(report: dict) -> str:
-    """The report as text: accuracy, macro-F1, per-class table and confusion matrix."""
+    """The report as text: balanced accuracy, per-class recall, healthy false alarms, then
+    accuracy and macro-F1; the per-class table, the confusion matrix, accuracy by condition
+    band and the groups' figures."""
     width = max(len(name) for name in report["labels"]) + 2
-    lines = [f"accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}", ""]
+    lines = [*_summary_lines(report), ""]
     lines.append(f"{'class':<{width}} precision  recall      f1  support")
     for name, entry in report["per_class"].items():
         cells = [
@@ -228,6 +347,8 @@ def format_report(report: dict) -> str:
             accuracy = "-" if band["accuracy"] is None else f"{band['accuracy']:.3f}"
             cells.append(f"{where}: {accuracy} ({band['windows']})")
         lines.append(f"accuracy by {condition} [{entry['units']}]: " + ", ".join(cells))
+    if report["by_group"] is not None:
+        lines += _group_lines(report["by_group"])
     return "\n".join(lines)
 
 
@@ -252,7 +373,8 @@ def plot_confusion(report: dict, path: str | Path, title: str = "") -> None:
     ax.set_yticks(ticks, report["labels"])
     ax.set_xlabel("predicted")
     ax.set_ylabel("true")
-    ax.set_title(title or f"accuracy {report['accuracy']:.3f}, macro-F1 {report['macro_f1']:.3f}")
+    balanced = _share(report["balanced_accuracy"])
+    ax.set_title(title or f"balanced accuracy {balanced}, accuracy {report['accuracy']:.3f}")
     fig.colorbar(image, ax=ax, label="share of the true class")
     fig.tight_layout()
     with atomic_output(path) as temporary:

@@ -1,0 +1,281 @@
+"""Balanced metrics and evaluation by groups of recordings: balanced accuracy and the healthy
+false-alarm rate on a hand-made confusion, per-group figures on a hand-made dataset file,
+`diagnosis evaluate --groups` end to end and its input errors (exit status 2, nothing
+written), and the bundled Smith & Randall grades."""
+
+import csv
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.metrics import balanced_accuracy_score
+
+from datagen.geometry import bearing
+from datagen.io import read_dataset, write_dataset
+from diagnosis.data import WindowDataset
+from diagnosis.evaluation import classification_report, dataset_report, format_report
+from diagnosis.groups import UNGROUPED, read_groups, recording_groups
+from diagnosis.importers import CWRU_LABELS, CWRU_NAME
+from diagnosis.training import TrainConfig, train
+
+from .conftest import WINDOW
+from .test_diagnosis_cli import run
+from .test_training import quiet
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+GRADES = Path(__file__).resolve().parents[1] / "data" / "cwru_smith_randall_2015.csv"
+CLASSES = ["healthy", "inner", "outer"]
+
+
+# ---- balanced accuracy and false alarms -------------------------------------------------------
+
+
+def test_balanced_accuracy_and_false_alarms_of_a_rare_fault():
+    # 90 healthy windows, 9 of them called inner; 10 inner windows, all right
+    true = np.array([0] * 90 + [1] * 10)
+    predicted = np.array([0] * 81 + [1] * 9 + [1] * 10)
+    report = classification_report(true, CLASSES[:2], predicted, CLASSES)
+    assert report["accuracy"] == pytest.approx(0.91)
+    assert report["balanced_accuracy"] == pytest.approx(0.95)
+    assert report["balanced_accuracy"] == pytest.approx(balanced_accuracy_score(true, predicted))
+    assert report["false_alarm_rate"] == pytest.approx(0.1)
+    assert report["per_class"]["healthy"]["recall"] == pytest.approx(0.9)
+    assert report["per_class"]["inner"]["precision"] == pytest.approx(10 / 19)
+    assert report["per_class"]["outer"]["absent"] and report["per_class"]["outer"]["recall"] is None
+    assert report["by_group"] is None
+    # the text puts balanced accuracy, per-class recall and false alarms before accuracy
+    lines = format_report(report).splitlines()
+    assert lines[0].startswith("balanced accuracy 0.9500")
+    assert lines[1] == "recall: healthy 0.900, inner 1.000"
+    assert lines[2].startswith("healthy false alarms 0.1000 (9 of 90 healthy windows")
+    assert lines[3].startswith("accuracy 0.9100")
+
+
+def test_a_predicted_class_the_data_lacks_costs_recall_not_a_class_of_its_own():
+    # no healthy window: no false-alarm rate; "outer" is predicted but absent from the data
+    true = np.array([0, 0, 0, 0])  # indices into the data's classes: all inner
+    predicted = np.array([1, 1, 2, 0])  # indices into CLASSES
+    report = classification_report(true, ["inner"], predicted, CLASSES)
+    assert report["false_alarm_rate"] is None
+    assert report["balanced_accuracy"] == pytest.approx(0.5)  # inner's recall alone
+    assert report["macro_f1"] == pytest.approx(2 * 2 / (4 + 2))
+    assert "healthy false alarms: - (no healthy windows)" in format_report(report)
+
+
+# ---- groups on a hand-made file ---------------------------------------------------------------
+
+RECORDINGS = [
+    # (id, label, samples, source file name)
+    (11, "healthy", 1, "normal_a.mat"),
+    (12, "healthy", 1, "normal_b.mat"),
+    (21, "inner", 2, "inner_a.mat"),
+    (31, "outer", 1, "outer_a.mat"),
+    (32, "outer", 1, "outer_b.mat"),
+]
+LENGTH, HAND_WINDOW = 256, 128  # two windows per sample
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> Path:
+    """The hand-made file: RECORDINGS at 1 kHz, one noise channel, 1500 rpm."""
+    ids = np.repeat([r[0] for r in RECORDINGS], [r[2] for r in RECORDINGS]).astype(float)
+    labels = np.repeat([CLASSES.index(r[1]) for r in RECORDINGS], [r[2] for r in RECORDINGS])
+    signals = np.random.default_rng(0).normal(size=(ids.size, 1, LENGTH))
+    summary = [{"recording": i, "source": s, "label": c, "samples": n} for i, c, n, s in RECORDINGS]
+    return write_dataset(
+        tmp_path_factory.mktemp("groups") / "recorded.h5",
+        signals,
+        fs=1000.0,
+        labels=labels,
+        label_names=CLASSES,
+        channels=["y"],
+        conditions={"recording": (ids, "1"), "rpm": (np.full(ids.size, 1500.0), "rpm")},
+        config_toml="",
+        bearing=bearing("6205"),
+        extra_attrs={"recordings": json.dumps(summary)},
+    )
+
+
+def write_table(path: Path, text: str, encoding: str = "utf-8") -> Path:
+    path.write_text(text, encoding=encoding)
+    return path
+
+
+TABLE = (
+    "Recording,GROUP,note\n11,calm|all healthy,x\n12,all healthy,\n21,faulty,\n"
+    "outer_a.mat,faulty,\n"
+)
+"""Groups by id and by file name (31), an aggregate by '|', recording 32 left ungrouped."""
+
+
+def test_groups_are_matched_by_id_or_file_name_and_the_rest_is_ungrouped(recorded, tmp_path):
+    table = read_groups(write_table(tmp_path / "g.csv", TABLE, encoding="utf-8-sig"))
+    assert table.names == ["calm", "all healthy", "faulty"]
+    assert recording_groups(table, recorded) == {
+        "calm": [11],
+        "all healthy": [11, 12],
+        "faulty": [21, 31],
+        UNGROUPED: [32],
+    }
+
+
+def test_per_group_figures_of_known_predictions(recorded, tmp_path):
+    groups = recording_groups(read_groups(write_table(tmp_path / "g.csv", TABLE)), recorded)
+    dataset = WindowDataset(recorded, window=HAND_WINDOW)
+    assert dataset.samples.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5]
+    # per window: 11 right twice; 12 once right, once inner; 21 inner 3 of 4, once outer;
+    # 31 once right, once healthy; 32 called inner twice
+    predicted = [0, 0, 0, 1, 1, 1, 1, 2, 2, 0, 1, 1]
+    report = dataset_report(dataset, np.eye(3)[predicted], CLASSES, 3, groups)
+    by_group = report["by_group"]
+    assert list(by_group) == ["calm", "all healthy", "faulty", UNGROUPED]
+    expected = {
+        # group: (windows, accuracy, balanced accuracy, recall)
+        "calm": (2, 1.0, 1.0, {"healthy": 1.0}),
+        "all healthy": (4, 0.75, 0.75, {"healthy": 0.75}),
+        "faulty": (6, 4 / 6, (0.75 + 0.5) / 2, {"inner": 0.75, "outer": 0.5}),
+        UNGROUPED: (2, 0.0, 0.0, {"outer": 0.0}),
+    }
+    for name, (windows, accuracy, balanced, recall) in expected.items():
+        entry = by_group[name]
+        assert entry["windows"] == windows, name
+        assert entry["accuracy"] == pytest.approx(accuracy), name
+        assert entry["balanced_accuracy"] == pytest.approx(balanced), name
+        assert entry["recall"] == pytest.approx(recall), name
+    assert by_group[UNGROUPED]["recordings"] == [32]
+    assert report["accuracy"] == pytest.approx(7 / 12)
+    assert report["false_alarm_rate"] == pytest.approx(0.25)
+    text = format_report(report)
+    assert (
+        "faulty" in text and "ungrouped: the recordings the group table does not name: 32" in text
+    )
+
+
+# ---- diagnosis evaluate --groups --------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def forest(train_file, tmp_path_factory):
+    """A random forest (quick to train) on the shared training file."""
+    out = tmp_path_factory.mktemp("groups-model") / "rf"
+    train(train_file, out, TrainConfig(model="rf", window=WINDOW), log=quiet)
+    return out
+
+
+@pytest.fixture(scope="module")
+def test_recordings(test_file, tmp_path_factory) -> Path:
+    """The shared test file with a recording id per 3 consecutive samples (ids 0-9)."""
+    data = read_dataset(test_file)
+    conditions = dict(data.conditions)
+    conditions["recording"] = ((np.arange(len(data.labels)) // 3).astype(float), "1")
+    return write_dataset(
+        tmp_path_factory.mktemp("groups-data") / "recorded_test.h5",
+        data.signals,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+
+
+def test_evaluate_reports_by_group_what_predict_gives_per_window(forest, test_recordings, tmp_path):
+    table = write_table(tmp_path / "g.csv", "recording,group\n0,low|early\n1,low\n2,early\n")
+    report_path = tmp_path / "report.json"
+    argv = ["evaluate", "--model", forest, "--data", test_recordings, "--groups", table]
+    status, stdout, stderr = run([*argv, "--report", report_path])
+    assert status == 0, stderr
+    report = json.loads(report_path.read_text())
+    assert list(report["by_group"]) == ["low", "early", UNGROUPED]
+    assert report["by_group"][UNGROUPED]["recordings"] == list(range(3, 10))
+    assert stdout.startswith(f"balanced accuracy {report['balanced_accuracy']:.4f}")
+    predictions = tmp_path / "predictions.csv"
+    assert (
+        run(["predict", "--model", forest, "--data", test_recordings, "--out", predictions])[0] == 0
+    )
+    rows = list(csv.DictReader(predictions.open()))
+    recording = np.array([int(row["sample"]) // 3 for row in rows])
+    for name, entry in report["by_group"].items():
+        inside = np.isin(recording, entry["recordings"])
+        truth = [row["label"] for row, keep in zip(rows, inside, strict=True) if keep]
+        guess = [row["predicted"] for row, keep in zip(rows, inside, strict=True) if keep]
+        assert entry["windows"] == len(truth), name
+        assert entry["accuracy"] == pytest.approx(np.mean(np.array(truth) == guess)), name
+        assert entry["balanced_accuracy"] == pytest.approx(balanced_accuracy_score(truth, guess))
+    assert "ungrouped: the recordings the group table does not name: 3, 4, 5" in stdout
+
+
+GROUP_ERRORS = [
+    # (table text, or None for the test file without recordings; message)
+    (
+        "recording,group\n0,a\n99,b\nmissing.mat,b\n",
+        "g.csv: 2 recording(s) not in recorded_test.h5: 99 (row 3), missing.mat (row 4)",
+    ),
+    ("recording,grade\n0,a\n", "g.csv: row 1: no column 'group' (header: recording, grade)"),
+    ("recording,group\n0,a\n1,b\n0,b\n", "g.csv: row 4: recording '0' is listed twice"),
+    ("recording,group\n0,a\n0.0,b\n", "g.csv: row 3: recording '0.0' is listed twice"),
+    ("recording,group\n", "g.csv: row 2: the table lists no recording"),
+    ("recording,group\n0,\n", "g.csv: row 2: empty 'group' cell"),
+    ("recording,group\n0,a|\n", "g.csv: row 2: empty group name in 'a|'"),
+    ("recording,group\n0,ungrouped\n", "g.csv: row 2: the group name 'ungrouped' is reserved"),
+    (None, "test.h5: groups of recordings need the condition 'recording'"),
+]
+
+
+@pytest.mark.parametrize(("text", "message"), GROUP_ERRORS, ids=[e[1][:30] for e in GROUP_ERRORS])
+def test_bad_group_tables_are_one_line_with_status_2_and_write_nothing(
+    text, message, forest, test_file, test_recordings, tmp_path
+):
+    table = write_table(tmp_path / "g.csv", text or "recording,group\n0,a\n")
+    data = test_file if text is None else test_recordings
+    report = tmp_path / "out" / "report.json"
+    report.parent.mkdir()
+    argv = ["evaluate", "--model", forest, "--data", data, "--groups", table, "--report", report]
+    status, stdout, stderr = run(argv)
+    assert status == 2, stderr
+    assert stderr.count("\n") == 1 and stderr.startswith("diagnosis: error: "), stderr
+    assert message in stderr
+    assert stdout == "" and not any(report.parent.iterdir())
+
+
+# ---- the bundled Smith & Randall grades ---------------------------------------------------------
+
+
+def test_the_bundled_grades_name_every_cwru_drive_end_file_once():
+    table = read_groups(GRADES)
+    names = [row.recording for row in table.rows]
+    matches = [CWRU_NAME.match(name) for name in names]
+    assert all(matches) and len(set(names)) == 41
+    faulty = [m for m in matches if m["kind"] is not None]
+    assert len(faulty) == 40
+    # the file numbers of the CWRU 12 kHz drive-end set: four loads of each fault but the
+    # outer-race faults at 3 and 12 o'clock (0 hp only), and the healthy record 97
+    fours = (105, 118, 130, 169, 185, 197, 209, 222, 234)
+    expected = {start + hp for start in fours for hp in range(4)} | {97, 144, 156, 246, 258}
+    assert {int(m["number"]) for m in matches} == expected
+    assert [row.groups for row in table.rows if row.recording == "normal_0_97.mat"] == [
+        ("healthy",)
+    ]
+    with open(GRADES, newline="", encoding="utf-8") as stream:
+        labels = {row["recording"]: row["label"] for row in csv.DictReader(stream)}
+    for name, match in zip(names, matches, strict=True):
+        assert labels[name] == CWRU_LABELS.get(match["kind"], "healthy"), name
+    counts = Counter(name for row in table.rows for name in row.groups)
+    assert counts == {"Y1": 9, "Y2": 19, "P1": 1, "P2": 5, "N1": 6, "Y": 28, "P": 6, "healthy": 1}
+    for row in table.rows:  # one grade each, and the aggregate of its letter
+        grade, *aggregate = row.groups
+        assert grade in {"Y1", "Y2", "P1", "P2", "N1", "healthy"}
+        assert aggregate == ([grade[0]] if grade[0] in "YP" else [])
+
+
+def test_the_bundled_grades_use_the_names_the_cwru_importer_stores():
+    # data/cwru_excerpt.h5 was imported by diagnosis.importers: its recordings' source names
+    # are rows of the grades file
+    sources = json.loads(read_dataset(GRADES.parent / "cwru_excerpt.h5", False).attrs["recordings"])
+    names = {row.recording for row in read_groups(GRADES).rows}
+    assert len(sources) == 7 and {entry["source"] for entry in sources} <= names
