@@ -43,7 +43,7 @@ TRAIN_BAND = ("randomize.rpm=[1500,1800]", "randomize.load=[20,110]")
 TEST_BAND = ("randomize.rpm=[1800,1900]", "randomize.load=[110,150]", "randomize.snr_db=[30,30]")
 MODEL_INPUT = ("--fs", "12800", "--window", "8192", "--hop", "4096")
 FIT = ("--epochs", "30", "--patience", "30", "--lr-schedule", "cosine")
-TIMED_INPUT = ("--fs", "12800", "--window", "4096")
+TIMED_INPUT = ("--model", "wdcnn", "--input", "raw", "--fs", "12800", "--window", "4096")
 AUGMENT = "--augment-snr=-5,30"  # white noise on the raw training windows, dB
 RUNS = (  # methods, the neural ones' input and options
     ("wdcnn,rf,svm", "raw", (AUGMENT,)),

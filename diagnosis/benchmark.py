@@ -43,12 +43,18 @@ from .training import (
     TrainConfig,
     log_to_stderr,
     resolve_device,
+    resolve_windows,
     train,
     window_dataset,
 )
 
 CLEAN = "clean"
 """The snr_db entry of the unchanged test file."""
+BENCHMARK_DEFAULTS = {"input": "raw", "window": 2048, "epochs": 30}
+"""`diagnosis benchmark`'s own defaults where `TrainConfig`'s differ: the values it had
+before train's became the sim-to-real recipe (issue 12), so that a benchmark command line
+scores as before; raw windows are the input every method of a benchmark can read (WDCNN
+refuses the order input)."""
 
 
 def noisy_copy(source: str | Path, target: str | Path, snr_db: float, seed: int) -> Path:
@@ -84,9 +90,10 @@ def noisy_copy(source: str | Path, target: str | Path, snr_db: float, seed: int)
 
 def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base: TrainConfig):
     """Fail before any training when the test file cannot feed a method."""
-    fs = base.fs or read_dataset(train_file, load_signals=False).fs  # the models' rate
+    sized, window_record = resolve_windows(base, train_file)  # as train will
     for method in methods:
-        dataset = window_dataset(test, replace(_method_config(base, method), fs=fs))
+        config = replace(_method_config(sized, method), fs=window_record["fs"])
+        dataset = window_dataset(test, config)
         if method in BASELINES:
             check_baseline_input(dataset)
 

@@ -16,17 +16,18 @@ import re
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import fields
 from pathlib import Path
 
 import torch
 
 from datagen import __version__
-from datagen.cli import UsageError, _check_directory_exists, report_error
+from datagen.cli import UsageError, _check_directory_exists, _compression_option, report_error
 from datagen.cli import _Parser as _DatagenParser
 from datagen.io import atomic_output
 
 from . import importers
-from .benchmark import benchmark, markdown_table
+from .benchmark import BENCHMARK_DEFAULTS, benchmark, markdown_table
 from .checkpoint import ensemble_checkpoint, load_checkpoint, save_checkpoint
 from .data import SPLIT_METHODS
 from .evaluation import (
@@ -38,9 +39,18 @@ from .evaluation import (
     prediction_rows,
     write_json,
 )
+from .groups import read_groups, recording_groups
 from .models import MODELS
 from .representations import REPRESENTATIONS, OrderSpectrum
-from .training import DEVICES, LR_SCHEDULES, METHODS, TrainConfig, resolve_device, train
+from .training import (
+    DEFAULT_INPUTS,
+    DEVICES,
+    LR_SCHEDULES,
+    METHODS,
+    TrainConfig,
+    resolve_device,
+    train,
+)
 from .transfer import (
     FINETUNE_LR_FACTOR,
     FINETUNE_SOURCE_WEIGHT,
@@ -51,7 +61,8 @@ from .transfer import (
     transfer,
 )
 
-DEFAULTS = TrainConfig()
+DEFAULTS = {field.name: field.default for field in fields(TrainConfig)}
+"""The defaults of train and transfer: TrainConfig's (input None: the model's)."""
 DEFAULT_SNR = "-10,-5,0,5,10"
 
 
@@ -71,7 +82,18 @@ def _input_errors() -> Iterator[None]:
     try:
         yield
     except (ValueError, FileNotFoundError) as error:
-        raise UsageError(str(error)) from None
+        raise UsageError(_original_message(error)) from None
+
+
+def _original_message(error: Exception) -> str:
+    """The message of `error`; of an error raised in a DataLoader worker (e.g. a damaged
+    sample), which torch raises again with the worker's traceback as its message, the
+    original message (the traceback's last line, after the exception's name)."""
+    text = str(error)
+    if text.startswith("Caught ") and "Original Traceback" in text:
+        last = text.rstrip().splitlines()[-1]
+        return last.split(": ", 1)[-1]
+    return text
 
 
 def _names(text: str) -> list[str]:
@@ -125,16 +147,18 @@ def _threads_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _training_options(parser: argparse.ArgumentParser) -> None:
-    """The options of TrainConfig shared by train and benchmark (all but --model)."""
-    d = DEFAULTS
+def _training_options(parser: argparse.ArgumentParser, defaults: dict = DEFAULTS) -> None:
+    """The options of TrainConfig shared by train, transfer and benchmark (all but --model),
+    their defaults from `defaults` (TrainConfig field name -> value)."""
+    d = argparse.Namespace(**defaults)
+    model_inputs = ", ".join(f"{name} {DEFAULT_INPUTS[name]}" for name in MODELS)
     add = parser.add_argument
     add(
         "--input",
         choices=REPRESENTATIONS,
         default=d.input,
-        help=f"representation the neural models read (default: {d.input}); the baselines "
-        "compute their features from raw windows",
+        help=f"representation the neural models read (default: {d.input or model_inputs}); "
+        "the baselines compute their features from raw windows",
     )
     add("--epochs", type=int, default=d.epochs, help=f"at most N epochs (default {d.epochs})")
     add("--batch-size", type=int, default=d.batch_size, help=f"default {d.batch_size}")
@@ -182,11 +206,11 @@ def _training_options(parser: argparse.ArgumentParser) -> None:
     )
     add(
         "--window",
-        type=int,
         default=d.window,
-        help=f"points per window at the model's rate (default {d.window})",
+        help="window length: points at the model's rate (4096), seconds (0.34s) or shaft "
+        f"revolutions at the training file's median rpm (10rev) (default {d.window})",
     )
-    add("--hop", type=int, help="points between window starts (default: the window)")
+    add("--hop", help="between window starts, in the same forms (default: the window)")
     add("--channels", type=_names, help="comma-separated channel names (default: all)")
     add("--workers", type=int, default=d.workers, help="DataLoader worker processes (default 0)")
     add(
@@ -249,14 +273,14 @@ def _add_train(commands) -> None:
         "train",
         help="train a classifier on a dataset file",
         description="Split the file's samples into training and validation, train, stop early "
-        "on the validation loss and write the run directory: model.pt (or model.joblib for "
+        "on the validation loss and write the run directory: model.pt (or model.skops for "
         "rf/svm), metrics.json and training_curve.png. Under torchrun: distributed data "
         "parallel, rank 0 writes.",
     )
     parser.add_argument("--data", type=Path, required=True, help="training dataset (HDF5)")
     parser.add_argument("--out", type=Path, required=True, help="run directory")
     parser.add_argument(
-        "--model", choices=METHODS, default=DEFAULTS.model, help=f"default {DEFAULTS.model}"
+        "--model", choices=METHODS, default=DEFAULTS["model"], help=f"default {DEFAULTS['model']}"
     )
     _training_options(parser)
     parser.set_defaults(run=_train)
@@ -294,12 +318,15 @@ def _add_evaluate(commands) -> None:
     parser = commands.add_parser(
         "evaluate",
         help="score a trained model on a labelled dataset file",
-        description="Accuracy, macro-F1, per-class precision/recall/F1, confusion matrix and "
-        "accuracy by speed, load and SNR band, classes matched by name. Prints a summary; "
-        "--report also writes the JSON and the confusion matrix as PNG (same name, .png).",
+        description="Balanced accuracy, per-class recall, healthy false-alarm rate, accuracy, "
+        "macro-F1, per-class precision/recall/F1, confusion matrix, accuracy by speed, load "
+        "and SNR band and, with --groups, by group of recordings; classes matched by name. "
+        "Prints a summary; --report also writes the JSON and the confusion matrix as PNG "
+        "(same name, .png).",
     )
     _model_options(parser)
     parser.add_argument("--report", type=Path, help="JSON report; its .png: confusion matrix")
+    _groups_option(parser)
     parser.add_argument(
         "--bands",
         type=int,
@@ -314,9 +341,12 @@ def _evaluate(args: argparse.Namespace) -> int:
         _check_directory_exists(args.report, "--report")
         if args.report.suffix.lower() == ".png":
             raise UsageError(f"--report {str(args.report)!r}: the JSON report's name ends .json")
+    with _input_errors():
+        table = None if args.groups is None else read_groups(args.groups)
+        groups = None if table is None else recording_groups(table, args.data)
     trained, dataset, proba = _predictions(args)
     with _input_errors():
-        report = dataset_report(dataset, proba, trained.label_names, args.bands)
+        report = dataset_report(dataset, proba, trained.label_names, args.bands, groups)
     print(format_report(report))
     if args.report is not None:
         image = args.report.with_suffix(".png")
@@ -324,6 +354,17 @@ def _evaluate(args: argparse.Namespace) -> int:
         write_json(args.report, report)
         print(f"wrote {args.report} and {image}", file=sys.stderr)
     return 0
+
+
+def _groups_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--groups",
+        type=Path,
+        metavar="FILE.csv",
+        help="report accuracy, balanced accuracy and recall per group of recordings: a CSV "
+        "with columns recording (the id of condition 'recording', or the source file name) "
+        "and group (several separated by '|'); recordings it does not name are 'ungrouped'",
+    )
 
 
 def _add_predict(commands) -> None:
@@ -411,7 +452,7 @@ def _add_benchmark(commands) -> None:
         help=f"added-noise levels, dB (default {DEFAULT_SNR})",
     )
     parser.add_argument("--out", type=Path, required=True, help="results directory")
-    _training_options(parser)
+    _training_options(parser, {**DEFAULTS, **BENCHMARK_DEFAULTS})
     parser.set_defaults(run=_benchmark)
 
 
@@ -467,6 +508,7 @@ def _add_import(commands) -> None:
         sub.add_argument(
             "--length", type=int, help="points per sample (default: 1 s at the file's rate)"
         )
+        _compression_option(sub)
         sub.set_defaults(run=run, threads=None)
     _add_import_manifest(sources)
     sources.metavar = "{" + ",".join(sources.choices) + "}"
@@ -486,14 +528,21 @@ def _import_cwru(args: argparse.Namespace) -> int:
     return _import_done(
         args,
         lambda: importers.import_cwru(
-            args.directory, args.out, length=args.length, normal_fs=args.normal_fs
+            args.directory,
+            args.out,
+            length=args.length,
+            normal_fs=args.normal_fs,
+            compression=args.compression,
         ),
     )
 
 
 def _import_mfpt(args: argparse.Namespace) -> int:
     return _import_done(
-        args, lambda: importers.import_mfpt(args.directory, args.out, length=args.length)
+        args,
+        lambda: importers.import_mfpt(
+            args.directory, args.out, length=args.length, compression=args.compression
+        ),
     )
 
 
@@ -505,15 +554,16 @@ def _add_transfer(commands) -> None:
         "adapt by --method (none, adabn, coral, mmd, dann: unlabelled target windows, "
         "transductive; finetune: --target-labels K labelled target windows per class from "
         "whole recordings held out of the test set) and score on the --target, classes "
-        "matched by name. Writes model.pt, metrics.json, confusion.png and embedding.png "
-        "into --out.",
+        "matched by name (with --groups, also per group of recordings). Writes model.pt, "
+        "metrics.json, confusion.png and embedding.png into --out.",
     )
+    _groups_option(parser)
     parser.add_argument("--source", type=Path, required=True, help="labelled source (HDF5)")
     parser.add_argument("--target", type=Path, required=True, help="target dataset (HDF5)")
     parser.add_argument("--method", choices=TRANSFER_METHODS, required=True)
     parser.add_argument("--out", type=Path, required=True, help="run directory")
     parser.add_argument(
-        "--model", choices=MODELS, default=DEFAULTS.model, help=f"default {DEFAULTS.model}"
+        "--model", choices=MODELS, default=DEFAULTS["model"], help=f"default {DEFAULTS['model']}"
     )
     parser.add_argument(
         "--target-labels",
@@ -575,7 +625,8 @@ def _transfer(args: argparse.Namespace) -> int:
             label_recordings=args.label_recordings,
             label_seed=args.label_seed,
         )
-        metrics = transfer(args.source, args.target, args.out, config)
+        groups = None if args.groups is None else read_groups(args.groups)
+        metrics = transfer(args.source, args.target, args.out, config, groups=groups)
     print(format_report(metrics["report"]))
     return 0
 
@@ -641,6 +692,7 @@ def _add_import_manifest(sources) -> None:
     manifest.add_argument(
         "--bearing", metavar="NAME", help="catalogue bearing where no row has a bearing column"
     )
+    _compression_option(manifest)
     manifest.set_defaults(run=_import_manifest, threads=None)
 
 
@@ -648,7 +700,11 @@ def _import_manifest(args: argparse.Namespace) -> int:
     return _import_done(
         args,
         lambda: importers.import_manifest(
-            args.manifest, args.out, length=args.length, bearing_name=args.bearing
+            args.manifest,
+            args.out,
+            length=args.length,
+            bearing_name=args.bearing,
+            compression=args.compression,
         ),
     )
 

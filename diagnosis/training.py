@@ -11,10 +11,10 @@
   training windows (`diagnosis.evaluation.window_features`).
 
 It writes into the run directory `out`, each file atomically and only once training is done:
-the model (``model.pt`` or ``model.joblib``, `diagnosis.checkpoint`), ``metrics.json`` (the
-history per epoch, the split and the report of the best model on the validation windows,
-`diagnosis.evaluation.classification_report`) and, for neural models,
-``training_curve.png``.
+the model (``model.pt`` or ``model.skops``, `diagnosis.checkpoint`), ``metrics.json`` (the
+history per epoch, the windows in points (`resolve_windows`), the split and the report of the
+best model on the validation windows, `diagnosis.evaluation.classification_report`) and, for
+neural models, ``training_curve.png``.
 
 Distributed data parallel: started by ``torchrun`` (which sets RANK, LOCAL_RANK and
 WORLD_SIZE), every process joins the process group (NCCL on CUDA, Gloo on the CPU), trains a
@@ -26,12 +26,15 @@ rank 0 logs and writes. Without torchrun the same code runs as a world of one.
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+from numbers import Integral
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +54,7 @@ from .checkpoint import (
     data_fingerprint,
     save_checkpoint,
 )
-from .data import SPLIT_METHODS, WindowDataset, split
+from .data import SPLIT_METHODS, WindowDataset, _read_metadata, split
 from .evaluation import (
     DEFAULT_BANDS,
     check_baseline_input,
@@ -71,6 +74,16 @@ NEURAL_INPUT_OPTIONS = ("augment_snr", "band", "max_order", "order_bins")
 
 METHODS = (*MODELS, *BASELINES)
 """Names `TrainConfig.model` accepts: the neural models, then the baselines."""
+DEFAULT_INPUTS = {"resnet1d": "order", "wdcnn": "raw", **dict.fromkeys(BASELINES, "raw")}
+"""The input of each model where `TrainConfig.input` is None: the ResNet reads the order
+spectrum (the sim-to-real recipe that measures best, docs/diagnosis.md); WDCNN raw windows (its
+wide first kernel needs >= 256 points, more than the order input's 201 bins); the baselines
+compute their own features from raw windows."""
+WINDOW_FORMS = "points (4096), seconds (0.34s) or shaft revolutions (10rev)"
+"""The forms `TrainConfig.window` and `hop` accept, for error messages."""
+MIN_WINDOW = 64
+"""Fewest points a window may resolve to: the ResNet's shortest input (its total stride)."""
+_WINDOW_SPEC = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z]*)\s*")
 DEVICES = ("cpu", "cuda")
 LR_SCHEDULES = ("constant", "cosine")
 METRICS_FILE = "metrics.json"
@@ -82,14 +95,60 @@ def log_to_stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+def window_spec(value, name: str = "window") -> tuple[float, str]:
+    """(amount, unit) of a window or hop as `TrainConfig` takes it: an int or a string of
+    digits, points at the model's rate (unit "points"); "0.34s", seconds ("s"); "10rev", shaft
+    revolutions ("rev"). Raises ValueError naming `name` and the accepted forms."""
+    if isinstance(value, Integral) and not isinstance(value, bool):
+        amount, unit = float(value), "points"
+    else:
+        match = _WINDOW_SPEC.fullmatch(value) if isinstance(value, str) else None
+        if match is None:
+            raise ValueError(f"{name} {value!r}: give {WINDOW_FORMS}")
+        if match[2] not in ("", "s", "rev"):
+            raise ValueError(
+                f"{name} {value!r}: unit {match[2]!r} is not s or rev; give {WINDOW_FORMS}"
+            )
+        amount, unit = float(match[1]), match[2] or "points"
+    if not (math.isfinite(amount) and amount > 0):
+        raise ValueError(f"{name} {value!r} must be > 0")
+    if unit == "points" and not amount.is_integer():
+        raise ValueError(f"{name} {value!r}: points are whole; give {WINDOW_FORMS}")
+    return amount, unit
+
+
+def reference_rpm(data: str | Path, name: str = "window") -> float:
+    """The shaft speed, rpm, a window in revolutions is sized at: the median of the `rpm`
+    condition of dataset file `data` (its samples with rpm > 0). Median: one window length
+    serves every sample (a model's input has one length), and the median is the typical speed
+    of a randomized range or the speed of a file at one speed, whatever its extremes. Raises
+    ValueError naming the file if it has no rpm."""
+    conditions = _read_metadata(data).conditions
+    rpm = conditions["rpm"][0] if "rpm" in conditions else np.array([])
+    rpm = rpm[np.isfinite(rpm) & (rpm > 0)]
+    if rpm.size == 0:
+        raise ValueError(
+            f"{data}: {name} in shaft revolutions needs the condition 'rpm' (> 0), which the "
+            "file lacks; give it in points or seconds (e.g. 4096, 0.34s)"
+        )
+    return float(np.median(rpm))
+
+
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyper-parameters of `train`, stored in the checkpoint (``training``).
+    """Hyper-parameters of `train`, stored in the checkpoint (``training``) as given.
+
+    The defaults are the sim-to-real recipe that measures best (docs/diagnosis.md): a ResNet
+    on the order spectrum of 10-revolution windows, 8 epochs, constant lr 1e-3, patience 5.
 
     model: a name of METHODS; input: a representation name (neural models; the baselines
-    read ``raw`` windows); channels: channel names (None: all of the file's); fs: the model's
-    sampling rate, Hz, the file's signals resampled to it (None: the training file's rate);
-    window, hop: points at the model's rate (hop None: window); epochs: at most this many passes;
+    read ``raw`` windows; None: the model's DEFAULT_INPUTS entry, filled in); channels: channel
+    names (None: all of the file's); fs: the model's sampling rate, Hz, the file's signals
+    resampled to it (None: the training file's rate); window, hop: an int or a string of
+    digits, points at the model's rate; "0.34s", seconds; "10rev", shaft revolutions at the
+    median rpm of the training file (`reference_rpm`); resolved to points once, against the
+    training file (`resolve_windows`: round(seconds x fs), round(revolutions x 60 / rpm x fs));
+    hop None: the window; epochs: at most this many passes;
     batch_size: windows per step (per process under torchrun); lr: Adam's learning rate;
     lr_schedule: "constant" (Adam at lr throughout) or "cosine" (lr annealed to 0 over the
     `epochs`, step by step: Loshchilov & Hutter 2017, SGDR without restarts); patience: epochs
@@ -107,13 +166,13 @@ class TrainConfig:
     representation's defaults, `diagnosis.representations.OrderSpectrum`; a bearing whose
     fault orders or their harmonics lie above order 10 needs a higher max_order)."""
 
-    model: str = "wdcnn"
-    input: str = "raw"
+    model: str = "resnet1d"
+    input: str | None = None
     channels: list[str] | None = None
     fs: float | None = None
-    window: int = 2048
-    hop: int | None = None
-    epochs: int = 30
+    window: int | str = "10rev"
+    hop: int | str | None = None
+    epochs: int = 8
     batch_size: int = 64
     lr: float = 1e-3
     lr_schedule: str = "constant"
@@ -131,6 +190,17 @@ class TrainConfig:
     order_bins: int | None = None
 
     def __post_init__(self):
+        if self.input is None and self.model in DEFAULT_INPUTS:
+            object.__setattr__(self, "input", DEFAULT_INPUTS[self.model])
+        for name in ("window", "hop"):
+            spec = getattr(self, name)
+            if spec is None and name == "hop":
+                continue
+            amount, unit = window_spec(spec, name)
+            # "4096" from the command line is 4096
+            object.__setattr__(self, name, int(amount) if unit == "points" else spec.strip())
+        if isinstance(self.window, int) and self.window < MIN_WINDOW:
+            raise ValueError(f"window must be >= {MIN_WINDOW} points, got {self.window}")
         choices = {
             "model": METHODS,
             "input": tuple(REPRESENTATIONS),
@@ -269,9 +339,59 @@ def split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndarr
     )
 
 
+def resolve_windows(config: TrainConfig, data: str | Path) -> tuple[TrainConfig, dict]:
+    """(`config` with its window and hop in points at the model's rate, the record of it) for
+    training on dataset file `data`: seconds x fs, revolutions x 60 / `reference_rpm(data)` x
+    fs, rounded; fs the model's rate (`config.fs`, else the file's). The record, JSON:
+    ``window``, ``hop`` as given; ``window_points``, ``hop_points``; ``fs`` (Hz); ``rpm``
+    (the reference speed, rpm; None when neither is in revolutions). Raises ValueError naming
+    the file where revolutions meet a file without rpm, or a window below MIN_WINDOW points."""
+    fs = config.fs or _read_metadata(data).fs
+    specs = {"window": config.window, "hop": config.hop}
+    units = {name: window_spec(spec, name) for name, spec in specs.items() if spec is not None}
+    revolving = [name for name, (_, unit) in units.items() if unit == "rev"]
+    rpm = reference_rpm(data, revolving[0]) if revolving else None
+    per_unit = {"points": 1, "s": fs}  # points per unit
+    if rpm is not None:
+        per_unit["rev"] = 60 / rpm * fs
+    points = {name: round(amount * per_unit[unit]) for name, (amount, unit) in units.items()}
+    rpm_note = f" at the median speed {rpm:g} rpm" if rpm is not None else ""
+    if points["window"] < MIN_WINDOW:
+        raise ValueError(
+            f"{data}: window {config.window!r} is {points['window']} points at {fs:g} Hz"
+            f"{rpm_note}, fewer than {MIN_WINDOW}"
+        )
+    if points.get("hop", 1) < 1:
+        raise ValueError(f"{data}: hop {config.hop!r} is 0 points at {fs:g} Hz{rpm_note}")
+    record = {
+        **specs,
+        "window_points": points["window"],
+        "hop_points": points.get("hop", points["window"]),
+        "fs": float(fs),
+        "rpm": rpm,
+    }
+    return replace(config, window=points["window"], hop=points.get("hop")), record
+
+
+def window_text(windows: dict) -> str:
+    """The `resolve_windows` record in words, for the logs: "window 10rev = 4114 points at
+    12000 Hz (1750 rpm)"."""
+    given = windows["window"]
+    text = f"window {given} = " if isinstance(given, str) else "window "
+    text += f"{windows['window_points']} points at {windows['fs']:g} Hz"
+    if windows["rpm"] is not None:
+        text += f" ({windows['rpm']:g} rpm)"
+    if windows["hop_points"] != windows["window_points"]:
+        text += f", hop {windows['hop_points']}"
+    return text
+
+
 def window_dataset(data: Path, config: TrainConfig, samples=None) -> WindowDataset:
     """The windows of `samples` of `data` (default: all) as `config` sets them (channels,
-    window, hop, rate, input)."""
+    window, hop, rate, input); its window and hop in points (`resolve_windows`)."""
+    for name in ("window", "hop"):
+        if not isinstance(getattr(config, name), int | None):
+            raise TypeError(f"{name} {getattr(config, name)!r}: resolve_windows first")
     return WindowDataset(
         data,
         channels=config.channels,
@@ -297,6 +417,9 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     if baseline and world.size > 1:
         raise ValueError(f"the baseline {config.model!r} trains in one process, not under torchrun")
     train_samples, val_samples = split_samples(data, config)
+    check_split_classes(data, train_samples, val_samples, log if world.rank == 0 else None)
+    spec = config  # window and hop as given: the checkpoint's training record
+    config, window_record = resolve_windows(spec, data)
     train_set = window_dataset(data, config, train_samples)
     val_set = window_dataset(data, config, val_samples)
     if baseline:
@@ -307,15 +430,16 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         model_config={} if baseline else network_config(config, train_set),
         label_names=train_set.label_names,
         input_config=train_set.input_config,
-        training=config.to_dict(),
+        training=spec.to_dict(),
         data=data_fingerprint(data),
     )
     if world.rank == 0:
         log(
             f"training {config.model} on {data}: {len(train_set)} windows of "
             f"{train_samples.size} samples, validation {len(val_set)} windows of "
-            f"{val_samples.size} samples ({config.split} split), input {config.input} "
-            f"{list(train_set.item_shape)}, device {device}, {world.size} process(es)"
+            f"{val_samples.size} samples ({config.split} split), {window_text(window_record)}, "
+            f"input {config.input} {list(train_set.item_shape)}, device {device}, "
+            f"{world.size} process(es)"
         )
     if baseline:
         model = make_baseline(config.model, config.seed)
@@ -339,6 +463,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         "best_epoch": best_epoch,
         "epochs_run": len(history),
         "world_size": world.size,
+        "windows": window_record,
         "split": {
             "method": config.split,
             "condition": None if config.split == "random" else config.split_condition,
@@ -360,6 +485,46 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         f"wrote {model_file}"
     )
     return metrics
+
+
+def check_split_classes(data: Path, train_samples, val_samples, log: Log | None) -> None:
+    """Refuse a training split of fewer than two classes (ValueError naming the file and the
+    classes present). A class without validation samples, or without training samples, is
+    only a warning (to `log`, unless None): real data with one recording of a class, split by
+    recording, cannot have both, and the model still learns what training holds; the warning
+    says which classes the validation figures and early stopping leave out."""
+    meta = _read_metadata(data)
+
+    def classes(samples) -> list[str]:
+        return [meta.label_names[label] for label in np.unique(meta.labels[samples])]
+
+    trained, validated = classes(train_samples), classes(val_samples)
+    if len(trained) < 2:
+        in_file = classes(np.arange(meta.shape[0]))
+        if len(in_file) < 2:
+            raise ValueError(
+                f"{data}: only class {', '.join(in_file)} is present; a classifier needs "
+                "samples of at least 2 classes"
+            )
+        raise ValueError(
+            f"{data}: the training split holds only class {', '.join(trained)} (the file has "
+            f"{', '.join(in_file)}); a classifier needs at least 2: hold out less or split "
+            "otherwise"
+        )
+    if log is None:
+        return
+    unvalidated = [name for name in trained if name not in validated]
+    if unvalidated:
+        log(
+            f"warning: {data}: no validation windows of class(es) {', '.join(unvalidated)}: "
+            "the validation figures and early stopping do not see them"
+        )
+    untrained = [name for name in validated if name not in trained]
+    if untrained:
+        log(
+            f"warning: {data}: no training windows of class(es) {', '.join(untrained)}: the "
+            "model cannot learn them"
+        )
 
 
 def network_config(config: TrainConfig, dataset: WindowDataset) -> dict:

@@ -44,11 +44,14 @@ import torch
 from torch import nn
 from torch.utils.data import ConcatDataset, DataLoader, RandomSampler, Subset, WeightedRandomSampler
 
+from datagen.baseline import baseline_samples
 from datagen.io import atomic_output, read_dataset
+from datagen.match import file_sha256
 
 from .checkpoint import TORCH_FILE, TrainedModel, checkpoint_dict, data_fingerprint, save_checkpoint
 from .data import WindowDataset
 from .evaluation import DEFAULT_BANDS, dataset_report, plot_confusion, predict_proba, write_json
+from .groups import RECORDING_CONDITION, GroupTable, recording_groups
 from .models import MODELS
 from .training import (
     METRICS_FILE,
@@ -59,16 +62,16 @@ from .training import (
     log_to_stderr,
     network_config,
     resolve_device,
+    resolve_windows,
     split_samples,
     window_dataset,
+    window_text,
 )
 
 FEATURE_ALIGNMENT_METHODS = ("coral", "mmd", "dann")
 """The methods that train with a loss on source and target features."""
 UNSUPERVISED_METHODS = ("adabn", *FEATURE_ALIGNMENT_METHODS)
 TRANSFER_METHODS = ("none", *UNSUPERVISED_METHODS, "finetune")
-RECORDING_CONDITION = "recording"
-"""The condition of imported real data (`diagnosis.importers`) naming each sample's recording."""
 CONFUSION_FILE = "confusion.png"
 EMBEDDING_FILE = "embedding.png"
 EMBEDDING_WINDOWS = 500
@@ -521,25 +524,55 @@ def _check_inputs(source: Path, target: Path, out: Path) -> None:
         raise ValueError("transfer runs in one process, not under torchrun")
 
 
+def background_samples(source: Path, target: Path) -> np.ndarray:
+    """The target samples that the healthy-baseline source file `source` is built on
+    (`datagen.baseline`, its `BASELINE_ATTR` record) where `target` is that very file (same
+    sha256); empty otherwise."""
+    record = baseline_samples(read_dataset(source, load_signals=False).attrs)
+    if record is None or record["sha256"] != file_sha256(target):
+        return np.array([], dtype=np.int64)
+    return np.array(sorted(record["samples"]), dtype=np.int64)
+
+
+def _target_samples(target: Path, excluded: np.ndarray) -> np.ndarray | None:
+    """Every sample of `target` but `excluded` (None: all of them)."""
+    if not excluded.size:
+        return None
+    n_samples = read_dataset(target, load_signals=False).shape[0]
+    return np.setdiff1d(np.arange(n_samples), excluded)
+
+
 def transfer(
     source: str | Path,
     target: str | Path,
     out: str | Path,
     config: TransferConfig,
     log: Log = log_to_stderr,
+    groups: GroupTable | None = None,
 ) -> dict:
     """Train on `source`, adapt by `config.method`, score on `target` and write the run
-    directory `out` (module docstring). Returns the metrics written to ``metrics.json``.
-    Raises ValueError (FileNotFoundError for a missing file) naming the file or option before
-    anything is written."""
+    directory `out` (module docstring). With `groups` (a table of the target's recordings,
+    `diagnosis.groups.read_groups`) the report has ``by_group``. Returns the metrics written
+    to ``metrics.json``. Raises ValueError (FileNotFoundError for a missing file) naming the
+    file or option before anything is written."""
     source, target, out = Path(source), Path(target), Path(out)
     _check_inputs(source, target, out)
-    training = replace(config.training, channels=_common_channels(source, target, config.training))
+    target_groups = None if groups is None else recording_groups(groups, target)
+    spec = replace(config.training, channels=_common_channels(source, target, config.training))
+    training, window_record = resolve_windows(spec, source)  # the source is the training file
     device = resolve_device(training.device)
     train_samples, val_samples = split_samples(source, training)
     train_set = window_dataset(source, training, train_samples)
     val_set = window_dataset(source, training, val_samples)
-    target_set = WindowDataset(target, **train_set.input_config)
+    background = background_samples(source, target)
+    target_set = WindowDataset(
+        target, samples=_target_samples(target, background), **train_set.input_config
+    )
+    if background.size:
+        log(
+            f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "
+            f"segments {source.name} is built on: kept out of adaptation and test"
+        )
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if config.method in UNSUPERVISED_METHODS and len(target_set) < 2:
         raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
@@ -569,13 +602,14 @@ def transfer(
         model_config=network_config(training, train_set),
         label_names=train_set.label_names,
         input_config=train_set.input_config,
-        training=training.to_dict(),
+        training=spec.to_dict(),
         data=data_fingerprint(source),
     )
     log(
         f"transfer {config.method}: {training.model} on {source.name} ({len(train_set)} "
         f"training, {len(val_set)} validation windows) -> {target.name} ({len(test_set)} test "
-        f"windows), input {training.input} {list(train_set.item_shape)}, device {device}"
+        f"windows), {window_text(window_record)}, input {training.input} "
+        f"{list(train_set.item_shape)}, device {device}"
     )
 
     fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
@@ -629,11 +663,11 @@ def transfer(
         }
 
     model_file = out / TORCH_FILE
-    report = _report(adapted, meta, model_file, test_set, device)
+    report = _report(adapted, meta, model_file, test_set, device, target_groups)
     baseline = (
         report
         if adapted is source_only
-        else _report(source_only, meta, model_file, test_set, device)
+        else _report(source_only, meta, model_file, test_set, device, target_groups)
     )
     record = {
         "method": config.method,
@@ -644,7 +678,8 @@ def transfer(
     metrics = {
         **record,
         "model": training.model,
-        "training": training.to_dict(),
+        "training": spec.to_dict(),
+        "windows": window_record,
         "source": {
             "history": history,
             "best_epoch": best_epoch,
@@ -663,9 +698,12 @@ def transfer(
             "windows": len(test_set),
             "adaptation_windows": len(target_set) if config.method in UNSUPERVISED_METHODS else 0,
             "classes_without_windows": untested,
+            "background_samples": background.tolist(),
         },
+        "source_only_balanced_accuracy": baseline["balanced_accuracy"],
         "source_only_accuracy": baseline["accuracy"],
         "source_only_macro_f1": baseline["macro_f1"],
+        "groups": None if groups is None else groups.path.name,
         "adaptation": adaptation,
         "report": report,
     }
@@ -682,8 +720,9 @@ def transfer(
     _plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
     save_checkpoint(out, {**meta, "transfer": record}, adapted)
     log(
-        f"target accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f} "
-        f"(source only: {baseline['accuracy']:.4f}, {baseline['macro_f1']:.4f}); wrote {model_file}"
+        f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
+        f"{report['accuracy']:.4f} (source only: {baseline['balanced_accuracy']:.4f}, "
+        f"{baseline['accuracy']:.4f}); wrote {model_file}"
     )
     return metrics
 
@@ -699,11 +738,14 @@ def _protocol(method: str) -> str:
     return TRANSDUCTIVE
 
 
-def _report(model: nn.Module, meta: dict, model_file: Path, test_set: WindowDataset, device):
-    """The evaluation report of `model` on the target's test windows."""
+def _report(
+    model: nn.Module, meta: dict, model_file: Path, test_set: WindowDataset, device, groups
+):
+    """The evaluation report of `model` on the target's test windows (groups: group name ->
+    recording ids, or None)."""
     trained = TrainedModel("torch", model, meta, model_file)
     proba = predict_proba(trained, test_set, device=device)
-    return dataset_report(test_set, proba, meta["label_names"], DEFAULT_BANDS)
+    return dataset_report(test_set, proba, meta["label_names"], DEFAULT_BANDS, groups)
 
 
 @torch.no_grad()

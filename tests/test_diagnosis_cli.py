@@ -16,7 +16,17 @@ from diagnosis.cli import main
 
 from .conftest import CLASSES, WINDOW
 
-REPORT_KEYS = ["accuracy", "macro_f1", "labels", "confusion", "per_class", "by_condition"]
+REPORT_KEYS = [
+    "balanced_accuracy",
+    "false_alarm_rate",
+    "accuracy",
+    "macro_f1",
+    "labels",
+    "confusion",
+    "per_class",
+    "by_condition",
+    "by_group",
+]
 WINDOWS_PER_SAMPLE = 3600 // WINDOW
 
 
@@ -32,14 +42,16 @@ def run(argv) -> tuple[int, str, str]:
 
 
 TRAIN_OPTIONS = ["--window", WINDOW, "--epochs", 3, "--batch-size", 16, "--threads", 1]
+WDCNN = ["--model", "wdcnn"]
+"""The model these tests train (no longer the default)."""
 
 
 @pytest.fixture(scope="module")
 def run_dir(train_file, tmp_path_factory):
     """A WDCNN on the envelope spectrum trained by `diagnosis train`, and its stderr."""
     out = tmp_path_factory.mktemp("cli") / "runs" / "cnn"
-    argv = ["train", "--data", train_file, "--out", out, "--input", "envelope", *TRAIN_OPTIONS]
-    status, stdout, stderr = run(argv)
+    argv = ["train", "--data", train_file, "--out", out, "--input", "envelope", *WDCNN]
+    status, stdout, stderr = run([*argv, *TRAIN_OPTIONS])
     assert status == 0, stderr
     return out, stderr
 
@@ -78,7 +90,10 @@ def test_evaluate_writes_the_report_and_its_confusion_png(run_dir, test_file, tm
         report["confusion"], axis=1
     ).tolist()
     assert set(report["by_condition"]) == {"rpm", "load_n", "snr_db"}
-    assert stdout.startswith(f"accuracy {report['accuracy']:.4f}")
+    assert stdout.startswith(f"balanced accuracy {report['balanced_accuracy']:.4f}")
+    assert f"\naccuracy {report['accuracy']:.4f}" in stdout
+    assert report["false_alarm_rate"] == pytest.approx(1 - report["per_class"]["healthy"]["recall"])
+    assert report["by_group"] is None  # no --groups
     # the same predictions as `predict`
     predictions = tmp_path / "predictions.csv"
     assert run(["predict", "--model", out, "--data", test_file, "--out", predictions])[0] == 0
@@ -161,7 +176,7 @@ def test_ensemble_predicts_the_mean_of_its_members_probabilities(
 ):
     first, _ = run_dir
     second = tmp_path / "seed1"
-    argv = ["train", "--data", train_file, "--out", second, "--input", "envelope"]
+    argv = ["train", "--data", train_file, "--out", second, "--input", "envelope", *WDCNN]
     assert run([*argv, *TRAIN_OPTIONS, "--seed", 1])[0] == 0
     status, _, stderr = run(["ensemble", first, second, "--out", tmp_path / "both"])
     assert status == 0 and "the average of 2 models (wdcnn, wdcnn)" in stderr, stderr
@@ -189,13 +204,14 @@ def test_ensemble_refuses_members_that_do_not_match(run_dir, train_file, tmp_pat
     _changed_checkpoint(first, tmp_path / "renamed", label_names=CLASSES[::-1])
     _changed_checkpoint(first, tmp_path / "wider", input={**content["input"], "window": 2048})
     forest = tmp_path / "rf"
-    assert run(["train", "--data", train_file, "--out", forest, "--model", "rf"])[0] == 0
+    argv = ["train", "--data", train_file, "--out", forest, "--model", "rf", "--window", WINDOW]
+    assert run(argv)[0] == 0
     assert run(["ensemble", first, first, "--out", tmp_path / "twice"])[0] == 0
     cases = [
         ([first], "an ensemble needs at least 2 models, got 1"),
         ([first, tmp_path / "renamed"], "renamed/model.pt: label_names"),
         ([first, tmp_path / "wider"], "wider/model.pt: input"),
-        ([first, forest], "rf/model.joblib: a scikit-learn baseline"),
+        ([first, forest], "rf/model.skops: a scikit-learn baseline"),
         ([first, tmp_path / "twice"], "twice/model.pt: an ensemble already"),
         ([first, tmp_path / "nothing"], "nothing: no such run directory"),
     ]
@@ -288,10 +304,25 @@ ERRORS = [
     (["train", "--data", "{train}", "--model", "knn"], "argument --model: invalid choice: 'knn'"),
     (["train", "--data", "{train}", "--input", "wavelet"], "argument --input: invalid choice"),
     (
-        ["train", "--data", "{bad}/no_rpm.h5", "--input", "order"],
+        ["train", "--data", "{bad}/no_rpm.h5", "--input", "order", "--window", "1024"],
         "no_rpm.h5: representation 'order' needs the condition 'rpm'",
     ),
-    (["train", "--data", "{bad}/no_rpm.h5", "--model", "rf"], "no_rpm.h5: the baselines'"),
+    (
+        ["train", "--data", "{bad}/no_rpm.h5", "--model", "rf", "--window", "1024"],
+        "no_rpm.h5: the baselines'",
+    ),
+    (
+        ["train", "--data", "{bad}/no_rpm.h5"],
+        "no_rpm.h5: window in shaft revolutions needs the condition 'rpm'",
+    ),
+    (
+        ["train", "--data", "{train}", "--window", "10min"],
+        "window '10min': unit 'min' is not s or rev; give points (4096), seconds (0.34s)",
+    ),
+    (
+        ["train", "--data", "{train}", "--window", "0.001s"],
+        "train.h5: window '0.001s' is 12 points at 12000 Hz, fewer than 64",
+    ),
     (
         ["train", "--data", "{train}", "--window", "8192"],
         "window of 8192 points at 12000 Hz is longer",
@@ -305,7 +336,10 @@ ERRORS = [
         "input 'fft': the baselines",
     ),
     (["train", "--data", "{train}", "--epochs", "0"], "epochs must be >= 1"),
-    (["train", "--data", "{train}", "--max-order", "20"], "max_order: options of the neural"),
+    (
+        ["train", "--data", "{train}", "--input", "raw", "--max-order", "20"],
+        "max_order: options of the neural",
+    ),
     (
         ["train", "--data", "{train}", "--input", "order", "--order-bins", "1"],
         "order: n_bins must be an integer >= 2",

@@ -12,7 +12,8 @@ import torch
 import torch.multiprocessing as mp
 from sklearn.metrics import f1_score
 
-from datagen.io import read_dataset
+from datagen.geometry import bearing
+from datagen.io import read_dataset, write_dataset
 from diagnosis.benchmark import _method_config, noisy_copy
 from diagnosis.checkpoint import (
     FORMAT,
@@ -32,6 +33,7 @@ from diagnosis.training import (
     NEURAL_INPUT_OPTIONS,
     TrainConfig,
     resolve_device,
+    resolve_windows,
     train,
     window_dataset,
     with_noise,
@@ -111,7 +113,7 @@ def test_order_input_learns_fault_classes_that_hold_at_unseen_speeds(
 @pytest.mark.parametrize("name", ["rf", "svm"])
 def test_baselines_beat_chance_on_generated_data(name, train_file, test_file, tmp_path):
     metrics = train(train_file, tmp_path / name, TrainConfig(model=name, window=WINDOW), log=quiet)
-    assert sorted(p.name for p in (tmp_path / name).iterdir()) == ["metrics.json", "model.joblib"]
+    assert sorted(p.name for p in (tmp_path / name).iterdir()) == ["metrics.json", "model.skops"]
     assert metrics["history"] == [] and metrics["validation"]["accuracy"] >= 0.8
     trained = load_checkpoint(tmp_path / name)
     assert trained.kind == "sklearn" and trained.label_names == CLASSES
@@ -206,7 +208,7 @@ def test_a_model_file_of_another_format_or_version_is_refused(order_run, tmp_pat
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="not a bearingsim-diagnosis-model file"):
         load_checkpoint(tmp_path / "junk.pt")
-    with pytest.raises(CheckpointError, match="no model.pt or model.joblib"):
+    with pytest.raises(CheckpointError, match="no model.pt or model.skops"):
         load_checkpoint(tmp_path)
     with pytest.raises(FileNotFoundError, match="no such run directory"):
         load_checkpoint(tmp_path / "missing")
@@ -238,16 +240,21 @@ def test_report_of_a_known_case():
     predicted = np.array([0, 0, 1, 1, 1, 2, 0, 2])
     report = classification_report(true, CLASSES, predicted, CLASSES)
     assert list(report) == [
+        "balanced_accuracy",
+        "false_alarm_rate",
         "accuracy",
         "macro_f1",
         "labels",
         "confusion",
         "per_class",
         "by_condition",
+        "by_group",
     ]
     assert report["labels"] == CLASSES
     assert report["confusion"] == [[2, 1, 0], [0, 2, 0], [1, 0, 2]]
     assert report["accuracy"] == 6 / 8
+    assert report["balanced_accuracy"] == pytest.approx((2 / 3 + 1 + 2 / 3) / 3)
+    assert report["false_alarm_rate"] == pytest.approx(1 / 3)  # 1 of 3 healthy windows
     healthy = report["per_class"]["healthy"]
     assert healthy["precision"] == 2 / 3 and healthy["recall"] == 2 / 3 and healthy["support"] == 3
     assert report["per_class"]["inner"]["precision"] == 2 / 3
@@ -325,12 +332,21 @@ def test_accuracy_by_condition_bands_is_nan_safe():
         ({"fs": 0.0}, "fs must be > 0 Hz"),
         ({"augment_snr": [5.0, -5.0]}, r"augment_snr must be \[low, high\] dB"),
         ({"augment_snr": [-5.0, 5.0], "input": "order"}, "applies to the neural models' raw"),
-        ({"band": [500.0, 4000.0]}, "band applies to the neural models' inputs envelope, order"),
+        (
+            {"band": [500.0, 4000.0], "input": "raw"},
+            "band applies to the neural models' inputs envelope, order",
+        ),
         ({"band": [4000.0, 500.0], "input": "order"}, r"band must be \(low, high\) Hz"),
         ({"max_order": 20.0, "input": "envelope"}, "max_order: options of the .* input 'order'"),
         ({"order_bins": 401, "model": "rf"}, "order_bins: options of the neural models' input"),
         ({"max_order": 0.0, "input": "order"}, "order: max_order must be > 0"),
         ({"order_bins": 1, "input": "order"}, "order: n_bins must be an integer >= 2"),
+        ({"window": "10min"}, r"window '10min': unit 'min' is not s or rev; give points \(4096\)"),
+        ({"window": "0rev"}, "window '0rev' must be > 0"),
+        ({"hop": "-0.1s"}, "hop '-0.1s' must be > 0"),
+        ({"window": "4096.5"}, r"window '4096.5': points are whole; give points \(4096\)"),
+        ({"window": 4096.0}, r"window 4096.0: give points \(4096\), seconds \(0.34s\) or shaft"),
+        ({"window": 32}, "window must be >= 64 points, got 32"),
     ],
 )
 def test_train_config_names_the_bad_field(change, message):
@@ -453,6 +469,108 @@ def test_noisy_copy_adds_noise_at_the_level_and_keeps_the_rest(test_file, tmp_pa
     np.testing.assert_array_equal(again.signals, noisy.signals)
 
 
+# ---- windows in seconds and shaft revolutions -------------------------------------------------
+
+
+ORDER_OUTER, ORDER_INNER = 3.58, 5.42
+"""Fault orders of the synthetic records (CWRU's 6205 BPFO and BPFI)."""
+
+
+def rig_file(path, fs: float, rpm, labels, duration: float = 0.5, rpm_condition: bool = True):
+    """One channel of band-limited records at `fs` Hz: a 2 kHz carrier amplitude-modulated at
+    the fault order of the label (0 healthy: none, 1 outer, 2 inner) and a 1x shaft line, a
+    function of time only, so files at several rates hold the same records."""
+    rpm, labels = np.asarray(rpm, dtype=float), np.asarray(labels)
+    t = np.arange(round(duration * fs)) / fs
+    shaft = rpm[:, None] / 60
+    order = np.array([0.0, ORDER_OUTER, ORDER_INNER])[labels][:, None]
+    modulation = 1 + 0.8 * (order > 0) * np.cos(2 * np.pi * order * shaft * t)
+    signals = modulation * np.sin(2 * np.pi * 2000 * t) + 0.3 * np.sin(2 * np.pi * shaft * t)
+    conditions = {"rpm": (rpm, "rpm")} if rpm_condition else {}
+    write_dataset(
+        path,
+        signals[:, None, :],
+        fs=fs,
+        labels=labels,
+        label_names=CLASSES,
+        channels=["y"],
+        conditions=conditions,
+        config_toml="",
+        bearing=bearing("ER-16K"),
+    )
+    return path
+
+
+def test_windows_in_seconds_and_revolutions_resolve_to_points_at_the_model_rate(tmp_path):
+    # median 1500 rpm, mean 1833: revolutions are sized at the median
+    path = rig_file(tmp_path / "rig.h5", 12000.0, [1000.0, 3000.0, 1500.0], [0, 1, 2])
+    sized, record = resolve_windows(TrainConfig(window="0.3413s"), path)
+    assert sized.window == 4096 and sized.hop is None  # today's 4096 points at 12 kHz
+    assert record == {
+        "window": "0.3413s",
+        "hop": None,
+        "window_points": 4096,
+        "hop_points": 4096,
+        "fs": 12000.0,
+        "rpm": None,
+    }
+    sized, record = resolve_windows(TrainConfig(window="3rev", hop="0.5rev"), path)
+    # 3 revolutions at 1500 rpm: 0.12 s, 1440 points; half a revolution, 240
+    assert (sized.window, sized.hop, record["rpm"]) == (1440, 240, 1500.0)
+    assert (record["window"], record["hop"]) == ("3rev", "0.5rev")
+    # at the model's rate, not the file's
+    assert resolve_windows(TrainConfig(window="3rev", fs=48000.0), path)[0].window == 5760
+    # points as a string (the command line's) are points
+    assert TrainConfig(window="4096") == TrainConfig(window=4096)
+    assert resolve_windows(TrainConfig(window="1024", hop=512), path)[0].window == 1024
+    no_rpm = rig_file(tmp_path / "no_rpm.h5", 12000.0, [1500.0], [0], rpm_condition=False)
+    with pytest.raises(ValueError, match="no_rpm.h5: hop in shaft revolutions needs .*'rpm'"):
+        resolve_windows(TrainConfig(window="0.2s", hop="1rev"), no_rpm)
+    assert resolve_windows(TrainConfig(window="0.2s"), no_rpm)[0].window == 2400
+    too_short = "rig.h5: window '1rev' is 48 points at 1200 Hz at the median speed 1500 rpm"
+    with pytest.raises(ValueError, match=too_short + ", fewer than 64"):
+        resolve_windows(TrainConfig(window="1rev", fs=1200.0), path)  # 60 / 1500 * 1200
+
+
+def test_a_10rev_order_model_reads_files_at_other_rates_with_its_stored_window(tmp_path):
+    """The order input has n_bins values at any rate; a model trained on "10rev" windows at
+    12 kHz keeps their points and rate, so a 48.8 or 64 kHz file of the same records is
+    resampled to 12 kHz and read as the training file is: the same windows, the same
+    features, the same predictions. Trained at 48.8 or 64 kHz, the window has 48.8/12 or
+    64/12 the points and the network the same input."""
+    rpm = np.tile([1700.0, 1750.0, 1800.0, 1850.0], 3)  # median 1775
+    labels = np.repeat([0, 1, 2], 4)
+    files = {
+        fs: rig_file(tmp_path / f"rig{fs:g}.h5", fs, rpm, labels) for fs in (12e3, 48.8e3, 64e3)
+    }
+    config = TrainConfig(epochs=1, batch_size=4, seed=0)  # resnet1d, order, "10rev"
+    runs = {}
+    for fs, path in files.items():
+        metrics = train(path, tmp_path / f"run{fs:g}", config, log=quiet)
+        runs[fs] = load_checkpoint(tmp_path / f"run{fs:g}")
+        points = round(10 * 60 / 1775 * fs)  # 4056 at 12 kHz, 16496 at 48.8, 21634 at 64
+        assert runs[fs].input_config["window"] == points and runs[fs].input_config["fs"] == fs
+        assert runs[fs].meta["training"]["window"] == "10rev"  # the spec, for the report
+        assert metrics["windows"]["window_points"] == points and metrics["windows"]["rpm"] == 1775
+    network = runs[12e3].meta["model"]["config"]  # the same input at every rate
+    assert network["input_length"] == 201
+    assert all(run.meta["model"]["config"] == network for run in runs.values())
+    trained = runs[12e3]
+    reference = trained.dataset(files[12e3])
+    expected = predict_proba(trained, reference)
+    for fs in (48.8e3, 64e3):
+        dataset = trained.dataset(files[fs])
+        assert (dataset.fs, dataset.window, len(dataset)) == (12e3, 4056, 12)
+        assert dataset.item_shape == reference.item_shape == (1, 201)
+        for index in (0, 5, 11):  # healthy, outer, inner
+            np.testing.assert_allclose(
+                10 ** dataset[index][0].numpy(), 10 ** reference[index][0].numpy(), atol=2e-3
+            )
+        np.testing.assert_allclose(predict_proba(trained, dataset), expected, atol=1e-3)
+    # and the 64 kHz model reads the 12 kHz file, upsampled
+    assert runs[64e3].dataset(files[12e3]).item_shape == (1, 201)
+
+
 # ---- distributed data parallel ---------------------------------------------------------------
 
 
@@ -480,6 +598,7 @@ def test_distributed_data_parallel_on_two_cpu_processes(train_file, tmp_path):
     out = tmp_path / "ddp"
     argv = ["train", "--data", str(train_file), "--out", str(out), "--window", str(WINDOW)]
     argv += ["--epochs", "3", "--batch-size", "16", "--lr", "3e-3", "--threads", "1"]
+    argv += ["--model", "wdcnn", "--input", "raw"]  # the old defaults, as measured
     # forked, so the processes start without importing torch again (torchrun would)
     mp.start_processes(
         _torchrun_process, args=(2, _free_port(), argv), nprocs=2, start_method="fork"

@@ -13,6 +13,7 @@ from scipy.signal import iirpeak, lfilter
 from datagen.io import read_dataset, write_dataset
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.data import WindowDataset
+from diagnosis.groups import UNGROUPED, read_groups
 from diagnosis.training import TrainConfig
 from diagnosis.transfer import (
     RECORDING_CONDITION,
@@ -33,6 +34,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 OUTPUTS = ["confusion.png", "embedding.png", "metrics.json", "model.pt"]
 TRAINING = TrainConfig(model="wdcnn", window=WINDOW, epochs=6, batch_size=32, seed=0)
 QUICK = ["--window", WINDOW, "--epochs", 2, "--batch-size", 32, "--threads", 1]
+WDCNN = ["--model", "wdcnn"]
+"""The model of the command-line runs below, as of TRAINING (no longer the default)."""
 SAMPLES_PER_RECORDING = 2
 RESONANCE_HZ = 1500.0
 """Centre of the target's sensor resonance (quality factor 3), far from the source's."""
@@ -74,8 +77,13 @@ def shifted_target(train_file, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def shifted_runs(train_file, shifted_target, tmp_path_factory):
-    """method -> (run directory, metrics) of none, adabn and coral on the shifted target."""
+    """method -> (run directory, metrics) of none, adabn and coral on the shifted target, with
+    a group table naming the healthy recordings ("healthy recordings" and "named") and the
+    inner ones ("inner recordings" and "named"), the outer ones left ungrouped."""
     root = tmp_path_factory.mktemp("transfer-runs")
+    ids = np.unique(read_dataset(shifted_target, False).conditions[RECORDING_CONDITION][0])
+    named = [f"{i:g},{CLASSES[int(i) // 1000]} recordings|named\n" for i in ids if i < 2000]
+    (root / "groups.csv").write_text("recording,group\n" + "".join(named))
     return {
         method: (
             root / method,
@@ -85,6 +93,7 @@ def shifted_runs(train_file, shifted_target, tmp_path_factory):
                 root / method,
                 TransferConfig(method=method, training=TRAINING),
                 log=quiet,
+                groups=read_groups(root / "groups.csv"),
             ),
         )
         for method in ("none", "adabn", "coral")
@@ -104,6 +113,28 @@ def test_adabn_and_coral_beat_the_source_only_model_on_a_shifted_domain(shifted_
         assert metrics["source_only_accuracy"] == none["report"]["accuracy"]
         assert metrics["protocol"].startswith("transductive")
         assert metrics["test"]["adaptation_windows"] == metrics["test"]["windows"] == 270
+
+
+def test_the_report_gives_the_groups_of_the_target_recordings(shifted_runs):
+    metrics = shifted_runs["coral"][1]
+    report = metrics["report"]
+    assert metrics["groups"] == "groups.csv"
+    by_group = report["by_group"]
+    assert list(by_group) == ["healthy recordings", "named", "inner recordings", UNGROUPED]
+    for name in ("healthy", "inner"):
+        entry, of_class = by_group[f"{name} recordings"], report["per_class"][name]
+        assert entry["windows"] == of_class["support"]
+        assert entry["accuracy"] == pytest.approx(of_class["recall"])
+        assert entry["recall"] == {name: pytest.approx(of_class["recall"])}
+    ungrouped = by_group[UNGROUPED]
+    assert ungrouped["recall"] == {"outer": pytest.approx(report["per_class"]["outer"]["recall"])}
+    assert min(ungrouped["recordings"]) >= 2000  # the outer recordings
+    named = by_group["named"]
+    assert (
+        named["windows"]
+        == report["per_class"]["healthy"]["support"] + report["per_class"]["inner"]["support"]
+    )
+    assert named["balanced_accuracy"] == pytest.approx(np.mean(list(named["recall"].values())))
 
 
 def test_runs_write_a_checkpoint_that_evaluate_reproduces(shifted_runs, shifted_target, tmp_path):
@@ -131,13 +162,13 @@ def test_the_other_unsupervised_methods_run_from_the_command_line(
 ):
     out = tmp_path / method
     argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method", method]
-    status, stdout, stderr = run([*argv, "--out", out, *QUICK])
+    status, stdout, stderr = run([*argv, "--out", out, *QUICK, *WDCNN])
     assert status == 0, stderr
     assert sorted(p.name for p in out.iterdir()) == OUTPUTS
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["method"] == method and metrics["parameters"]["adapt_weight"] == 1.0
     assert len(metrics["adaptation"]["history"]) >= 1
-    assert stdout.startswith(f"accuracy {metrics['report']['accuracy']:.4f}")
+    assert stdout.startswith(f"balanced accuracy {metrics['report']['balanced_accuracy']:.4f}")
 
 
 def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
@@ -146,6 +177,7 @@ def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
     out = tmp_path / "finetune"
     argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method"]
     argv += ["finetune", "--target-labels", 5, "--finetune-steps", 20, "--out", out, *QUICK]
+    argv += WDCNN
     status, _, stderr = run(argv)
     assert status == 0, stderr
     assert sorted(p.name for p in out.iterdir()) == OUTPUTS
@@ -179,7 +211,7 @@ def test_a_label_seed_gives_runs_at_two_seeds_the_same_labels_and_they_average(
         out = tmp_path / f"seed{seed}"
         argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method"]
         argv += ["finetune", "--target-labels", 5, "--finetune-steps", 20, "--label-seed", 3]
-        status, _, stderr = run([*argv, "--seed", seed, "--out", out, *QUICK])
+        status, _, stderr = run([*argv, "--seed", seed, "--out", out, *QUICK, *WDCNN])
         assert status == 0, stderr
         metrics = json.loads((out / "metrics.json").read_text())
         labelled = {window["sample"] for window in metrics["adaptation"]["labelled_windows"]}
@@ -305,6 +337,23 @@ def test_losses_vanish_for_identical_domains_and_grow_with_a_shift():
     assert dann_coefficient(0.0) == 0.0 and dann_coefficient(1.0) == pytest.approx(1, abs=1e-4)
 
 
+def test_a_window_in_revolutions_is_sized_on_the_source_not_the_target(train_file, tmp_path):
+    data = read_dataset(train_file)
+    rpm, units = data.conditions["rpm"]
+    data.conditions["rpm"] = (1.2 * rpm, units)  # the target runs 20 % faster
+    target = write_like(tmp_path / "faster.h5", data, np.arange(len(data.labels)))
+    training = TrainConfig(model="wdcnn", window="2rev", epochs=1, batch_size=32)
+    config = TransferConfig("none", training)
+    metrics = transfer(train_file, target, tmp_path / "run", config, log=quiet)
+    points = round(2 * 60 / np.median(rpm) * data.fs)  # 966 at the source's median 1491 rpm
+    assert metrics["windows"]["window_points"] == points
+    assert metrics["windows"]["rpm"] == pytest.approx(np.median(rpm))
+    assert metrics["test"]["windows"] == 90 * (3600 // points)
+    checkpoint = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    assert checkpoint["input"]["window"] == points  # what evaluate reads files with
+    assert checkpoint["training"]["window"] == metrics["training"]["window"] == "2rev"
+
+
 # ---- input errors ----------------------------------------------------------------------------
 
 
@@ -316,6 +365,7 @@ def bad_targets(train_file, tmp_path_factory):
     keep = np.arange(6)
     write_like(root / "ball.h5", data, keep, label_names=["ball"], labels=np.zeros(6, np.int64))
     write_like(root / "no_recording.h5", data, keep, recordings=False)
+    (root / "unknown.csv").write_text("recording,group\n0,a\n999,b\n")
     return root
 
 
@@ -356,6 +406,19 @@ ERRORS = [
         "finetune_source_weight must be >= 0, got -1.0",
     ),
     (["--source", "{source}", "--target", "{target}", "--method", "mixup"], "invalid choice"),
+    (
+        [
+            "--source",
+            "{source}",
+            "--target",
+            "{target}",
+            "--method",
+            "none",
+            "--groups",
+            "{bad}/unknown.csv",
+        ],
+        "unknown.csv: 1 recording(s) not in shifted.h5: 999 (row 3)",
+    ),
     (
         ["--source", "{source}", "--target", "{target}", "--method", "none", "--model", "rf"],
         "argument --model: invalid choice: 'rf'",
