@@ -13,7 +13,12 @@ Measures, after a JIT warm-up, with medians of interleaved repeats:
 3. the integration part alone (datagen.integrator.integrate_rk4) of one batch, run two ways on
    all cores: threads over the samples (what the package does: the compiled kernel releases
    the GIL) and a numba `prange` loop over the batch (one njit(parallel=True) call). Both get
-   exactly the inputs simulate() builds for each sample, recorded while the batch is generated.
+   exactly the inputs simulate() builds for each sample, recorded while the batch is generated;
+4. what the machine background and the healthy-baseline mode cost: generation alone on 1 core
+   of configs/generic.toml at 12 and 25.6 kHz with `background.enabled` false and true, and at
+   12 kHz in the healthy-baseline mode on the bundled data/cwru_excerpt.h5 (its healthy
+   record; `datagen generate --match --background`), side by side (`--skip-background` leaves
+   it out).
 
 Prints markdown tables, the machine and the command.
 """
@@ -36,11 +41,17 @@ from numba import njit, prange
 
 from datagen import integrator
 from datagen._jit import FASTMATH
+from datagen.baseline import load_healthy_baseline
 from datagen.config import load_config
 from datagen.dataset import default_workers, write_range
 from datagen.generator import dataset_spec, generate_sample, generate_samples
 
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "default.toml"
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "default.toml"
+GENERIC = ROOT / "configs" / "generic.toml"
+EXCERPT = ROOT / "data" / "cwru_excerpt.h5"
+BACKGROUND_TARGET = 0.8
+"""The background and the healthy-baseline mixing keep at least this share of the rate."""
 FULL_SAMPLES = 1000  # 5 classes x 200
 TARGET_FULL_SECONDS = 60.0  # for FULL_SAMPLES on 2 cores
 TARGET_EFFICIENCY = 0.85
@@ -157,7 +168,10 @@ def main():
     parser.add_argument(
         "--full-repeats", type=int, default=3, help=f"runs of the {FULL_SAMPLES}-sample dataset"
     )
+    parser.add_argument("--skip-background", action="store_true", help="leave out part 4")
     args = parser.parse_args()
+    if not args.skip_background:
+        background_cost(args)
     cores = default_workers()
     workers = sorted({1, cores})
 
@@ -258,6 +272,50 @@ def main():
         f"whole dataset, after a JIT warm-up."
     )
     print(f"Command: python {shlex.join(sys.argv)}")
+
+
+def background_cost(args) -> None:
+    """Part 4 of the docstring: samples/s on 1 core with the background off and on."""
+    from datagen.generator import with_baseline
+    from datagen.match import as_overrides, matched
+
+    generic = load_config(GENERIC)
+    specs = {}
+    for fs in (12000.0, 25600.0):
+        for enabled in (False, True):
+            overrides = [f"simulation.fs={fs}", f"background.enabled={str(enabled).lower()}"]
+            if fs == 12000.0:  # the bundled excerpt's bearing, rate, speeds and classes
+                overrides = as_overrides(matched(EXCERPT, generic)) + overrides
+            specs[(fs, "on" if enabled else "off")] = dataset_spec(
+                load_config(GENERIC, overrides), str(GENERIC)
+            )
+    plain = specs[(12000.0, "off")]
+    baseline = load_healthy_baseline(
+        EXCERPT, plain.fs, plain.nominal.geometry, plain.channels, plain.length
+    )
+    specs[(12000.0, "healthy baseline")] = with_baseline(plain, baseline)
+    calls = {}
+    for key, spec in specs.items():
+        generate_samples(spec, 0, range(4))  # JIT warm-up of this rate
+        calls[key] = on_cpus(lambda spec=spec: generate_samples(spec, 0, range(args.samples)), 1)
+    with OtherLoad() as load:
+        walls = median_wall_times(args.repeats, calls)
+    print(f"Background cost: {GENERIC.name}, generation alone on 1 core, {args.samples} samples")
+    print("per run, 1 s samples (12 kHz: matched to data/cwru_excerpt.h5):")
+    print()
+    print("| fs, Hz | background | samples/s | share of 'off' |")
+    print("|---:|---|---:|---:|")
+    for (fs, kind), wall in walls.items():
+        share = walls[(fs, "off")] / wall
+        print(f"| {fs:g} | {kind} | {args.samples / wall:.1f} | {share:.0%} |")
+    worst = min(walls[(fs, "off")] / wall for (fs, _), wall in walls.items())
+    print()
+    print(
+        f"Target: >= {BACKGROUND_TARGET:.0%} of the rate without a background "
+        f"({'met' if worst >= BACKGROUND_TARGET else 'NOT met'}: worst {worst:.0%}); cores "
+        f"kept busy by other processes meanwhile: {load.cores:.2f}."
+    )
+    print()
 
 
 if __name__ == "__main__":

@@ -1,129 +1,151 @@
-"""Sim-to-real transfer on the CWRU 12 kHz drive-end data and the MFPT data, every method.
+"""Sim-to-real transfer on real bearing data, every method: one config and one command line for
+every target.
 
-    python bench/transfer.py [--cwru DIR] [--mfpt DIR] [--work DIR] [--samples N]
-        [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10] [--model resnet1d]
-        [--input order] [--window 4096] [--epochs 8] [--patience 5]
-        [--lr-schedule constant|cosine] [--band LOW,HIGH] [--seeds 0,1,2] [--threads 1]
-        [--label-recordings fewest|spread] [--finetune-source-weight W] [--label-seed S]
-        [--figures docs/figures] [--set KEY=VALUE ...]
+    python bench/transfer.py [--cwru DIR] [--mfpt DIR] [--pu MANIFEST.csv]
+        [--config configs/generic.toml] [--grades data/cwru_smith_randall_2015.csv]
+        [--work DIR] [--samples N] [--methods none,adabn,coral,mmd,dann] [--finetune 1,5,10]
+        [--model resnet1d] [--input order] [--window 10rev] [--epochs 8] [--patience 5]
+        [--lr 1e-3] [--lr-schedule constant|cosine] [--band LOW,HIGH] [--seeds 0,1,2]
+        [--threads 1] [--label-recordings fewest|spread] [--finetune-source-weight W]
+        [--label-seed S] [--figures docs/figures | --no-figures] [--set KEY=VALUE ...]
 
-1. imports the real sets (`diagnosis import cwru DIR`, `diagnosis import mfpt DIR`);
-2. for each of `--seeds`, generates the simulated source sets matched to them with that seed
-   (`datagen generate --config configs/cwru_6205.toml --match cwru.h5 --seed S`, `datagen
-   generate --config configs/mfpt_nice.toml --match mfpt.h5 --seed S`; `--set` options go to
-   the CWRU one) and trains with that seed: the spread between seeds is the run-to-run
-   uncertainty of every figure (about +/- 5 points on CWRU);
-3. runs `diagnosis transfer` (the Python API, `diagnosis.transfer.transfer`) for every method
-   on CWRU (finetune with K = 1, 5, 10 labelled windows per class) and `none` on MFPT; no real
-   label is read for training except the finetune's K per class;
-4. scores each adapted model per window on the target's test windows and groups them by the
-   conditions `diagnosis import` stores per sample: all recordings; the 25 recordings where
-   envelope analysis shows the labelled fault ("visible": healthy, every inner-race file,
-   every outer-race file but OR014@6; the issue's measurement); the ball recordings, also by
-   pit size (B007, B014, B021); the OR014@6 recordings (outer, `fault_size_in` 0.014,
-   `clock` 6); the 0 hp files and the 1-3 hp files (`load_hp`); and every class's recall;
-   each cell is the mean over the seeds, the `all` column also each seed's value; with two
-   or more seeds, a row "<method> ensemble" scores the average of the seeds' models
-   (`diagnosis ensemble`; for finetune only with `--label-seed`, which gives every seed's
-   run the same labelled and test windows);
-5. copies the first seed's confusion matrix and embedding plot of each run into `--figures` as
-   `transfer_<method>_confusion.png` / `transfer_<method>_embedding.png` (finetune:
-   `transfer_finetune<K>_...`; MFPT: `transfer_mfpt_none_...`).
+Targets, each optional, at least one: `--cwru DIR` (the CWRU 12 kHz drive-end .mat files),
+`--mfpt DIR` (the MFPT .mat files), `--pu MANIFEST.csv` (Paderborn recordings listed in a
+manifest). The training options default to `diagnosis transfer`'s (the `TrainConfig` recipe).
+`--window` takes points (4096), seconds (0.34s) or shaft revolutions (10rev), so that one value
+serves rigs sampled at 12 to 64 kHz; it is sized once per target, against the imported real
+file (`diagnosis.training.resolve_windows`: its rate and median speed), so that every seed's
+model reads windows of the same points and the seeds' models can be averaged.
+
+1. imports each target (`diagnosis import cwru DIR`, `diagnosis import mfpt DIR`, `diagnosis
+   import manifest MANIFEST.csv`) and resolves the CWRU grade table `--grades` against the
+   imported file (`diagnosis.groups`; default: Smith & Randall's grades, data/README.md);
+2. for each of `--seeds` and each target, generates the simulated source matched to it with the
+   same command for every target, `datagen generate --config CONFIG --match REAL.h5 --samples
+   N --seed S` (plus the `--set` options), and trains with that seed: the spread between seeds
+   is the run-to-run uncertainty of every figure;
+3. runs `diagnosis transfer` (the Python API, `diagnosis.transfer.transfer`) of every method
+   and of finetune with each K of `--finetune` on every target, with the same training options;
+   no real label is read for training except finetune's K labelled windows per class;
+4. prints per target and method the balanced accuracy, each class's recall (healthy recall =
+   1 - the healthy false-alarm rate), then the accuracy, on the target's test windows; and for
+   CWRU the accuracy per grade group (the groups of `--grades`: Y1, Y (= Y1 + Y2), Y2, P1, P
+   (= P1 + P2), P2, N1, healthy). Each cell is the mean over the seeds with the min-max range
+   in brackets; the balanced accuracy, the accuracy and the Y and P accuracies are also given
+   per seed. With two or more seeds, a row "<method> ensemble" scores the average of the
+   seeds' models (`diagnosis ensemble`; for finetune only with `--label-seed`, which gives
+   every seed's run the same labelled and test windows);
+5. copies the first seed's confusion matrix and embedding plot of each run into `--figures`:
+   `transfer_<method>_confusion.png` / `transfer_<method>_embedding.png` for CWRU (finetune:
+   `transfer_finetune<K>_...`), `transfer_<target>_<method>_...` for the others (`mfpt`, `pu`).
+
+`--healthy-baseline` generates each source in the healthy-baseline mode (`datagen generate
+--background REAL.h5`: the target's own healthy recordings as the healthy class and under every
+simulated fault; its default choice of recordings, the rest held out); `diagnosis transfer`
+keeps the used segments out of the test windows, and targets without healthy recordings (MFPT)
+are skipped. A manifest target with a `condition` column (Paderborn) is also scored by
+operating condition ("condition 1", ...), and in that mode by "background conditions" (those of
+the used healthy recordings) and "other conditions".
 
 Big files (imports, simulated sets, run directories) go to `--work` (default: a temporary
 directory, removed at the end); nothing generated is written into the repository except the
-figures. Prints a markdown table, the machine and the command. A benchmark, not a test.
+figures. Prints markdown tables, the machine and the command. A benchmark, not a test.
 """
 
 import argparse
+import csv
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from common import print_torch_provenance, run, tool  # bench/common.py, beside this script
 
+from datagen.baseline import baseline_samples
 from datagen.io import read_dataset
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.data import WindowDataset
-from diagnosis.evaluation import predict_proba
-from diagnosis.training import TrainConfig
+from diagnosis.evaluation import DEFAULT_BANDS, HEALTHY, dataset_report, predict_proba
+from diagnosis.groups import GroupTable, read_groups, recording_groups
+from diagnosis.training import TrainConfig, resolve_windows, window_text
 from diagnosis.transfer import FINETUNE_SOURCE_WEIGHT, TransferConfig, transfer
 
 ROOT = Path(__file__).resolve().parents[1]
-CWRU_CONFIG = ROOT / "configs" / "cwru_6205.toml"
-MFPT_CONFIG = ROOT / "configs" / "mfpt_nice.toml"
+GENERIC_CONFIG = ROOT / "configs" / "generic.toml"
+GRADES = ROOT / "data" / "cwru_smith_randall_2015.csv"
 UNSUPERVISED = ("none", "adabn", "coral", "mmd", "dann")
+CLASSES = (HEALTHY, "inner", "outer", "ball")
+PER_SEED_GROUPS = ("Y", "P")
+"""The grade groups whose accuracy is also given per seed: the issue's targets."""
+DEFAULTS = TrainConfig()
 
 
-@dataclass
-class Scores:
-    """Accuracy per window of a run on its target test windows, grouped."""
+@dataclass(frozen=True)
+class Target:
+    """A real data set: its name in the tables, the `diagnosis import` source and its input,
+    the imported file, the group table of its recordings (or None) and the prefix of its
+    figures."""
 
-    groups: dict  # group name -> (correct, windows)
-    recall: dict  # class name -> (correct, windows)
+    name: str
+    importer: str
+    source: Path
+    real: Path
+    groups: GroupTable | None
+    prefix: str
+    windows: dict
+    """`resolve_windows`' record of `--window` on the real file: window_points, fs, rpm."""
 
 
-def score(run_dir: Path, target: Path, test_samples: list[int], groups: dict) -> Scores:
-    """Per-window predictions of the run's model on `test_samples` of `target`, grouped by
-    `groups` (name -> function(conditions of the windows, labels names) -> bool mask)."""
+@dataclass(frozen=True)
+class Run:
+    """One scored model: its report on the target's test windows, seconds, run directory."""
+
+    report: dict
+    seconds: float
+    run_dir: Path
+    test_samples: list[int]
+
+
+def score(run_dir: Path, target: Target, test_samples: list[int]) -> dict:
+    """The evaluation report of the run's model on `test_samples` of the target, by group."""
     trained = load_checkpoint(run_dir)
-    dataset = WindowDataset(target, samples=np.asarray(test_samples), **trained.input_config)
+    dataset = WindowDataset(target.real, samples=np.asarray(test_samples), **trained.input_config)
+    groups = None if target.groups is None else recording_groups(target.groups, target.real)
     proba = predict_proba(trained, dataset)
-    predicted = np.array(trained.label_names)[proba.argmax(axis=1)]
-    truth = np.array(dataset.label_names)[dataset.labels]
-    correct = predicted == truth
-    conditions = {
-        name: values[0][dataset.samples]
-        for name, values in read_dataset(target, load_signals=False).conditions.items()
-    }
-    grouped = {}
-    for name, select in groups.items():
-        mask = select(conditions, truth)
-        grouped[name] = (int(correct[mask].sum()), int(mask.sum()))
-    recall = {
-        name: (int(correct[truth == name].sum()), int((truth == name).sum()))
-        for name in dict.fromkeys(truth)
-    }
-    return Scores(grouped, recall)
+    return dataset_report(dataset, proba, trained.label_names, DEFAULT_BANDS, groups)
 
 
-def _or014_at_6(c, y):
-    return (y == "outer") & np.isclose(c["fault_size_in"], 0.014) & np.isclose(c["clock"], 6.0)
+def spread(values) -> str:
+    """Mean of the shares `values` (None: undefined, left out) in %, with their min-max range
+    in brackets when there are several."""
+    shares = [100 * value for value in values if value is not None]
+    if not shares:
+        return "-"
+    text = f"{np.mean(shares):.1f}"
+    return text + (f" ({min(shares):.1f}-{max(shares):.1f})" if len(shares) > 1 else "")
 
 
-def _ball_of_size(inches: float):
-    return lambda c, y: (y == "ball") & np.isclose(c["fault_size_in"], inches)
+def per_seed(values) -> str:
+    return " / ".join("-" if value is None else f"{100 * value:.1f}" for value in values)
 
 
-CWRU_GROUPS = {
-    "all": lambda c, y: np.ones(y.size, bool),
-    "visible": lambda c, y: (y != "ball") & ~_or014_at_6(c, y),
-    "ball": lambda c, y: y == "ball",
-    "B007": _ball_of_size(0.007),
-    "B014": _ball_of_size(0.014),
-    "B021": _ball_of_size(0.021),
-    "OR014@6": _or014_at_6,
-    "0 hp": lambda c, y: c["load_hp"] == 0,
-    "1-3 hp": lambda c, y: c["load_hp"] > 0,
-}
-MFPT_GROUPS = {"all": lambda c, y: np.ones(y.size, bool)}
+def recall(report: dict, name: str) -> float | None:
+    return report["per_class"].get(name, {}).get("recall")
 
 
-def percent(pairs) -> str:
-    """Mean over the seeds of the accuracy (correct, windows) of each, in %."""
-    shares = [100 * correct / total for correct, total in pairs if total]
-    return f"{np.mean(shares):.1f}" if shares else "-"
+def group_accuracy(report: dict, name: str) -> float | None:
+    return (report["by_group"] or {}).get(name, {}).get("accuracy")
 
 
-def transfer_run(args, method, source, target, out, seed, k=None, window=None) -> dict:
-    training = TrainConfig(
+def training_config(args, seed: int, window: int | str | None = None) -> TrainConfig:
+    """The training options of every run; window: in points (default: `--window` as given)."""
+    return TrainConfig(
         model=args.model,
         input=args.input,
-        window=window or args.window,
+        window=args.window if window is None else window,
         epochs=args.epochs,
         patience=args.patience,
         seed=seed,
@@ -131,38 +153,41 @@ def transfer_run(args, method, source, target, out, seed, k=None, window=None) -
         lr_schedule=args.lr_schedule,
         band=args.band,
     )
+
+
+def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run:
     config = TransferConfig(
         method=method,
-        training=training,
+        training=training_config(args, seed, target.windows["window_points"]),
         target_labels=k,
         label_recordings=args.label_recordings,
         finetune_source_weight=args.finetune_source_weight,
         label_seed=args.label_seed if method == "finetune" else None,
     )
     start = time.perf_counter()
-    metrics = transfer(source, target, out, config)
-    metrics["seconds"] = time.perf_counter() - start
-    return metrics
+    metrics = transfer(source, target.real, out, config, groups=target.groups)
+    seconds = time.perf_counter() - start
+    return Run(metrics["report"], seconds, out, metrics["test"]["samples"])
 
 
-def _with_ensembles(rows: dict, work: Path, targets: dict) -> dict:
+def _with_ensembles(rows: dict, targets: dict[str, Target], work: Path) -> dict:
     """`rows` with, after each run of several seeds that share their test windows (every method
     but finetune without `--label-seed`, whose labelled windows depend on the seed), a row
     "<method> ensemble": the average of the seeds' models (`diagnosis ensemble`) scored on
     those windows."""
     combined = {}
-    for (target, stem), runs in rows.items():
-        combined[(target, stem)] = runs
-        samples = [metrics["test"]["samples"] for _, metrics, _ in runs]
-        if any(other != samples[0] for other in samples):
+    for (name, stem), runs in rows.items():
+        combined[(name, stem)] = runs
+        samples = runs[0].test_samples
+        if any(other.test_samples != samples for other in runs):
             continue
-        out = work / f"run_{target.lower()}_{stem}_ensemble"
+        out = work / f"run_{targets[name].prefix}_{stem}_ensemble"
         start = time.perf_counter()
-        run([tool("diagnosis"), "ensemble", *(run_dir for *_, run_dir in runs), "--out", out])
-        real, groups = targets[target]
-        scores = score(out, real, samples[0], groups)
-        metrics = {"seconds": time.perf_counter() - start}
-        combined[(target, f"{stem} ensemble")] = [(scores, metrics, out)]
+        run([tool("diagnosis"), "ensemble", *(r.run_dir for r in runs), "--out", out])
+        report = score(out, targets[name], samples)
+        combined[(name, f"{stem} ensemble")] = [
+            Run(report, time.perf_counter() - start, out, samples)
+        ]
     return combined
 
 
@@ -177,57 +202,89 @@ def copy_figures(run_dir: Path, figures: Path, stem: str) -> None:
         palette.save(figures / f"transfer_{stem}_{kind}.png", optimize=True)
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cwru", type=Path, default=ROOT.parent / "shared/realdata/cwru")
-    parser.add_argument("--mfpt", type=Path, default=ROOT.parent / "shared/realdata/mfpt")
-    parser.add_argument("--work", type=Path, help="work directory (default: a temporary one)")
-    parser.add_argument("--samples", type=int, default=2000, help="simulated CWRU samples")
-    parser.add_argument("--mfpt-samples", type=int, default=400, help="simulated MFPT samples")
-    parser.add_argument("--methods", default=",".join(UNSUPERVISED))
-    parser.add_argument("--finetune", default="1,5,10", help="K values ('' for none)")
-    parser.add_argument(
+    add = parser.add_argument
+    add("--cwru", type=Path, metavar="DIR", help="CWRU 12 kHz drive-end .mat files")
+    add("--mfpt", type=Path, metavar="DIR", help="MFPT .mat files")
+    add("--pu", type=Path, metavar="MANIFEST.csv", help="Paderborn recordings (a manifest)")
+    add(
+        "--config",
+        type=Path,
+        default=GENERIC_CONFIG,
+        help="generator config of every simulated source (default configs/generic.toml)",
+    )
+    add(
+        "--grades",
+        type=Path,
+        default=GRADES,
+        metavar="FILE.csv",
+        help="group table of the CWRU recordings (default: the bundled Smith & Randall grades)",
+    )
+    add("--work", type=Path, help="work directory (default: a temporary one)")
+    add("--samples", type=int, default=2000, help="simulated samples per target (default 2000)")
+    add("--methods", default=",".join(UNSUPERVISED))
+    add("--finetune", default="1,5,10", help="K values ('' for none)")
+    add(
         "--label-recordings",
         default="fewest",
         help="finetune: labels from the fewest recordings or spread (diagnosis transfer)",
     )
-    parser.add_argument(
+    add(
         "--finetune-source-weight",
         type=float,
         default=FINETUNE_SOURCE_WEIGHT,
         help="finetune: weight of the source batches (diagnosis transfer)",
     )
-    parser.add_argument(
+    add(
         "--label-seed",
         type=int,
         help="finetune: one seed for the labelled windows of every seed's run (default: each "
         "run's seed)",
     )
-    parser.add_argument("--model", default="resnet1d")
-    parser.add_argument("--input", default="order")
-    parser.add_argument("--window", type=int, default=4096, help="CWRU window, points")
-    parser.add_argument(
-        "--mfpt-window", type=int, default=16384, help="MFPT window at 48828 Hz, points"
+    add("--model", default=DEFAULTS.model, help=f"default {DEFAULTS.model}")
+    add("--input", help="representation (default: the model's, as in diagnosis transfer)")
+    add(
+        "--window",
+        default=str(DEFAULTS.window),
+        help=f"window: points, seconds (0.34s) or revolutions (10rev); default {DEFAULTS.window}",
     )
-    parser.add_argument("--epochs", type=int, default=8)
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--lr-schedule", default="constant", help="constant or cosine")
-    parser.add_argument("--patience", type=int, default=5)
-    parser.add_argument(
+    add("--epochs", type=int, default=DEFAULTS.epochs)
+    add("--lr", type=float, default=DEFAULTS.lr)
+    add("--lr-schedule", default=DEFAULTS.lr_schedule, help="constant or cosine")
+    add("--patience", type=int, default=DEFAULTS.patience)
+    add(
         "--band",
         type=lambda text: [float(value) for value in text.split(",")],
         help="LOW,HIGH Hz: band-pass before the envelope of the order input (default: none)",
     )
-    parser.add_argument(
-        "--seeds", default="0", help="comma-separated seeds of the simulated sets and training"
+    add("--seeds", default="0", help="comma-separated seeds of the simulated sets and training")
+    add("--threads", type=int, default=1)
+    add("--figures", type=Path, default=ROOT / "docs" / "figures")
+    add("--no-figures", action="store_true")
+    add("--set", action="append", default=[], dest="overrides", help="generator override")
+    add(
+        "--healthy-baseline",
+        action="store_true",
+        help="healthy-baseline mode: generate each source with --background REAL.h5 (the "
+        "target's own healthy recordings; targets without any are skipped)",
     )
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures")
-    parser.add_argument("--no-figures", action="store_true")
-    parser.add_argument("--no-mfpt", action="store_true")
-    parser.add_argument("--config", type=Path, default=CWRU_CONFIG)
-    parser.add_argument("--set", action="append", default=[], dest="overrides")
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = _parser()
     args = parser.parse_args(argv)
+    if not (args.cwru or args.mfpt or args.pu):
+        parser.error("give at least one target: --cwru DIR, --mfpt DIR or --pu MANIFEST.csv")
+    if not args.config.is_file():
+        parser.error(f"--config {args.config}: no such file")
+    grades = None
+    if args.cwru:
+        try:
+            grades = read_groups(args.grades)
+        except (ValueError, FileNotFoundError) as error:
+            parser.error(f"--grades: {error}")
     torch.set_num_threads(args.threads)
 
     temporary = None
@@ -238,85 +295,160 @@ def main(argv=None) -> int:
         work = args.work
         work.mkdir(parents=True, exist_ok=True)
     try:
-        return _bench(args, work)
+        return _bench(args, work, grades)
     finally:
         if temporary is not None:
             temporary.cleanup()
 
 
-def _bench(args, work: Path) -> int:
-    seeds = [int(seed) for seed in args.seeds.split(",")]
-    cwru, mfpt = work / "cwru.h5", work / "mfpt.h5"
-    real_sets = [(args.cwru, "cwru", cwru, args.config, args.samples, args.overrides)]
-    if not args.no_mfpt:
-        real_sets.append((args.mfpt, "mfpt", mfpt, MFPT_CONFIG, args.mfpt_samples, []))
-    for directory, kind, real, *_ in real_sets:
-        run([tool("diagnosis"), "import", kind, directory, "--out", real])
+def _targets(args, work: Path, grades: GroupTable | None) -> list[Target]:
+    """The targets given, imported into `work`; the CWRU grades checked against its file."""
+    given = [
+        ("CWRU", "cwru", args.cwru, grades, "cwru"),
+        ("MFPT", "mfpt", args.mfpt, None, "mfpt"),
+        ("Paderborn", "manifest", args.pu, None, "pu"),
+    ]
+    targets = []
+    for name, importer, source, groups, prefix in given:
+        if source is None:
+            continue
+        real = work / f"{prefix}.h5"
+        run([tool("diagnosis"), "import", importer, source, "--out", real])
+        if groups is not None:
+            recording_groups(groups, real)  # an unknown recording stops here, not mid-run
+        _, windows = resolve_windows(training_config(args, 0), real)
+        targets.append(Target(name, importer, source, real, groups, prefix, windows))
+    return targets
 
+
+def _has_healthy(target: Target) -> bool:
+    """Whether the target's file has healthy samples (the healthy-baseline mode needs them)."""
+    data = read_dataset(target.real, load_signals=False)
+    if HEALTHY in data.label_names and np.any(data.labels == data.label_names.index(HEALTHY)):
+        return True
+    print(f"{target.name}: no healthy recordings, skipped in the healthy-baseline mode")
+    return False
+
+
+def _condition_groups(target: Target, source: Path, work: Path) -> GroupTable | None:
+    """A group table of the manifest's recordings by its `condition` column ("condition 1",
+    ...: the operating conditions in order of appearance); in the healthy-baseline mode also
+    "background conditions" and "other conditions": whether a healthy recording of that
+    condition is in the source's background. None where the manifest has no such column."""
+    with open(target.source, newline="", encoding="utf-8-sig") as stream:
+        rows = list(csv.DictReader(stream))
+    if not rows or "condition" not in rows[0] or "recording" not in rows[0]:
+        return None
+    conditions = list(dict.fromkeys(row["condition"] for row in rows))
+    record = baseline_samples(read_dataset(source, load_signals=False).attrs)
+    used = set() if record is None else set(record["recordings"])
+    background = {row["condition"] for row in rows if row["recording"] in used}
+    path = work / f"{target.prefix}_conditions.csv"
+    with open(path, "w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(["recording", "group", "condition"])
+        for row in rows:
+            groups = [f"condition {conditions.index(row['condition']) + 1}"]
+            if record is not None:
+                side = "background" if row["condition"] in background else "other"
+                groups.append(f"{side} conditions")
+            writer.writerow([row["recording"], "|".join(groups), row["condition"]])
+    return read_groups(path)
+
+
+def _bench(args, work: Path, grades: GroupTable | None) -> int:
+    seeds = [int(seed) for seed in args.seeds.split(",")]
+    targets = _targets(args, work, grades)
     jobs = [(m, None) for m in args.methods.split(",") if m]
     jobs += [("finetune", int(k)) for k in args.finetune.split(",") if k]
-    rows = {}  # (target, stem) -> [(scores, metrics) per seed]
+    sets_options = [part for override in args.overrides for part in ("--set", override)]
+    rows = {}  # (target name, stem) -> [Run per seed]
+    if args.healthy_baseline:
+        targets = [target for target in targets if _has_healthy(target)]
     for seed in seeds:
-        for _, kind, real, config, samples, overrides in real_sets:
-            sets_options = [part for o in overrides for part in ("--set", o)]
-            run(
-                [tool("datagen"), "generate", "--config", config, "--match", real]
-                + ["--samples", samples, "--seed", seed]
-                + ["--out", work / f"sim_{kind}_{seed}.h5", *sets_options]
-            )
         figures = not args.no_figures and seed == seeds[0]
-        for method, k in jobs:
-            stem = method if k is None else f"{method}{k}"
-            out = work / f"run_{stem}_{seed}"
-            metrics = transfer_run(args, method, work / f"sim_cwru_{seed}.h5", cwru, out, seed, k)
-            scores = score(out, cwru, metrics["test"]["samples"], CWRU_GROUPS)
-            rows.setdefault(("CWRU", stem), []).append((scores, metrics, out))
-            if figures:
-                copy_figures(out, args.figures, stem)
-        if not args.no_mfpt:
-            out = work / f"run_mfpt_none_{seed}"
-            source = work / f"sim_mfpt_{seed}.h5"
-            metrics = transfer_run(args, "none", source, mfpt, out, seed, window=args.mfpt_window)
-            scores = score(out, mfpt, metrics["test"]["samples"], MFPT_GROUPS)
-            rows.setdefault(("MFPT", "none"), []).append((scores, metrics, out))
-            if figures:
-                copy_figures(out, args.figures, "mfpt_none")
+        for position, target in enumerate(targets):
+            source = work / f"sim_{target.prefix}_{seed}.h5"
+            background = ["--background", target.real] if args.healthy_baseline else []
+            run(
+                [tool("datagen"), "generate", "--config", args.config, "--match", target.real]
+                + ["--samples", args.samples, "--seed", seed, "--out", source, *sets_options]
+                + background
+            )
+            if target.importer == "manifest" and target.groups is None:
+                target = replace(target, groups=_condition_groups(target, source, work))
+                targets[position] = target
+            for method, k in jobs:
+                stem = method if k is None else f"{method}{k}"
+                out = work / f"run_{target.prefix}_{stem}_{seed}"
+                result = transfer_run(args, target, method, source, out, seed, k)
+                rows.setdefault((target.name, stem), []).append(result)
+                if figures:
+                    prefix = "" if target.name == "CWRU" else f"{target.prefix}_"
+                    copy_figures(out, args.figures, prefix + stem)
     if len(seeds) > 1:
-        rows = _with_ensembles(
-            rows, work, {"CWRU": (cwru, CWRU_GROUPS), "MFPT": (mfpt, MFPT_GROUPS)}
-        )
-
-    classes = ["healthy", "inner", "outer", "ball"]
-    drawn = "each run's seed" if args.label_seed is None else f"seed {args.label_seed}"
-    print()
-    print(
-        f"Sim-to-real accuracy, % of windows ({args.model}, input {args.input}, window "
-        f"{args.window} (MFPT {args.mfpt_window}), {args.epochs} epochs; source: "
-        f"{args.samples} simulated CWRU samples, {args.mfpt_samples} MFPT; mean over seeds "
-        f"{args.seeds}; finetune labels: {args.label_recordings} recordings, drawn with "
-        f"{drawn}, source weight {args.finetune_source_weight:g})"
-    )
-    print()
-    head = ["target", "method", *CWRU_GROUPS, *(f"recall {c}" for c in classes)]
-    head += ["all, per seed", "s"]
-    print("| " + " | ".join(head) + " |")
-    print("|" + "---|" * 2 + "---:|" * (len(head) - 2))
-    for (target, stem), runs in rows.items():
-        cells = [target, stem]
-        cells += [percent([s.groups.get(g, (0, 0)) for s, *_ in runs]) for g in CWRU_GROUPS]
-        cells += [percent([s.recall.get(c, (0, 0)) for s, *_ in runs]) for c in classes]
-        cells.append(" / ".join(percent([s.groups["all"]]) for s, *_ in runs))
-        cells.append(f"{np.mean([m['seconds'] for _, m, _ in runs]):.0f}")
-        print("| " + " | ".join(cells) + " |")
-    print()
-    first = next(iter(rows.values()))[0][0]
-    print(
-        "windows per group (CWRU): "
-        + ", ".join(f"{g} {first.groups[g][1]}" for g in CWRU_GROUPS)
-        + "; finetune rows: the test windows left after its labelled recordings are held out"
-    )
+        rows = _with_ensembles(rows, {target.name: target for target in targets}, work)
+    _print_tables(args, rows, targets)
     print_torch_provenance("bench/transfer.py", args.threads)
     return 0
+
+
+def _print_tables(args, rows: dict, targets: list[Target]) -> None:
+    drawn = "each run's seed" if args.label_seed is None else f"seed {args.label_seed}"
+    training = training_config(args, 0)
+    print()
+    print(
+        f"Sim-to-real, % of the target's test windows ({training.model}, input "
+        f"{training.input}, {training.epochs} epochs; "
+        + "; ".join(f"{t.name}: {window_text(t.windows)}" for t in targets)
+        + "; source: "
+        f"{args.samples} samples of `datagen generate --config {args.config.name} --match` per "
+        f"target and seed; mean over seeds {args.seeds}, min-max in brackets; finetune "
+        f"labels: {args.label_recordings} recordings, drawn with {drawn}, source weight "
+        f"{args.finetune_source_weight:g}). Healthy recall = 1 - the healthy false-alarm rate."
+    )
+    print()
+    head = ["target", "method", "balanced accuracy", *(f"recall {c}" for c in CLASSES)]
+    head += ["accuracy", "balanced, per seed", "accuracy, per seed", "s"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * 2 + "---:|" * (len(head) - 2))
+    for (name, stem), runs in rows.items():
+        reports = [r.report for r in runs]
+        cells = [name, stem, spread(r["balanced_accuracy"] for r in reports)]
+        cells += [spread(recall(r, name) for r in reports) for name in CLASSES]
+        cells.append(spread(r["accuracy"] for r in reports))
+        cells.append(per_seed(r["balanced_accuracy"] for r in reports))
+        cells.append(per_seed(r["accuracy"] for r in reports))
+        cells.append(f"{np.mean([r.seconds for r in runs]):.0f}")
+        print("| " + " | ".join(cells) + " |")
+
+    for target in targets:
+        if target.groups is None:
+            continue
+        graded = {stem: runs for (name, stem), runs in rows.items() if name == target.name}
+        groups = list(next(iter(graded.values()))[0].report["by_group"])
+        print()
+        print(
+            f"{target.name}: accuracy by group of {target.groups.path.name}, % of the test "
+            "windows; mean over seeds, min-max in brackets"
+        )
+        print()
+        shown = [name for name in PER_SEED_GROUPS if name in groups]
+        head = ["method", *groups, *(f"{name}, per seed" for name in shown)]
+        print("| " + " | ".join(head) + " |")
+        print("|---|" + "---:|" * (len(head) - 1))
+        for stem, runs in graded.items():
+            reports = [r.report for r in runs]
+            cells = [stem, *(spread(group_accuracy(r, g) for r in reports) for g in groups)]
+            cells += [per_seed(group_accuracy(r, name) for r in reports) for name in shown]
+            print("| " + " | ".join(cells) + " |")
+        first = next(iter(graded.values()))[0].report["by_group"]
+        print()
+        print(
+            "windows per group (first run): "
+            + ", ".join(f"{name} {entry['windows']}" for name, entry in first.items())
+            + "; finetune rows: the test windows left after its labelled recordings are held out"
+        )
 
 
 if __name__ == "__main__":

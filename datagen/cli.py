@@ -28,7 +28,7 @@ from .config import (
     to_toml,
 )
 from .integrator import SimulationError
-from .io import write_dataset
+from .io import COMPRESSIONS, DEFAULT_COMPRESSION, write_dataset
 
 SHORTCUTS = {
     "rpm": "operating.rpm",
@@ -210,6 +210,16 @@ def _overrides_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _compression_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--compression",
+        choices=COMPRESSIONS,
+        default=DEFAULT_COMPRESSION,
+        help=f"signal compression (default {DEFAULT_COMPRESSION}, read by every HDF5 tool); "
+        "lzf writes faster but only h5py reads it (docs/schema.md)",
+    )
+
+
 def _add_generate(commands) -> None:
     parser = commands.add_parser(
         "generate",
@@ -227,6 +237,7 @@ def _add_generate(commands) -> None:
     parser.add_argument(
         "--resume", action="store_true", help="continue an interrupted run of the same config"
     )
+    _compression_option(parser)
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
     where.add_argument(
@@ -239,8 +250,51 @@ def _add_generate(commands) -> None:
         help="take the bearing, fs, speed range (+/- 2 %%), channels and classes of this real "
         "dataset file (diagnosis import); the --config file < --match < --set",
     )
+    parser.add_argument(
+        "--background",
+        type=Path,
+        metavar="REAL.h5",
+        help="healthy-baseline mode: build every sample on a real healthy segment of this "
+        "dataset file (its healthy class; same fs and bearing as the simulation): healthy "
+        "samples are the segments, faulty ones add the simulated bearing (docs/config.md)",
+    )
+    parser.add_argument(
+        "--background-recordings",
+        metavar="IDS",
+        help="comma-separated healthy recording ids of --background to use (default: the "
+        "first half of them; a single recording is split in time); the rest is held out",
+    )
+    parser.add_argument(
+        "--background-path",
+        choices=["estimated", "drawn"],
+        default="estimated",
+        help="transmission path of the simulated bearing in healthy-baseline mode: an AR fit "
+        "to the healthy segments (default) or the config's drawn resonances",
+    )
     _overrides_option(parser)
     parser.set_defaults(run=_generate)
+
+
+def _baseline(args: argparse.Namespace, spec):
+    """The healthy baseline of --background for `spec` (its fs, bearing, channels, length)."""
+    from .baseline import load_healthy_baseline
+
+    if not args.background.is_file():
+        raise UsageError(f"--background {args.background}: no such file")
+    wanted = None
+    if args.background_recordings is not None:
+        wanted = [part.strip() for part in args.background_recordings.split(",") if part.strip()]
+        if not wanted:
+            raise UsageError("--background-recordings: expected comma-separated recording ids")
+    return load_healthy_baseline(
+        args.background,
+        spec.fs,
+        spec.nominal.geometry,
+        spec.channels,
+        spec.length,
+        wanted,
+        args.background_path,
+    )
 
 
 class _Progress:
@@ -268,7 +322,7 @@ class _Progress:
 
 def _generate(args: argparse.Namespace) -> int:
     from .dataset import default_workers, write_on_dask, write_range
-    from .generator import dataset_spec
+    from .generator import dataset_spec, with_baseline
     from .match import as_overrides, describe, matched
 
     overrides = list(args.overrides)
@@ -287,6 +341,10 @@ def _generate(args: argparse.Namespace) -> int:
         # precedence: the --config file < --match < --set
         match = matched(args.match, load_config(args.config)) if args.match else {}
         spec = dataset_spec(load_config(args.config, as_overrides(match) + overrides), source)
+        if args.background is not None:
+            spec = with_baseline(spec, _baseline(args, spec))
+        elif args.background_recordings is not None:
+            raise UsageError("--background-recordings needs --background REAL.h5")
     if match:
         replaced = ["{}.{}".format(*parse_override(text)[:2]) for text in args.overrides]
         print(describe(args.match, match, replaced))
@@ -303,7 +361,9 @@ def _generate(args: argparse.Namespace) -> int:
             else:  # a local cluster of the client's own, closed with it
                 client = Client(n_workers=workers, threads_per_worker=1, dashboard_address=":0")
             with client:
-                write_on_dask(spec, args.out, seed, client, progress=progress)
+                write_on_dask(
+                    spec, args.out, seed, client, progress=progress, compression=args.compression
+                )
         else:
             write_range(
                 spec,
@@ -314,6 +374,7 @@ def _generate(args: argparse.Namespace) -> int:
                 workers=workers,
                 resume=args.resume,
                 progress=progress,
+                compression=args.compression,
             )
     finally:
         progress.close()
@@ -331,17 +392,22 @@ def _add_inspect(commands) -> None:
     parser = commands.add_parser(
         "inspect",
         help="summarize a dataset file",
-        description="Print counts per class, condition ranges, fs, length and size of a dataset.",
+        description="Print counts per class, condition ranges, fs, length and size of a "
+        "dataset. --verify instead reads every chunk, checks its checksum and that every "
+        "signal value is finite, and prints OK or names the first damaged sample (exit 2).",
     )
     parser.add_argument("file", type=Path, help="HDF5 dataset file")
+    parser.add_argument(
+        "--verify", action="store_true", help="read and check every chunk (all the signals)"
+    )
     parser.set_defaults(run=_inspect)
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    from .io import DatasetError, summarize
+    from .io import DatasetError, summarize, verify
 
     try:
-        print(summarize(args.file))
+        print(verify(args.file) if args.verify else summarize(args.file))
     except DatasetError as error:
         raise UsageError(str(error)) from None
     return 0

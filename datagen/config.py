@@ -122,11 +122,33 @@ SCHEMA: dict[str, dict[str, type]] = {
         "resonance_gain": list,
         "unbalance": list,
         "misalignment": list,
-        "background": list,
         "snr_db": list,
         "noise_colour": list,
         "sensor_gain": list,
     },
+    # The machine background of `datagen generate` (datagen/background.py, docs/config.md).
+    "background": {
+        "enabled": bool,
+        "ratio_db": list,
+        "healthy_ratio_db": list,
+        "components": list,
+        "shaft_db": list,
+        "electrical_db": list,
+        "mesh_db": list,
+        "broadband_db": list,
+        "impulses_db": list,
+        "shaft_harmonics": list,
+        "pole_pairs": list,
+        "motor_slip": list,
+        "mesh_teeth": list,
+        "mesh_sidebands": list,
+        "modulation": list,
+        "impulse_orders": list,
+        "impulse_jitter": float,
+    },
+    # Written by `datagen generate --background FILE` (datagen/baseline.py): the real healthy
+    # recordings the samples are built on. A record: the segments are read from the file.
+    "baseline": {"file": str, "sha256": str, "recordings": list, "path": str},
     # Written by `datagen generate --match FILE` (datagen/match.py): which real dataset the
     # values came from. A record only: the matched values are in their own sections.
     "match": {"file": str, "sha256": str},
@@ -203,10 +225,30 @@ DEFAULTS: dict[str, dict] = {
         "resonance_gain": [0.5, 3.0],
         "unbalance": [0.0, 0.2],
         "misalignment": [0.0, 0.1],
-        "background": [0.0, 0.0],
         "snr_db": [-10.0, 30.0],
         "noise_colour": [0.0, 1.0],
         "sensor_gain": [0.8, 1.25],
+    },
+    # Off by default (the benchmark's configs/default.toml has none); configs/generic.toml
+    # turns it on and gives every value's source.
+    "background": {
+        "enabled": False,
+        "ratio_db": [-5.0, 20.0],
+        "healthy_ratio_db": [-35.0, -10.0],
+        "components": ["shaft", "electrical", "mesh", "broadband", "impulses"],
+        "shaft_db": [-20.0, 0.0],
+        "electrical_db": [-20.0, 0.0],
+        "mesh_db": [-20.0, 0.0],
+        "broadband_db": [-10.0, 0.0],
+        "impulses_db": [-20.0, 0.0],
+        "shaft_harmonics": [1, 8],
+        "pole_pairs": [1, 3],
+        "motor_slip": [0.0, 0.05],
+        "mesh_teeth": [12, 60],
+        "mesh_sidebands": [0.0, 0.5],
+        "modulation": [0.0, 0.5],
+        "impulse_orders": [0.5, 12.0],
+        "impulse_jitter": 0.02,
     },
 }
 

@@ -10,6 +10,7 @@ then copied in order into the final file.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from collections.abc import Callable
@@ -18,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .baseline import BASELINE_ATTR
 from .config import to_toml
 from .generator import CONDITION_UNITS, DatasetSpec, Sample, generate_sample
-from .io import DatasetWriter, read_dataset
+from .io import DEFAULT_COMPRESSION, DatasetWriter, read_dataset
 
 Progress = Callable[[int, int], None]
 """progress(done, total), called when a run starts (done > 0 where it resumes) and after every
@@ -32,7 +34,15 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
-def _writer(spec: DatasetSpec, path: Path, n_samples: int, seed: int, resume: bool, first=None):
+def _writer(
+    spec: DatasetSpec,
+    path: Path,
+    n_samples: int,
+    seed: int,
+    resume: bool,
+    compression: str,
+    first=None,
+):
     return DatasetWriter(
         path,
         n_samples=n_samples,
@@ -44,9 +54,24 @@ def _writer(spec: DatasetSpec, path: Path, n_samples: int, seed: int, resume: bo
         config_toml=to_toml(spec.sections),
         bearing=spec.nominal.geometry,
         seed=seed,
-        extra_attrs=None if first is None else {"first_index": first},
+        extra_attrs={
+            **({} if first is None else {"first_index": first}),
+            **(
+                {} if spec.baseline is None else {BASELINE_ATTR: json.dumps(spec.baseline.record())}
+            ),
+        }
+        or None,
         resume=resume,
+        compression=compression,
     )
+
+
+def _extra_attrs(spec: DatasetSpec, first: int | None) -> dict | None:
+    """Root attributes beyond the schema's: a shard's first index, a healthy baseline's record."""
+    attrs = {} if first is None else {"first_index": first}
+    if spec.baseline is not None:
+        attrs[BASELINE_ATTR] = json.dumps(spec.baseline.record())
+    return attrs or None
 
 
 def _write_batch(writer: DatasetWriter, start: int, samples: list[Sample]) -> None:
@@ -69,11 +94,13 @@ def write_range(
     resume: bool = False,
     progress: Progress | None = None,
     shard: bool = False,
+    compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """Samples first..first + count - 1 into `path` (a whole dataset when first = 0; a Dask
-    shard, with attribute `first_index`, when `shard`). While one batch is written, the
-    worker threads already generate the next."""
-    writer = _writer(spec, path, count, seed, resume, first if shard else None)
+    shard, with attribute `first_index`, when `shard`), signals compressed with
+    `compression` (`datagen.io.COMPRESSIONS`; a resumed file keeps its own). While one batch
+    is written, the worker threads already generate the next."""
+    writer = _writer(spec, path, count, seed, resume, compression, first if shard else None)
     batch = spec.sections["dataset"]["batch"]
 
     def submit(pool, start):
@@ -115,10 +142,12 @@ def write_on_dask(
     *,
     n_shards: int | None = None,
     progress: Progress | None = None,
+    compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """Generate on a dask.distributed `client`: one task per shard writes a shard file in
     `<path>.shards/`, then the shards are joined in order into `path` (the shard directory is
-    removed). Shard files are complete datasets of their own (attribute `first_index`)."""
+    removed). Shard files are complete datasets of their own (attribute `first_index`);
+    `compression` as in `write_range`, for the shards and the result."""
     n_samples = spec.sections["dataset"]["samples"]
     if progress is not None:
         progress(0, n_samples)
@@ -135,12 +164,13 @@ def write_on_dask(
             first,
             count,
             shard=True,
+            compression=compression,
             pure=False,  # a unique key: tasks of other runs on the scheduler are never reused
         )
         for first, count in shard_ranges(n_samples, n_shards)
     ]
     shards = client.gather(futures)
-    writer = _writer(spec, path, n_samples, seed, resume=False)
+    writer = _writer(spec, path, n_samples, seed, False, compression)
     try:
         for shard in shards:
             data = read_dataset(shard)

@@ -16,10 +16,13 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .background import COMPONENTS as BACKGROUND_COMPONENTS
+from .background import background_conditions, draw_background, machine_background
+from .baseline import HealthyBaseline, apply_path
 from .config import CHANNELS, SCHEMA, ConfigError, SimulationSetup, build_setup
 from .contact import combined_contact_constant
 from .defects import PROFILES, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
@@ -69,7 +72,20 @@ CONDITION_UNITS: dict[str, str] = {
     **{f"resonance_frequency_{k}": "Hz" for k in range(1, MAX_RESONANCES + 1)},
     **{f"resonance_damping_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
     **{f"resonance_gain_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
+    "background_ratio_db": "dB",
     "background_rms": "m/s^2",
+    **{f"background_{name}_rms": "m/s^2" for name in BACKGROUND_COMPONENTS},
+    "background_shaft_harmonics": "1",
+    "background_electrical_frequency": "Hz",
+    "background_pole_pairs": "1",
+    "background_motor_slip": "1",
+    "background_mesh_frequency": "Hz",
+    "background_modulation_frequency": "Hz",
+    "background_modulation_depth": "1",
+    "background_impulse_rate": "Hz",
+    "background_impulse_periodic": "1",
+    "baseline_sample": "1",
+    "baseline_offset_s": "s",
     "n_background_resonances": "1",
     **{f"background_resonance_frequency_{k}": "Hz" for k in range(1, MAX_RESONANCES + 1)},
     **{f"background_resonance_damping_{k}": "1" for k in range(1, MAX_RESONANCES + 1)},
@@ -104,6 +120,10 @@ class DatasetSpec:
     randomize: dict
     enabled: bool
     nominal: SimulationSetup
+    background: dict | None = None
+    """The validated [background] section where it is enabled (and dataset.randomize is on)."""
+    baseline: HealthyBaseline | None = None
+    """Real healthy segments to build the samples on (datagen/baseline.py), or None."""
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -118,19 +138,19 @@ class DatasetSpec:
         return round(self.nominal.options["duration"] * self.fs)
 
 
-def _check_range(key: str, value, integer=False) -> tuple[float, float]:
+def _check_range(key: str, value, integer=False, section="randomize") -> tuple[float, float]:
     if (
         not isinstance(value, list)
         or len(value) != 2
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
         or not all(math.isfinite(v) for v in value)
     ):
-        raise ValueError(f"randomize.{key} must be a range [low, high] of numbers, got {value!r}")
+        raise ValueError(f"{section}.{key} must be a range [low, high] of numbers, got {value!r}")
     low, high = value
     if low > high:
-        raise ValueError(f"randomize.{key} is inverted: low {low} > high {high}")
+        raise ValueError(f"{section}.{key} is inverted: low {low} > high {high}")
     if integer and not all(float(v).is_integer() for v in value):
-        raise ValueError(f"randomize.{key} must hold integers, got {value!r}")
+        raise ValueError(f"{section}.{key} must hold integers, got {value!r}")
     return float(low), float(high)
 
 
@@ -168,14 +188,65 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         if not dataset["batch"] > 0:
             raise ValueError(f"dataset.batch must be > 0, got {dataset['batch']!r}")
         randomize = _validated_ranges(sections["randomize"], nominal)
+        background = _validated_background(sections["background"], nominal)
     except ValueError as error:
         if isinstance(error, ConfigError):
             raise
         raise ConfigError(f"{source}: {error}") from None
     weights = np.asarray(weights, dtype=float)
     return DatasetSpec(
-        sections, classes, weights / weights.sum(), randomize, dataset["randomize"], nominal
+        sections,
+        classes,
+        weights / weights.sum(),
+        randomize,
+        dataset["randomize"],
+        nominal,
+        background if background["enabled"] and dataset["randomize"] else None,
     )
+
+
+BACKGROUND_INTEGER_KEYS = ("shaft_harmonics", "pole_pairs", "mesh_teeth")
+
+
+def _validated_background(table: dict, nominal: SimulationSetup) -> dict:
+    """The [background] section checked: known components, ranges [low, high], counts >= 1,
+    slip below 1, depths in [0, 1], impulse orders > 0."""
+    ranges = {}
+    for key, value in table.items():
+        if key == "components" or not isinstance(value, list):
+            ranges[key] = value
+            continue
+        ranges[key] = _check_range(
+            key, value, integer=key in BACKGROUND_INTEGER_KEYS, section="background"
+        )
+        if not key.endswith("_db") and ranges[key][0] < 0:
+            raise ValueError(f"background.{key} must be >= 0, got {value!r}")
+    components = ranges["components"]
+    if (
+        not components
+        or len(set(components)) != len(components)
+        or any(name not in BACKGROUND_COMPONENTS for name in components)
+    ):
+        raise ValueError(
+            f"background.components must be distinct names of {', '.join(BACKGROUND_COMPONENTS)}"
+            f", got {components!r}"
+        )
+    for key in BACKGROUND_INTEGER_KEYS:
+        if ranges[key][0] < 1:
+            raise ValueError(f"background.{key} must be >= 1, got {table[key]!r}")
+    if not ranges["motor_slip"][1] < 1:
+        raise ValueError(f"background.motor_slip must lie in [0, 1), got {table['motor_slip']!r}")
+    if not ranges["impulse_orders"][0] > 0:
+        raise ValueError(f"background.impulse_orders must be > 0, got {table['impulse_orders']!r}")
+    for key in ("mesh_sidebands", "modulation"):
+        if ranges[key][1] > 1:
+            raise ValueError(f"background.{key} must lie in [0, 1], got {table[key]!r}")
+    if not 0 <= ranges["impulse_jitter"] < 0.5:
+        raise ValueError(
+            "background.impulse_jitter must be in [0, 0.5) periods, "
+            f"got {table['impulse_jitter']!r}"
+        )
+    return ranges
 
 
 def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
@@ -266,64 +337,139 @@ class Sample:
 def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True) -> Sample:
     """Sample `index` of the dataset (config, seed): draw, simulate, pass through the sensor.
     With `noise` False the measurement noise is left out and all else is unchanged: the clean
-    signal behind the stored one (the noise is drawn last from the sample's stream)."""
+    signal behind the stored one (the noise is drawn last from the sample's stream). With a
+    healthy baseline (`spec.baseline`), the sample is built on a real healthy segment
+    instead (`_on_baseline`)."""
     rng = sample_rng(seed, index)
     label = int(rng.choice(len(spec.classes), p=spec.weights))
     kinds = class_defects(spec.classes[label])
     draw = _draw(spec, rng) if spec.enabled else _nominal(spec, rng)
     if spec.enabled and len(kinds) > 1:
         _tie_compound_sizes(draw, kinds, spec.randomize)
+    if spec.baseline is not None:
+        return _on_baseline(spec, seed, index, label, kinds, draw)
     setup, conditions, motion = _setup(spec, kinds, draw)
-    simulation = setup.run() if motion is None else _run_with_motion(setup, motion)
-    rows = [CHANNELS.index(name) for name in spec.channels]
-    signal = simulation.acceleration[rows]
+    signal = _bearing_signal(spec, setup, motion)
     if spec.enabled:
-        n = int(draw["n_resonances"])
-        signal = transmission_path(
-            signal,
-            spec.fs,
-            [draw[f"resonance_frequency_{k}"] for k in range(1, n + 1)],
-            [draw[f"resonance_damping_{k}"] for k in range(1, n + 1)],
-            [draw[f"resonance_gain_{k}"] for k in range(1, n + 1)],
-        )
-        signal = signal + _background(spec, seed, index, signal.shape, conditions)
+        signal = _drawn_path(spec, signal, draw)
+        signal = signal + _machine_background(spec, seed, index, signal, not kinds, conditions)
         if noise:
             signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
         signal = signal * draw["sensor_gain"]
     return Sample(label, signal.astype(np.float32), conditions)
 
 
-def _background(spec: DatasetSpec, seed: int, index: int, shape, conditions: dict) -> np.ndarray:
-    """The machine's background vibration at the housing, m/s^2 [C, L]: white Gaussian
-    noise (the broadband forces of the motor, coupling and load machine) through its own
-    direct path and 0-3 resonances drawn from the transmission-path ranges (it reaches the
-    sensor along other structural paths than the bearing's impacts), scaled to an rms of
-    `randomize.background` m/s^2 per channel: an absolute level, independent of the
-    bearing's signal, so a small defect's signal sinks into it as on a real machine (Randall
-    & Antoni, MSSP 25 (2011) 485, sec. 1). Drawn from a stream of its own (spawn key
-    (index, 1)): the rest of the sample is the same with or without it. Records its draws
-    in `conditions`; zeros when the range is [0, 0]."""
-    r = spec.randomize
-    level_range = r["background"]
-    conditions["background_rms"] = 0.0
-    if level_range[1] == 0:
-        return np.zeros(shape)
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 1)))
-    level = _uniform(rng, level_range)
-    n = int(rng.integers(r["resonances"][0], r["resonances"][1] + 1))
-    path = {
-        name: [_uniform(rng, r[f"resonance_{name}"]) for _ in range(n)]
-        for name in ("frequency", "damping", "gain")
-    }
-    conditions["background_rms"] = level
-    conditions["n_background_resonances"] = float(n)
-    for name, values in path.items():
-        for k, value in enumerate(values, start=1):
-            conditions[f"background_resonance_{name}_{k}"] = value
-    background = transmission_path(
-        rng.standard_normal(shape), spec.fs, path["frequency"], path["damping"], path["gain"]
+def _bearing_signal(spec: DatasetSpec, setup: SimulationSetup, motion) -> np.ndarray:
+    """The simulated pedestal acceleration of the spec's channels, m/s^2 [C, L]."""
+    simulation = setup.run() if motion is None else _run_with_motion(setup, motion)
+    return simulation.acceleration[[CHANNELS.index(name) for name in spec.channels]]
+
+
+def _drawn_path(spec: DatasetSpec, signal: np.ndarray, draw: dict) -> np.ndarray:
+    """`signal` through the drawn housing resonances (sensor.transmission_path)."""
+    n = int(draw["n_resonances"])
+    return transmission_path(
+        signal,
+        spec.fs,
+        [draw[f"resonance_frequency_{k}"] for k in range(1, n + 1)],
+        [draw[f"resonance_damping_{k}"] for k in range(1, n + 1)],
+        [draw[f"resonance_gain_{k}"] for k in range(1, n + 1)],
     )
-    return background * level / np.sqrt(np.mean(background**2, axis=-1, keepdims=True))
+
+
+def _on_baseline(
+    spec: DatasetSpec, seed: int, index: int, label: int, kinds: tuple[str, ...], draw: dict
+) -> Sample:
+    """A sample on a real healthy segment (datagen/baseline.py): a segment at a random
+    position of the baseline's runs, drawn from a stream of its own (spawn key (index, 2));
+    healthy: the segment itself, nothing simulated; faulty: the segment plus the bearing's
+    simulated response at the segment's shaft speed, through the estimated (or drawn) path,
+    at `background.ratio_db` to the segment's rms. No noise or sensor gain is added: the real
+    segment carries its own."""
+    baseline = spec.baseline
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 2)))
+    segment, which, start = baseline.segment(rng, spec.length)
+    ratio_db = _uniform(rng, spec.sections["background"]["ratio_db"])
+    draw["rpm"] = baseline.run_rpm[which]
+    setup, conditions, motion = _setup(spec, kinds, draw)
+    if not kinds:
+        conditions = {name: np.nan for name in CONDITION_UNITS} | {"rpm": draw["rpm"]}
+        signal = segment
+    else:
+        bearing = _bearing_signal(spec, setup, motion)
+        bearing = (
+            apply_path(bearing, baseline.ar)
+            if baseline.ar is not None
+            else _drawn_path(spec, bearing, draw)
+        )
+        scale = _rms(segment) / _rms(bearing) * 10 ** (ratio_db / 20)
+        signal = segment + bearing * scale
+        conditions["background_ratio_db"] = ratio_db
+        unused = ["snr_db", "noise_colour", "sensor_gain"]
+        if baseline.ar is not None:  # the drawn resonances are not the path
+            unused += [name for name in conditions if name.endswith("resonances")]
+            unused += [name for name in conditions if name.startswith("resonance_")]
+        for name in unused:
+            conditions[name] = np.nan
+    first, per_sample = baseline.run_samples[which], baseline.runs[which].shape[-1]
+    conditions["baseline_sample"] = float(first[start * len(first) // per_sample])
+    conditions["baseline_offset_s"] = baseline.run_offset[which] + start / spec.fs
+    conditions["background_rms"] = float(np.mean(_rms(segment)))
+    return Sample(label, signal.astype(np.float32), conditions)
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    """Root mean square along the last axis, kept as [..., 1]."""
+    return np.sqrt(np.mean(x**2, axis=-1, keepdims=True))
+
+
+def with_baseline(spec: DatasetSpec, baseline: HealthyBaseline) -> DatasetSpec:
+    """`spec` building its samples on the real healthy segments of `baseline`; its record
+    joins the config (section [baseline]), so that `--resume` refuses another baseline.
+    Raises ConfigError unless the spec is randomized."""
+    if not spec.enabled:
+        raise ConfigError(
+            "--background: the healthy-baseline mode draws its samples; "
+            "set dataset.randomize = true"
+        )
+    record = {
+        "file": baseline.file,
+        "sha256": baseline.sha256,
+        "recordings": baseline.record()["recordings"],
+        "path": baseline.path,
+    }
+    return replace(spec, sections={**spec.sections, "baseline": record}, baseline=baseline)
+
+
+def _machine_background(
+    spec: DatasetSpec, seed: int, index: int, bearing: np.ndarray, healthy: bool, conditions: dict
+) -> np.ndarray:
+    """The machine's background vibration at the housing, m/s^2 [C, L] (datagen/background.py),
+    its rms set relative to the bearing's signal `bearing` [C, L] at the sensor: a faulty
+    bearing's signal over the background is `background.ratio_db`, so a fault signature
+    ranges from buried to dominant; a healthy bearing's own (varying-compliance) vibration is
+    `background.healthy_ratio_db` below it, where real healthy machines keep it (the simulated
+    faults are a median 22-41 dB above it at the same conditions: docs/config.md). Drawn from
+    a stream of its own (spawn key (index, 1)): the rest of the sample is the same with or
+    without it.
+    Records its draws in `conditions`; zeros (and rms 0) when the background is off."""
+    conditions["background_rms"] = 0.0
+    if spec.background is None:
+        return np.zeros(bearing.shape)
+    ranges = spec.background
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 1)))
+    ratio_db = _uniform(rng, ranges["healthy_ratio_db" if healthy else "ratio_db"])
+    shaft_hz = rpm_to_hz(conditions["rpm"])
+    draw = draw_background(rng, ranges, spec.randomize, shaft_hz, spec.nominal.geometry, spec.fs)
+    components = machine_background(draw, shaft_hz, spec.fs, *bearing.shape)
+    # the components are independent but not exactly uncorrelated over a finite record: the
+    # sum's own rms sets the exact ratio
+    scale = _rms(bearing) / 10 ** (ratio_db / 20) / _rms(sum(components.values()))
+    background = sum(components.values()) * scale
+    conditions.update(background_conditions(draw, components, scale))
+    conditions["background_ratio_db"] = ratio_db
+    conditions["background_rms"] = float(np.mean(np.sqrt(np.mean(background**2, axis=-1))))
+    return background
 
 
 def generate_samples(spec: DatasetSpec, seed: int, indices, workers: int = 1) -> list[Sample]:

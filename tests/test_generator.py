@@ -24,7 +24,7 @@ from datagen.generator import (
 from datagen.geometry import characteristic_frequencies
 from datagen.io import read_dataset
 from datagen.sensor import transmission_path
-from datagen.signals import amplitude_at, amplitude_spectrum, envelope_spectrum
+from datagen.signals import amplitude_at, envelope_spectrum
 
 SMALL = ["simulation.duration=0.25", "simulation.fs=12000", "simulation.settle=0.1"]
 """Short samples: 0.25 s at 12 kHz after 0.1 s of settling."""
@@ -75,7 +75,6 @@ RANGES = {
     "resonance_gain": [1, 2],
     "unbalance": [0.05, 0.1],
     "misalignment": [0.02, 0.04],
-    "background": [0.1, 0.5],
     "snr_db": [5, 15],
     "noise_colour": [0.2, 0.4],
     "sensor_gain": [0.9, 1.1],
@@ -86,7 +85,6 @@ DRAWN = {
     "load_n": "load",
     "n_resonances": "resonances",
     "n_background_resonances": "resonances",
-    "background_rms": "background",
     **{name: name for name in RANGES if name in CONDITION_UNITS},
     **{
         f"{prefix}resonance_{quantity}_{k}": f"resonance_{quantity}"
@@ -101,6 +99,7 @@ LABELLED = [
     f"randomize.outer_clock_spread={CLOCK_SPREAD}",
     f"randomize.system_tolerance={TOLERANCE}",
     *(f"randomize.{key}={toml_list(value)}" for key, value in RANGES.items()),
+    "background.enabled=true",
 ]
 
 
@@ -145,6 +144,8 @@ def test_defect_quantities_are_nan_exactly_where_the_class_lacks_the_defect(labe
                 applies = int(name.rsplit("_", 1)[1]) <= n_resonances[path]
             elif name == "compound_size_ratio":
                 applies = len(kinds) > 1
+            elif name.startswith("baseline_"):  # no healthy baseline here
+                applies = False
             else:
                 applies = True
             assert np.isfinite(values[row]) == applies, (name, data.label_names[label])
@@ -333,34 +334,6 @@ def test_noise_has_the_drawn_snr_per_channel():
         np.testing.assert_allclose(snr, noisy.conditions["snr_db"], atol=0.5)
 
 
-def test_background_has_its_absolute_level_and_leaves_the_bearing_signal_alone():
-    # An absolute level: the same rms whatever the bearing's signal, drawn from its own stream,
-    # so the bearing part of the sample is unchanged; its spectrum peaks at a drawn resonance.
-    quiet = small_spec("dataset.samples=6", "randomize.resonances=[1, 1]")
-    loud = small_spec(
-        "dataset.samples=6", "randomize.resonances=[1, 1]", "randomize.background=[0.5, 2.0]"
-    )
-    levels = []
-    for index in range(6):
-        alone = generate_sample(quiet, 3, index, noise=False)
-        mixed = generate_sample(loud, 3, index, noise=False)
-        c = mixed.conditions
-        assert np.isnan(alone.conditions["n_background_resonances"])
-        assert alone.conditions["background_rms"] == 0
-        assert 0.5 <= c["background_rms"] <= 2.0 and c["n_background_resonances"] == 1
-        bearing = {k: v for k, v in c.items() if not k.startswith(("background", "n_background"))}
-        np.testing.assert_equal(bearing, {k: alone.conditions[k] for k in bearing})
-        background = (mixed.signal.astype(float) - alone.signal) / c["sensor_gain"]
-        rms = np.sqrt(np.mean(background**2, axis=-1))  # at the housing, before the sensor
-        np.testing.assert_allclose(rms, c["background_rms"], rtol=1e-3)
-        freqs, amplitudes = amplitude_spectrum(background, quiet.fs)
-        smooth = np.convolve(amplitudes.mean(axis=0), np.ones(25) / 25, mode="same")
-        peak = freqs[np.argmax(smooth)]
-        assert abs(peak - c["background_resonance_frequency_1"]) < 150, (peak, c)
-        levels.append(c["background_rms"])
-    assert np.ptp(levels) > 0.3  # drawn per sample
-
-
 def test_a_pit_strikes_with_the_share_of_its_full_drop():
     # share 0: the pit never meets the races, so the signal is the healthy bearing's; a
     # larger share, a larger departure from it (the same draws otherwise: a constant share
@@ -369,7 +342,6 @@ def test_a_pit_strikes_with_the_share_of_its_full_drop():
         "randomize.ball_strike_probability=[1, 1]",
         "randomize.ball_diameter=[0.3e-3, 0.3e-3]",
         "randomize.resonances=[0, 0]",
-        "randomize.background=[0, 0]",
     ]
     signals = {}
     for share in (0.0, 0.5, 1.0):
@@ -427,7 +399,11 @@ def test_nominal_mode_uses_the_configured_values():
         ("randomize.profile=round", ["randomize.profile", "rectangular", "smoothed"]),
         ("randomize.speed_fluctuation_frequency=[0, 0]", ["speed_fluctuation_frequency", "> 0"]),
         ("randomize.resonance_frequency=[1000, 7000]", ["resonance_frequency", "6000"]),
-        ("randomize.background=[-1, 1]", ["randomize.background", ">= 0"]),
+        ("background.shaft_harmonics=[0, 3]", ["background.shaft_harmonics", ">= 1"]),
+        ("background.mesh_sidebands=[0, 2]", ["background.mesh_sidebands", "[0, 1]"]),
+        ("background.motor_slip=[0, 1]", ["background.motor_slip", "[0, 1)"]),
+        ('background.components=["shaft", "hum"]', ["background.components", "impulses"]),
+        ("background.ratio_db=[10, 0]", ["background.ratio_db", "inverted"]),
         ("randomize.ball_strike_share=[0.5, 1.5]", ["randomize.ball_strike_share", "[0, 1]"]),
     ],
 )

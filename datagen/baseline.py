@@ -1,0 +1,284 @@
+"""Healthy-baseline mode: simulated bearing faults added to a target machine's own healthy
+recordings (`datagen generate --match REAL.h5 --background REAL.h5`).
+
+Most plants have healthy recordings of a machine and no fault recordings. In this mode the
+healthy class is made of real healthy segments, and every faulty sample is a real healthy
+segment plus the simulated bearing's response (the 4-DOF model's pedestal acceleration, with
+its defect) passed through a transmission path and scaled to a drawn ratio to the segment's rms
+(`background.ratio_db`). The nearest published work injects phenomenological fault patterns
+into real healthy signals (Wang, Taal & Fink, IEEE Transactions on Instrumentation and
+Measurement, 2021); here the fault comes from the dynamic model.
+
+The path is estimated from the healthy recordings themselves, output-only: the spectral
+envelope of an all-pole (AR, linear-prediction) fit, 1 / A(z), whose poles sit at the housing's
+resonances as the machine's broadband excitation shows them (`ar_path`; the autocorrelation
+method of linear prediction, Makhoul, "Linear prediction: a tutorial review", Proc. IEEE 63
+(1975) 561, eq. 37-38, on a Welch-averaged spectrum so that the machine's tones do not capture
+the poles). `path = "drawn"` uses the generator's drawn resonances instead.
+
+Which healthy segments are used is decided once (`choose_segments`), so that none of them can
+reach a test set: with a single healthy recording (CWRU has one) it is split in time, its first
+half used and its second held out; with several, the given recordings (default: the first half
+of them by id) are used and the others held out. The used sample indices are recorded in the
+output file (`BASELINE_ATTR`), and `diagnosis transfer` keeps them out of its test set.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+from scipy import linalg
+from scipy import signal as sps
+
+from .io import DatasetError, read_dataset, read_signals
+
+HEALTHY = "healthy"
+AR_ORDER = 24
+"""Poles of the path estimate: room for about a dozen resonances in the band."""
+WELCH_SEGMENT = 512
+"""Points per Welch segment of the spectrum the AR fit is made on (smooths the machine's tones
+out of the envelope)."""
+BASELINE_ATTR = "healthy_baseline"
+"""Root attribute (JSON) of a healthy-baseline dataset: which real file and samples it used."""
+PATHS = ("estimated", "drawn")
+
+
+class BaselineError(ValueError):
+    """A `--background` file or recording choice that cannot be used; the message names it."""
+
+
+@dataclass(frozen=True)
+class HealthyBaseline:
+    """The real healthy segments of one target machine and the path estimated from them.
+
+    file, sha256: the real dataset file; recordings: the healthy recording ids used;
+    samples: the file's sample indices used (the only ones read); held_out: the healthy
+    samples left for testing; split: "time" (one recording, split in time) or "recording";
+    runs: the used samples joined into runs of consecutive samples of one recording, each
+    float32 [C, L_run] in the file's units (a simulated sample's segment is cut from a run at
+    any offset, so that segments overlap samples and no two are alike); run_samples: the
+    file's sample index at the start of each run's samples; run_rpm: each run's shaft speed
+    (rpm); run_offset: its start in its recording (s); path: "estimated" or "drawn"; ar: the
+    estimated path's denominator A(z) (a[0] = 1), None where drawn."""
+
+    file: str
+    sha256: str
+    recordings: tuple
+    samples: tuple[int, ...]
+    held_out: tuple[int, ...]
+    split: str
+    runs: tuple[np.ndarray, ...]
+    run_samples: tuple[tuple[int, ...], ...]
+    run_rpm: tuple[float, ...]
+    run_offset: tuple[float, ...]
+    path: str
+    ar: np.ndarray | None
+
+    def segment(self, rng: np.random.Generator, length: int) -> tuple[np.ndarray, int, int]:
+        """A segment of `length` points at a uniform position among all the runs' positions:
+        (float64 [C, length], run index, start within the run)."""
+        usable = np.array([run.shape[-1] - length + 1 for run in self.runs])
+        position = int(rng.integers(usable.sum()))
+        which = int(np.searchsorted(np.cumsum(usable), position, side="right"))
+        start = position - int(usable[:which].sum())
+        return self.runs[which][:, start : start + length].astype(float), which, start
+
+    def record(self) -> dict:
+        """The JSON record stored with the generated file (`BASELINE_ATTR`)."""
+        return {
+            "file": self.file,
+            "sha256": self.sha256,
+            "recordings": [recording_text(r) for r in self.recordings],
+            "samples": list(self.samples),
+            "held_out": list(self.held_out),
+            "split": self.split,
+            "path": self.path,
+            "ar_order": None if self.ar is None else len(self.ar) - 1,
+        }
+
+
+def recording_text(value) -> str:
+    """A recording id as text: 97.0 and "97" read alike."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return f"{number:g}" if number.is_integer() else str(value)
+
+
+def ar_path(x: np.ndarray, fs: float, order: int = AR_ORDER) -> np.ndarray:
+    """Denominator A(z) of the all-pole fit 1 / A(z) to the power spectrum of `x` ([..., L]
+    segments, averaged; `fs` Hz): Yule-Walker equations on the autocorrelation of the
+    Welch-averaged spectrum (Makhoul 1975, eq. 37-38). Returns a [order + 1], a[0] = 1."""
+    x = np.asarray(x, dtype=float).reshape(-1, np.shape(x)[-1])
+    _, power = sps.welch(x, fs, nperseg=min(WELCH_SEGMENT, x.shape[-1]), axis=-1)
+    autocorrelation = np.fft.irfft(power.mean(axis=0))[: order + 1]
+    coefficients = linalg.solve_toeplitz(autocorrelation[:order], -autocorrelation[1:])
+    return np.concatenate([[1.0], coefficients])
+
+
+def path_peak(a: np.ndarray, fs: float, band: tuple[float, float] | None = None) -> float:
+    """Frequency, Hz, of the largest gain of the path 1 / A(z) (within `band`, Hz)."""
+    freqs, response = sps.freqz([1.0], a, worN=8192, fs=fs)
+    mask = np.ones(freqs.size, bool) if band is None else (freqs >= band[0]) & (freqs <= band[1])
+    return float(freqs[mask][np.argmax(np.abs(response[mask]))])
+
+
+def apply_path(x: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """`x` [..., L] through 1 / A(z), started in the steady state of its first value."""
+    initial = sps.lfilter_zi([1.0], a) * x[..., :1]
+    return sps.lfilter([1.0], a, x, axis=-1, zi=initial)[0]
+
+
+def choose_segments(
+    labels: np.ndarray,
+    label_names: list[str],
+    recording: np.ndarray,
+    offset: np.ndarray,
+    wanted=None,
+    where: str = "--background",
+) -> tuple[list[int], list[int], tuple, str]:
+    """(used sample indices, held-out healthy sample indices, used recording ids, split).
+
+    `recording`, `offset`: each sample's recording id and start in its recording (s);
+    `wanted`: recording ids to use (None: the rule of the module docstring). Raises
+    BaselineError naming `where` when the file has no healthy class, a wanted id is not a
+    healthy recording, or nothing healthy would be left to test."""
+    if HEALTHY not in label_names or not np.any(labels == label_names.index(HEALTHY)):
+        raise BaselineError(
+            f"{where}: no '{HEALTHY}' samples (labels {', '.join(label_names)}); the "
+            "healthy-baseline mode needs healthy recordings of the target machine"
+        )
+    healthy = np.flatnonzero(labels == label_names.index(HEALTHY))
+    ids = list(dict.fromkeys(recording[healthy].tolist()))
+    if wanted is not None:
+        known = {recording_text(i): i for i in ids}
+        unknown = [w for w in wanted if recording_text(w) not in known]
+        if unknown:
+            raise BaselineError(
+                f"{where}: --background-recordings {', '.join(map(str, unknown))}: not "
+                "healthy recordings of the file (healthy: "
+                f"{', '.join(map(recording_text, ids))})"
+            )
+        chosen = [known[recording_text(w)] for w in dict.fromkeys(wanted)]
+    else:
+        chosen = sorted(ids)[: max(1, len(ids) // 2)]
+    if len(ids) == 1:  # one healthy recording: its first half in time, the rest held out
+        order = healthy[np.argsort(offset[healthy], kind="stable")]
+        if order.size < 2:
+            raise BaselineError(
+                f"{where}: its one healthy recording ({recording_text(ids[0])}) has a single "
+                "sample, which "
+                "cannot be split into background and test segments; import shorter samples"
+            )
+        half = order.size // 2
+        return sorted(order[:half].tolist()), sorted(order[half:].tolist()), tuple(ids), "time"
+    if set(chosen) == set(ids):
+        raise BaselineError(
+            f"{where}: --background-recordings would use every healthy recording "
+            f"({', '.join(map(recording_text, ids))}) as background, and they would also be "
+            "tested; "
+            "leave at least one out"
+        )
+    used = [int(i) for i in healthy if recording[i] in set(chosen)]
+    held_out = [int(i) for i in healthy if recording[i] not in set(chosen)]
+    return used, held_out, tuple(chosen), "recording"
+
+
+def load_healthy_baseline(
+    path: str | Path,
+    fs: float,
+    geometry,
+    channels,
+    length: int,
+    recordings=None,
+    path_kind: str = "estimated",
+) -> HealthyBaseline:
+    """The healthy baseline of the real dataset file `path` for a simulation at `fs` Hz of the
+    bearing `geometry` on `channels`, samples of `length` points. Reads the signals of the
+    used samples only. Raises BaselineError naming the file for another rate, bearing or
+    channels, samples shorter than `length`, or a choice `choose_segments` refuses."""
+    from .match import file_sha256
+
+    where = f"--background {path}"
+    if path_kind not in PATHS:
+        raise BaselineError(f"{where}: path {path_kind!r} is not one of {', '.join(PATHS)}")
+    try:
+        data = read_dataset(path, load_signals=False)
+    except DatasetError as error:
+        raise BaselineError(f"--background: {error}") from None
+    if data.fs != fs:
+        raise BaselineError(f"{where}: sampled at {data.fs:g} Hz, the simulation at {fs:g} Hz")
+    if data.bearing != geometry:
+        raise BaselineError(
+            f"{where}: bearing {data.bearing.name!r} is not the simulated {geometry.name!r}"
+        )
+    missing = [name for name in channels if name not in data.channels]
+    if missing:
+        raise BaselineError(
+            f"{where}: no channel {', '.join(missing)} (file: {', '.join(data.channels)})"
+        )
+    if data.shape[2] < length:
+        raise BaselineError(
+            f"{where}: samples of {data.shape[2]} points, shorter than the simulated {length}"
+        )
+    for name in ("recording", "offset_s", "rpm"):
+        if name not in data.conditions:
+            raise BaselineError(
+                f"{where}: no condition {name!r}; expected a file of `diagnosis import`"
+            )
+    used, held_out, ids, split = choose_segments(
+        data.labels,
+        data.label_names,
+        data.conditions["recording"][0],
+        data.conditions["offset_s"][0],
+        recordings,
+        where,
+    )
+    rows = [data.channels.index(name) for name in channels]
+    recording = data.conditions["recording"][0]
+    offset = data.conditions["offset_s"][0]
+    sample_seconds = data.shape[2] / fs
+    runs, run_samples = [], []
+    with h5py.File(path, "r") as file:
+        for index in sorted(used, key=lambda i: (recording_text(recording[i]), offset[i])):
+            signal = read_signals(file["signals"], index, index + 1, str(path))[0][rows]
+            last = run_samples[-1][-1] if run_samples else None
+            if (
+                last is not None
+                and recording[last] == recording[index]
+                and np.isclose(offset[index], offset[last] + sample_seconds)
+            ):
+                runs[-1].append(signal)
+                run_samples[-1].append(index)
+            else:
+                runs.append([signal])
+                run_samples.append([index])
+    joined = tuple(np.concatenate(parts, axis=-1).astype(np.float32) for parts in runs)
+    ar = None
+    if path_kind == "estimated":
+        ar = ar_path(np.concatenate([run.reshape(-1, run.shape[-1]) for run in joined], 1), fs)
+    return HealthyBaseline(
+        file=Path(path).name,
+        sha256=file_sha256(path),
+        recordings=ids,
+        samples=tuple(sorted(used)),
+        held_out=tuple(held_out),
+        split=split,
+        runs=joined,
+        run_samples=tuple(tuple(indices) for indices in run_samples),
+        run_rpm=tuple(float(data.conditions["rpm"][0][indices[0]]) for indices in run_samples),
+        run_offset=tuple(float(offset[indices[0]]) for indices in run_samples),
+        path=path_kind,
+        ar=ar,
+    )
+
+
+def baseline_samples(attrs: dict) -> dict | None:
+    """The healthy-baseline record of a generated file's root attributes, or None."""
+    text = attrs.get(BASELINE_ATTR)
+    return None if text is None else json.loads(text)
