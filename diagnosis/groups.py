@@ -130,18 +130,25 @@ def _plain_id(value: float) -> int | float:
     return int(value) if float(value).is_integer() else float(value)
 
 
+def recording_ids(data: str | Path, purpose: str = "needs"):
+    """(the metadata of dataset file `data`, the recording id of each of its samples: the
+    condition RECORDING_CONDITION). Raises ValueError naming the file and `purpose` (what
+    needs it, e.g. "method 'finetune' needs") when the file has none."""
+    meta = read_dataset(data, load_signals=False)
+    if RECORDING_CONDITION not in meta.conditions:
+        raise ValueError(
+            f"{data}: {purpose} the condition {RECORDING_CONDITION!r} (a recording id per "
+            "sample, as `diagnosis import` writes); the file has: "
+            f"{', '.join(sorted(meta.conditions))}"
+        )
+    return meta, meta.conditions[RECORDING_CONDITION][0]
+
+
 def file_recordings(data: str | Path) -> tuple[list[int | float], dict[str, int | float]]:
     """(the recording ids of dataset file `data` in sorted order, source file name -> id of
     those the file's ``recordings`` attribute names). Raises ValueError naming the file when
     it has no condition ``recording`` or a non-finite id."""
-    meta = read_dataset(data, load_signals=False)
-    if RECORDING_CONDITION not in meta.conditions:
-        raise ValueError(
-            f"{data}: groups of recordings need the condition {RECORDING_CONDITION!r} (a "
-            "recording id per sample, as `diagnosis import` writes); the file has: "
-            f"{', '.join(sorted(meta.conditions))}"
-        )
-    values = meta.conditions[RECORDING_CONDITION][0]
+    meta, values = recording_ids(data, "groups of recordings need")
     if not np.isfinite(values).all():
         bad = np.flatnonzero(~np.isfinite(values))
         raise ValueError(

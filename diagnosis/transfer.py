@@ -51,7 +51,7 @@ from datagen.match import file_sha256
 from .checkpoint import TORCH_FILE, TrainedModel, checkpoint_dict, data_fingerprint, save_checkpoint
 from .data import WindowDataset
 from .evaluation import DEFAULT_BANDS, dataset_report, plot_confusion, predict_proba, write_json
-from .groups import RECORDING_CONDITION, GroupTable, recording_groups
+from .groups import GroupTable, recording_groups, recording_ids
 from .models import MODELS
 from .training import (
     METRICS_FILE,
@@ -359,16 +359,10 @@ def label_mapping(source_labels, target_labels, target: Path) -> np.ndarray:
 
 
 def target_recordings(target: Path) -> np.ndarray:
-    """The recording id of each sample of `target` (condition RECORDING_CONDITION); raises
-    ValueError, naming the file, when it has none."""
-    meta = read_dataset(target, load_signals=False)
-    if RECORDING_CONDITION not in meta.conditions:
-        raise ValueError(
-            f"{target}: method 'finetune' needs the condition {RECORDING_CONDITION!r} (a "
-            "recording id per sample, as `diagnosis import` writes) to keep whole recordings "
-            f"out of the test set; the file has: {', '.join(sorted(meta.conditions))}"
-        )
-    return meta.conditions[RECORDING_CONDITION][0]
+    """The recording id of each sample of `target` (condition RECORDING_CONDITION, which
+    keeps finetune's labelled recordings out of the test set); raises ValueError, naming the
+    file, when it has none."""
+    return recording_ids(target, "method 'finetune' needs")[1]
 
 
 def finetune_split(

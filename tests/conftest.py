@@ -85,3 +85,16 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+REPORT_KEYS = [  # the keys of an evaluation report, in order
+    "balanced_accuracy",
+    "false_alarm_rate",
+    "accuracy",
+    "macro_f1",
+    "labels",
+    "confusion",
+    "per_class",
+    "by_condition",
+    "by_group",
+]

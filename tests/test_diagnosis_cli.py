@@ -14,19 +14,8 @@ import torch
 from datagen.io import read_dataset, write_dataset
 from diagnosis.cli import main
 
-from .conftest import CLASSES, WINDOW
+from .conftest import CLASSES, REPORT_KEYS, WINDOW
 
-REPORT_KEYS = [
-    "balanced_accuracy",
-    "false_alarm_rate",
-    "accuracy",
-    "macro_f1",
-    "labels",
-    "confusion",
-    "per_class",
-    "by_condition",
-    "by_group",
-]
 WINDOWS_PER_SAMPLE = 3600 // WINDOW
 
 

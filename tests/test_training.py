@@ -39,7 +39,7 @@ from diagnosis.training import (
     with_noise,
 )
 
-from .conftest import CLASSES, WINDOW
+from .conftest import CLASSES, REPORT_KEYS, WINDOW
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -239,17 +239,7 @@ def test_report_of_a_known_case():
     true = np.array([0, 0, 0, 1, 1, 2, 2, 2])
     predicted = np.array([0, 0, 1, 1, 1, 2, 0, 2])
     report = classification_report(true, CLASSES, predicted, CLASSES)
-    assert list(report) == [
-        "balanced_accuracy",
-        "false_alarm_rate",
-        "accuracy",
-        "macro_f1",
-        "labels",
-        "confusion",
-        "per_class",
-        "by_condition",
-        "by_group",
-    ]
+    assert list(report) == REPORT_KEYS
     assert report["labels"] == CLASSES
     assert report["confusion"] == [[2, 1, 0], [0, 2, 0], [1, 0, 2]]
     assert report["accuracy"] == 6 / 8

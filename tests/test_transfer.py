@@ -13,10 +13,9 @@ from scipy.signal import iirpeak, lfilter
 from datagen.io import read_dataset, write_dataset
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.data import WindowDataset
-from diagnosis.groups import UNGROUPED, read_groups
+from diagnosis.groups import RECORDING_CONDITION, UNGROUPED, read_groups
 from diagnosis.training import TrainConfig
 from diagnosis.transfer import (
-    RECORDING_CONDITION,
     TransferConfig,
     coral_loss,
     dann_coefficient,
@@ -25,8 +24,8 @@ from diagnosis.transfer import (
     transfer,
 )
 
-from .conftest import CLASSES, WINDOW
-from .test_diagnosis_cli import REPORT_KEYS, run
+from .conftest import CLASSES, REPORT_KEYS, WINDOW
+from .test_diagnosis_cli import run
 from .test_training import quiet
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
