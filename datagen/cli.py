@@ -3,15 +3,24 @@
 COMMANDS lists one function per subcommand; each adds its subparser and sets ``run``, the
 handler that takes the parsed arguments and returns the exit status. Input errors
 (bad options, config or model values) are reported as one line on stderr with exit status 2;
-a failed integration or an unwritable output gives status 1.
+a failed integration or an unwritable output gives status 1; Ctrl-C gives one line and
+status 130; a closed stdout pipe (``datagen inspect FILE | head -1``) a quiet status 141.
+
+Outputs (`check_outputs`, shared with ``diagnosis``): an existing output file is replaced only
+with --overwrite, an output that is one of the command's inputs (same path, or the same file
+through a link) never, and an output path that is a directory is refused, all before any work.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -28,7 +37,14 @@ from .config import (
     to_toml,
 )
 from .integrator import SimulationError
-from .io import COMPRESSIONS, DEFAULT_COMPRESSION, write_dataset
+from .io import (
+    COMPRESSIONS,
+    DEFAULT_COMPRESSION,
+    ResumeError,
+    partial_path,
+    partial_progress,
+    write_dataset,
+)
 
 SHORTCUTS = {
     "rpm": "operating.rpm",
@@ -60,9 +76,75 @@ def _input_errors() -> Iterator[None]:
         raise UsageError(str(error)) from None
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, with what was kept (its message): reported on one line, exit status 130."""
+
+
 def _check_directory_exists(path: Path, option: str) -> None:
     if not path.resolve().parent.is_dir():
         raise UsageError(f"{option} {str(path)!r}: directory {str(path.parent)!r} does not exist")
+
+
+Paths = Iterable[tuple[str, Path | None]]
+"""(option, path) pairs; a None path (an option not given) is skipped."""
+
+
+def overwrite_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing output file (never one of the command's inputs)",
+    )
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether `a` and `b` name one file: the same path after resolving symbolic links, or
+    one inode (a hard link)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist
+        return a.resolve() == b.resolve()
+
+
+def check_outputs(outputs: Paths, inputs: Paths, overwrite: bool) -> None:
+    """Refuse, before any work, output files that would lose a file: one whose directory does
+    not exist or that is a directory, one that is one of `inputs` (even with `overwrite`),
+    two outputs naming one file, and an existing one unless `overwrite`."""
+    outputs = [(option, path) for option, path in outputs if path is not None]
+    inputs = [(option, path) for option, path in inputs if path is not None]
+    for number, (option, path) in enumerate(outputs):
+        _check_directory_exists(path, option)
+        if path.is_dir():
+            raise UsageError(f"{option} {str(path)!r} is a directory; expected a file name")
+        for other, source in inputs:
+            if _same_file(path, source):
+                raise UsageError(
+                    f"{option} {str(path)!r} is the input {other} {str(source)!r}: name another "
+                    "file (--overwrite never replaces an input)"
+                )
+        for other, earlier in outputs[:number]:
+            if _same_file(path, earlier):
+                raise UsageError(f"{option} and {other} name the same file {str(path)!r}")
+        if os.path.lexists(path) and not overwrite:
+            raise UsageError(f"{option} {str(path)!r} exists; pass --overwrite to replace it")
+
+
+def check_run_directory(out: Path, written: Iterable[str], inputs: Paths) -> None:
+    """Refuse a run directory `out` that is a file, or whose files the command writes
+    (`written`: names relative to `out`, files or directories) include one of `inputs`. An
+    existing run directory is fine: the command replaces the files it writes there."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} is a file, not a run directory")
+    for name in written:
+        target = out / name
+        for option, source in inputs:
+            if source is not None and (
+                _same_file(source, target) or target.resolve() in source.resolve().parents
+            ):
+                raise UsageError(
+                    f"--out {str(out)!r}: writing {str(target)!r} would replace the input "
+                    f"{option} {str(source)!r}; choose another run directory"
+                )
 
 
 def _config_option(parser: argparse.ArgumentParser, default: str) -> None:
@@ -116,6 +198,7 @@ def _add_simulate(commands) -> None:
     _overrides_option(parser)
     parser.add_argument("--out", type=Path, required=True, help="output HDF5 file")
     parser.add_argument("--plot", type=Path, help="also write a PNG overview of the run")
+    overwrite_option(parser)
     parser.set_defaults(run=_simulate)
 
 
@@ -125,11 +208,9 @@ def _simulate(args: argparse.Namespace) -> int:
         for name, key in SHORTCUTS.items()
         if getattr(args, name) is not None
     ]
-    outputs = [("--out", args.out)] + ([("--plot", args.plot)] if args.plot else [])
-    for option, path in outputs:
-        _check_directory_exists(path, option)
-    if args.plot and args.plot.resolve() == args.out.resolve():
-        raise UsageError(f"--plot and --out name the same file {str(args.out)!r}")
+    check_outputs(
+        [("--out", args.out), ("--plot", args.plot)], [("--config", args.config)], args.overwrite
+    )
     source = str(args.config) if args.config is not None else "defaults"
     with _input_errors():
         sections = load_config(args.config, overrides)
@@ -185,13 +266,27 @@ def _add_paper(commands) -> None:
         description="Simulate the reference paper's cases and write its figures.",
     )
     _config_option(parser, "default: the paper's case (configs/paper_er16k.toml)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="output directory (created if needed; its other files are left alone)",
+    )
+    overwrite_option(parser)
     parser.set_defaults(run=_paper)
 
 
 def _paper(args: argparse.Namespace) -> int:
     from . import paper  # heavy: simulates and plots many cases
 
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {str(args.out)!r} is a file, not a directory")
+    if args.out.is_dir():  # refuse the figures of an earlier run without --overwrite
+        check_outputs(
+            [("--out", args.out / name) for name in paper.OUTPUT_FILES],
+            [("--config", args.config)],
+            args.overwrite,
+        )
     with _input_errors():
         written = paper.generate(args.out, args.config)
     for path in written:
@@ -235,8 +330,12 @@ def _add_generate(commands) -> None:
     parser.add_argument("--seed", type=int, help="shortcut for --set dataset.seed=S")
     parser.add_argument("--workers", type=int, help="threads (default: all cores)")
     parser.add_argument(
-        "--resume", action="store_true", help="continue an interrupted run of the same config"
+        "--resume",
+        action="store_true",
+        help="continue the partial file of an interrupted run of the same config, seed and "
+        "sample count (another run's: an error saying what differs)",
     )
+    overwrite_option(parser)
     _compression_option(parser)
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
@@ -306,6 +405,8 @@ class _Progress:
         self.bar = None
 
     def __call__(self, done: int, total: int) -> None:
+        if INTERRUPT.is_set():  # a Ctrl-C that Python dropped (`_interrupts`): stop here
+            raise KeyboardInterrupt
         if self.start is None:
             self.start = done
             if sys.stderr.isatty():
@@ -333,7 +434,17 @@ def _generate(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:
         raise UsageError(f"--workers must be >= 1, got {workers}")
-    _check_directory_exists(args.out, "--out")
+    inputs = [("--config", args.config), ("--match", args.match), ("--background", args.background)]
+    check_outputs([("--out", args.out)], inputs, args.overwrite)
+    partial = partial_path(args.out)
+    on_dask = bool(args.scheduler or args.dask)
+    if args.resume and on_dask:
+        raise UsageError("--resume continues a local run; it cannot be combined with Dask")
+    if partial.exists() and not args.resume and not args.overwrite:
+        raise UsageError(
+            f"--out {str(args.out)!r}: an interrupted run left {partial}; continue it with "
+            "--resume, or pass --overwrite to start afresh"
+        )
     source = str(args.config) if args.config is not None else "defaults"
     if args.match is not None:
         source += f" with --match {args.match}"
@@ -350,10 +461,14 @@ def _generate(args: argparse.Namespace) -> int:
         print(describe(args.match, match, replaced))
     dataset = spec.sections["dataset"]
     n_samples, seed = dataset["samples"], dataset["seed"]
+    if args.resume and partial.exists() and partial_progress(partial) is None:
+        print(
+            f"datagen: {partial} is unreadable (killed mid-write): starting afresh", file=sys.stderr
+        )
     started = time.perf_counter()
     progress = _Progress()
     try:
-        if args.scheduler or args.dask:
+        if on_dask:
             from dask.distributed import Client
 
             if args.scheduler:
@@ -376,6 +491,19 @@ def _generate(args: argparse.Namespace) -> int:
                 progress=progress,
                 compression=args.compression,
             )
+    except ResumeError as error:
+        raise UsageError(
+            f"--resume: {error}; repeat the command that started it, or drop --resume and pass "
+            "--overwrite to start afresh"
+        ) from None
+    except KeyboardInterrupt:
+        kept = partial_progress(partial)
+        if on_dask or kept is None:
+            raise
+        raise Interrupted(
+            f"interrupted: {kept[0]} of {kept[1]} samples kept in {partial}; continue with the "
+            "same command and --resume"
+        ) from None
     finally:
         progress.close()
     elapsed = time.perf_counter() - started
@@ -436,14 +564,71 @@ def report_error(prog: str, error: Exception, status: int) -> int:
     return status
 
 
-def main(argv: list[str] | None = None) -> int:
+INTERRUPT = threading.Event()
+"""Set by Ctrl-C while a command runs (`_interrupts`); long loops check it between steps."""
+
+
+@contextmanager
+def _interrupts() -> Iterator[None]:
+    """Ctrl-C raises KeyboardInterrupt as usual and also sets INTERRUPT: Python drops a
+    KeyboardInterrupt raised while a weakref callback or __del__ runs (printing "Exception
+    ignored in ..." and carrying on), and the flag lets the next checkpoint stop instead.
+    Those dropped reports are silenced: the command's own line says it was interrupted."""
+    INTERRUPT.clear()
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):  # signals are the main thread's; an ignored SIGINT stays ignored
+        yield
+        return
+
+    def on_sigint(signum, frame):
+        INTERRUPT.set()
+        signal.default_int_handler(signum, frame)
+
+    def unraisable(report):
+        if not issubclass(report.exc_type, KeyboardInterrupt):
+            hook(report)
+
+    hook = sys.unraisablehook
+    signal.signal(signal.SIGINT, on_sigint)
+    sys.unraisablehook = unraisable
     try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        sys.unraisablehook = hook
+
+
+def run_command(prog: str, command: Callable[[], int], failures: tuple[type, ...]) -> int:
+    """The exit status of `command` (a CLI's parse-and-run), each error reported on one line:
+    UsageError 2, `failures` 1, Ctrl-C 130 (an `Interrupted` says what was kept); a reader
+    that closed stdout (``| head``) ends the command quietly with 141 (128 + SIGPIPE)."""
+    try:
+        with _interrupts():
+            status = command()
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return status
+    except UsageError as error:
+        return report_error(prog, error, 2)
+    except BrokenPipeError:
+        # nothing more can be shown; the interpreter's own flush at exit must not complain
+        with contextlib.suppress(OSError, ValueError):  # (a stdout without a descriptor)
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except KeyboardInterrupt as interrupt:
+        print(f"{prog}: {str(interrupt) or 'interrupted'}", file=sys.stderr)
+        return 130
+    except failures as error:
+        return report_error(prog, error, 1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    def command() -> int:
         args = build_parser().parse_args(argv)
         return args.run(args)
-    except UsageError as error:
-        return report_error("datagen", error, 2)
-    except (SimulationError, OSError) as error:
-        return report_error("datagen", error, 1)
+
+    return run_command("datagen", command, (SimulationError, OSError))
 
 
 if __name__ == "__main__":

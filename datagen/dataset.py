@@ -54,13 +54,7 @@ def _writer(
         config_toml=to_toml(spec.sections),
         bearing=spec.nominal.geometry,
         seed=seed,
-        extra_attrs={
-            **({} if first is None else {"first_index": first}),
-            **(
-                {} if spec.baseline is None else {BASELINE_ATTR: json.dumps(spec.baseline.record())}
-            ),
-        }
-        or None,
+        extra_attrs=_extra_attrs(spec, first),
         resume=resume,
         compression=compression,
     )
@@ -109,22 +103,26 @@ def write_range(
             pool.submit(generate_sample, spec, seed, first + i) for i in range(start, stop)
         ]
 
+    pool = ThreadPoolExecutor(max_workers=workers)
     try:
         if progress is not None:
             progress(writer.completed, count)
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            pending = submit(pool, writer.completed) if writer.completed < count else None
-            while pending is not None:
-                start, futures = pending
-                samples = [future.result() for future in futures]
-                following = start + len(samples)
-                pending = submit(pool, following) if following < count else None
-                _write_batch(writer, start, samples)
-                if progress is not None:
-                    progress(writer.completed, count)
+        pending = submit(pool, writer.completed) if writer.completed < count else None
+        while pending is not None:
+            start, futures = pending
+            samples = [future.result() for future in futures]
+            following = start + len(samples)
+            pending = submit(pool, following) if following < count else None
+            _write_batch(writer, start, samples)
+            if progress is not None:
+                progress(writer.completed, count)
     except BaseException:
-        writer.close()  # keep the partial file: --resume continues from here
+        # Ctrl-C: drop the queued samples (only those in progress finish), keep the partial
+        # file: --resume continues from here
+        pool.shutdown(wait=False, cancel_futures=True)
+        writer.close()
         raise
+    pool.shutdown()
     return writer.finish()
 
 

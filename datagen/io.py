@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -46,6 +47,31 @@ GZIP_LEVEL = 1
 
 class DatasetError(ValueError):
     """A file is not a readable dataset of this schema, or it is damaged."""
+
+
+class ResumeError(ValueError):
+    """A partial file to resume was started by another run (config, seed or shape)."""
+
+
+def partial_path(path: str | Path) -> Path:
+    """The partial file `DatasetWriter` fills before it renames it to `path`."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.partial")
+
+
+def partial_progress(partial: str | Path) -> tuple[int, int] | None:
+    """(samples written, samples in all) of a partial file, None where it is no readable
+    partial file (e.g. truncated by a kill mid-write)."""
+    try:
+        with h5py.File(partial, "r") as file:
+            return int(file.attrs["completed_samples"]), int(file["signals"].shape[0])
+    except (OSError, KeyError):
+        return None
+
+
+def _incomplete(where: str, progress: tuple[int, int]) -> str:
+    done, total = progress
+    return f"{where}: incomplete: {done} of {total} samples, continue with --resume"
 
 
 def signal_filters(compression: str) -> dict:
@@ -242,10 +268,11 @@ class DatasetWriter:
         compression: str = DEFAULT_COMPRESSION,
     ):
         self.path = Path(path)
-        self.partial = self.path.with_name(f".{self.path.name}.partial")
+        self.partial = partial_path(self.path)
         self.n_samples = n_samples
         identity = {"config": config_toml, "seed": -1 if seed is None else int(seed)}
         self.file = None
+        self.restarted = False
         if resume and self.partial.exists():
             self.file = self._reopen(identity, n_samples, len(channels), length)
         if self.file is None:
@@ -279,20 +306,34 @@ class DatasetWriter:
         return int(self.file.attrs["completed_samples"])
 
     def _reopen(self, identity: dict, n_samples: int, n_channels: int, length: int):
-        """The partial file if it belongs to this run, else None (it will be replaced)."""
+        """The partial file if it belongs to this run; None where it cannot be opened (it will
+        be replaced); ResumeError where it belongs to another run."""
         try:
             file = h5py.File(self.partial, "r+")
         except OSError:  # truncated by a kill mid-write: start afresh
+            self.restarted = True
             return None
-        same = (
-            file.attrs.get("config") == identity["config"]
-            and int(file.attrs.get("run_seed", -2)) == identity["seed"]
-            and file["signals"].shape == (n_samples, n_channels, length)
-        )
-        if same:
+        try:
+            int(file.attrs["completed_samples"])
+            stored = (
+                file.attrs.get("config"),
+                int(file.attrs.get("run_seed", -2)),
+                file["signals"].shape,
+            )
+        except (OSError, KeyError):  # created but killed before its layout was flushed
+            file.close()
+            self.restarted = True
+            return None
+        wanted = (identity["config"], identity["seed"], (n_samples, n_channels, length))
+        if stored == wanted:
             return file
         file.close()
-        return None
+        differences = config_differences(stored[0], wanted[0])
+        if stored[1] != wanted[1] and not differences:
+            differences = [f"seed {stored[1]} there, {wanted[1]} here"]
+        if stored[2] != wanted[2] and not differences:
+            differences = [f"shape {stored[2]} there, {wanted[2]} here"]
+        raise ResumeError(f"{self.partial} was started by another run: {'; '.join(differences)}")
 
     def _create(
         self,
@@ -380,6 +421,31 @@ class DatasetWriter:
         self.partial.unlink(missing_ok=True)
 
 
+def config_differences(stored: str, wanted: str) -> list[str]:
+    """'key X there, Y here' for each key that the TOML config texts `stored` and `wanted`
+    set differently (dotted keys, sorted)."""
+
+    def flat(table: dict, prefix: str = "") -> dict:
+        items = {}
+        for key, value in table.items():
+            if isinstance(value, dict):
+                items.update(flat(value, f"{prefix}{key}."))
+            else:
+                items[f"{prefix}{key}"] = value
+        return items
+
+    try:
+        there, here = (flat(tomllib.loads(text or "")) for text in (stored, wanted))
+    except (tomllib.TOMLDecodeError, TypeError):  # not TOML: the texts differ as a whole
+        return [] if stored == wanted else ["the config text"]
+    unset = "unset"
+    return [
+        f"{key} {there.get(key, unset)!r} there, {here.get(key, unset)!r} here"
+        for key in sorted(there.keys() | here.keys())
+        if there.get(key, unset) != here.get(key, unset)
+    ]
+
+
 def _plain(value):
     """An h5py attribute value as a plain Python value (lists for arrays)."""
     if isinstance(value, np.ndarray | np.generic):
@@ -409,6 +475,10 @@ def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
     """Read and validate a dataset file; DatasetError names the file and the bad field. With
     `load_signals` False, `signals` is None (everything else is read)."""
     where = str(path)
+    partial = partial_path(path)
+    if not os.path.lexists(path) and (progress := partial_progress(partial)) is not None:
+        left = _incomplete(str(partial), progress)
+        raise DatasetError(f"{where}: no such file; an interrupted run left {left}")
     try:
         file = h5py.File(path, "r")
     except OSError as error:
@@ -430,6 +500,9 @@ def _damage_reported(where: str) -> Iterator[None]:
 
 def _read_open(file: h5py.File, where: str, load_signals: bool) -> Dataset:
     """`read_dataset` of the open `file`."""
+    if "completed_samples" in file.attrs:  # a partial file (DatasetWriter)
+        total = file["signals"].shape[0] if "signals" in file else "?"
+        raise DatasetError(_incomplete(where, (int(file.attrs["completed_samples"]), total)))
     version = _attr(file, "schema_version", where)
     if version != SCHEMA_VERSION:
         raise DatasetError(

@@ -86,6 +86,18 @@ STUDIES = {
 }
 
 
+BALL_FIGURE = "fig10_ball_fault.png"
+COMPOUND_FIGURE = "fig12_compound_fault.png"
+COMPARISON_FILE = "paper_comparison.md"
+OUTPUT_FILES = (
+    BALL_FIGURE,
+    COMPOUND_FIGURE,
+    *(study.filename for study in STUDIES.values()),
+    COMPARISON_FILE,
+)
+"""The files `generate` writes into its directory."""
+
+
 @dataclass(frozen=True)
 class LineResult:
     """One characteristic line across a study's values (acceleration amplitude spectrum)."""
@@ -623,7 +635,7 @@ def _markdown(
     lines = [
         "# Reference paper vs bearingsim: verification numbers",
         "",
-        "Regenerate: `datagen paper --out docs/figures` (equivalently "
+        "Regenerate: `datagen paper --out docs/figures --overwrite` (equivalently "
         '`python -c "from pathlib import Path; from datagen.paper import generate; '
         "generate(Path('docs/figures'))\"`).",
         "",
@@ -694,7 +706,7 @@ def generate(out_dir: Path, config_path: Path | None = None) -> list[Path]:
             f"Fig. 10 (regenerated): ball fault, {ball:g} mm pit, {conditions}",
             windows["ball"],
             stages["ball"],
-            out_dir / "fig10_ball_fault.png",
+            out_dir / BALL_FIGURE,
         ),
         _signal_figure(
             sims["compound"],
@@ -702,14 +714,12 @@ def generate(out_dir: Path, config_path: Path | None = None) -> list[Path]:
             f"outer-race spall, {conditions}",
             windows["compound"],
             stages["compound"],
-            out_dir / "fig12_compound_fault.png",
+            out_dir / COMPOUND_FIGURE,
         ),
     ]
     results = [parameter_study(sections, study) for study in STUDIES]
     for result in results:
         written.append(_study_figure(result, sections, out_dir / result.study.filename))
     text = _markdown(config_path, sections, sims, spacings, windows["ball"], results)
-    written.append(
-        _write_atomic(out_dir / "paper_comparison.md", lambda path: path.write_text(text))
-    )
+    written.append(_write_atomic(out_dir / COMPARISON_FILE, lambda path: path.write_text(text)))
     return written

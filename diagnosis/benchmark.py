@@ -56,6 +56,9 @@ before train's became the sim-to-real recipe (issue 12), so that a benchmark com
 scores as before; raw windows are the input every method of a benchmark can read (WDCNN
 refuses the order input)."""
 
+TABLE_FILE, CSV_FILE, PLOT_FILE = "benchmark.md", "benchmark.csv", "benchmark.png"
+"""The results directory's own files (each method also gets its run directory there)."""
+
 
 def noisy_copy(source: str | Path, target: str | Path, snr_db: float, seed: int) -> Path:
     """Write `source` with white noise at `snr_db` dB per channel added to every sample
@@ -160,10 +163,10 @@ def benchmark(
                     f"{report['accuracy']:.4f}"
                 )
             write_json(out / method / "reports.json", reports)
-    _write_csv(rows, out / "benchmark.csv")
-    with atomic_output(out / "benchmark.md") as temporary:
+    _write_csv(rows, out / CSV_FILE)
+    with atomic_output(out / TABLE_FILE) as temporary:
         temporary.write_text(markdown_table(rows) + "\n")
-    plot_benchmark(rows, out / "benchmark.png", title=f"trained on {train_file.name}")
+    plot_benchmark(rows, out / PLOT_FILE, title=f"trained on {train_file.name}")
     return rows
 
 

@@ -5,7 +5,12 @@ Same conventions as ``datagen``: COMMANDS lists one function per subcommand, eac
 subparser and sets ``run``. Input errors (options, missing or malformed dataset and model
 files, a checkpoint of another format version, an input the file cannot provide) are reported
 as one line ``diagnosis: error: ...`` on stderr with exit status 2, before any output is
-written; an unwritable output gives status 1. Progress goes to stderr, results to stdout.
+written; an unwritable output gives status 1, Ctrl-C status 130 (one line). Output files
+(import, predict, evaluate --report) are replaced only with --overwrite and never when they are
+one of the command's inputs; a run directory (train, transfer, ensemble, benchmark) may exist,
+and the files the command writes there are replaced, but never an input
+(`datagen.cli.check_outputs`, `check_run_directory`). Progress goes to stderr, results to
+stdout.
 """
 
 from __future__ import annotations
@@ -22,13 +27,34 @@ from pathlib import Path
 import torch
 
 from datagen import __version__
-from datagen.cli import UsageError, _check_directory_exists, _compression_option, report_error
+from datagen.cli import (
+    UsageError,
+    _compression_option,
+    check_outputs,
+    check_run_directory,
+    overwrite_option,
+    run_command,
+)
 from datagen.cli import _Parser as _DatagenParser
 from datagen.io import atomic_output
 
 from . import importers
-from .benchmark import BENCHMARK_DEFAULTS, benchmark, markdown_table
-from .checkpoint import ensemble_checkpoint, load_checkpoint, save_checkpoint
+from .benchmark import (
+    BENCHMARK_DEFAULTS,
+    CSV_FILE,
+    PLOT_FILE,
+    TABLE_FILE,
+    benchmark,
+    markdown_table,
+)
+from .checkpoint import (
+    MODEL_FILES,
+    SKLEARN_FILE,
+    TORCH_FILE,
+    ensemble_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from .data import SPLIT_METHODS
 from .evaluation import (
     DEFAULT_BANDS,
@@ -42,16 +68,21 @@ from .evaluation import (
 from .groups import read_groups, recording_groups
 from .models import MODELS
 from .representations import REPRESENTATIONS, OrderSpectrum
+from .threads import set_threads
 from .training import (
+    CURVE_FILE,
     DEFAULT_INPUTS,
     DEVICES,
     LR_SCHEDULES,
     METHODS,
+    METRICS_FILE,
     TrainConfig,
     resolve_device,
     train,
 )
 from .transfer import (
+    CONFUSION_FILE,
+    EMBEDDING_FILE,
     FINETUNE_LR_FACTOR,
     FINETUNE_SOURCE_WEIGHT,
     FINETUNE_STEPS,
@@ -61,6 +92,9 @@ from .transfer import (
     transfer,
 )
 
+TRAIN_FILES = (TORCH_FILE, SKLEARN_FILE, METRICS_FILE, CURVE_FILE)
+"""What train writes into its run directory (either model file)."""
+TRANSFER_FILES = (TORCH_FILE, METRICS_FILE, CONFUSION_FILE, EMBEDDING_FILE)
 DEFAULTS = {field.name: field.default for field in fields(TrainConfig)}
 """The defaults of train and transfer: TrainConfig's (input None: the model's)."""
 DEFAULT_SNR = "-10,-5,0,5,10"
@@ -142,8 +176,9 @@ def _threads_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads",
         type=int,
-        help="torch intra-op CPU threads (default: torch's, one per core); 1 is often fastest "
-        "for small models on a busy machine",
+        help="torch intra-op CPU threads (default: the cores this process may use, less one per "
+        "--workers process); the trained weights depend on it; 1 is often fastest for small "
+        "models on a busy machine",
     )
 
 
@@ -287,9 +322,17 @@ def _add_train(commands) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
+    check_run_directory(args.out, TRAIN_FILES, [("--data", args.data)])
     with _input_errors():
         train(args.data, args.out, _train_config(args, args.model))
     return 0
+
+
+def _model_inputs(option: str, path: Path) -> list[tuple[str, Path]]:
+    """(option, file) of the model files a --model or member path (a run directory or a
+    model file) stands for: the inputs an output must not replace."""
+    files = [path / name for name in MODEL_FILES] if path.is_dir() else [path]
+    return [(option, file) for file in files]
 
 
 def _model_options(parser: argparse.ArgumentParser) -> None:
@@ -326,6 +369,7 @@ def _add_evaluate(commands) -> None:
     )
     _model_options(parser)
     parser.add_argument("--report", type=Path, help="JSON report; its .png: confusion matrix")
+    overwrite_option(parser)
     _groups_option(parser)
     parser.add_argument(
         "--bands",
@@ -338,9 +382,17 @@ def _add_evaluate(commands) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     if args.report is not None:
-        _check_directory_exists(args.report, "--report")
         if args.report.suffix.lower() == ".png":
             raise UsageError(f"--report {str(args.report)!r}: the JSON report's name ends .json")
+        check_outputs(
+            [("--report", args.report), ("--report's image", args.report.with_suffix(".png"))],
+            [
+                *_model_inputs("--model", args.model),
+                ("--data", args.data),
+                ("--groups", args.groups),
+            ],
+            args.overwrite,
+        )
     with _input_errors():
         table = None if args.groups is None else read_groups(args.groups)
         groups = None if table is None else recording_groups(table, args.data)
@@ -377,12 +429,16 @@ def _add_predict(commands) -> None:
     )
     _model_options(parser)
     parser.add_argument("--out", type=Path, help="CSV file (default: print a table)")
+    overwrite_option(parser)
     parser.set_defaults(run=_predict)
 
 
 def _predict(args: argparse.Namespace) -> int:
-    if args.out is not None:
-        _check_directory_exists(args.out, "--out")
+    check_outputs(
+        [("--out", args.out)],
+        [*_model_inputs("--model", args.model), ("--data", args.data)],
+        args.overwrite,
+    )
     trained, dataset, proba = _predictions(args)
     header, rows = prediction_rows(dataset, proba, trained.label_names)
     if args.out is None:
@@ -414,14 +470,11 @@ def _add_ensemble(commands) -> None:
 
 
 def _ensemble(args: argparse.Namespace) -> int:
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {str(args.out)!r} is a file, not a run directory")
+    members = [file for path in args.models for file in _model_inputs("RUN", path)]
+    check_run_directory(args.out, [TORCH_FILE], members)
     with _input_errors():
         members = [load_checkpoint(path) for path in args.models]
         meta, model = ensemble_checkpoint(members)
-    for member in members:
-        if member.path.parent.resolve() == args.out.resolve():
-            raise UsageError(f"--out {str(args.out)!r} is the run directory of {member.path}")
     args.out.mkdir(parents=True, exist_ok=True)
     path = save_checkpoint(args.out, meta, model)
     names = ", ".join(member["name"] for member in meta["model"]["config"]["members"])
@@ -459,6 +512,8 @@ def _add_benchmark(commands) -> None:
 def _benchmark(args: argparse.Namespace) -> int:
     # the shared hyper-parameters, valid for a neural model when there is one (--input)
     model = next((name for name in args.methods if name in MODELS), args.methods[0])
+    written = [TABLE_FILE, CSV_FILE, PLOT_FILE, *args.methods]  # a run directory per method
+    check_run_directory(args.out, written, [("--train", args.train), ("--test", args.test)])
     with _input_errors():
         rows = benchmark(
             args.train, args.test, args.methods, args.snr, args.out, _train_config(args, model)
@@ -508,20 +563,28 @@ def _add_import(commands) -> None:
         sub.add_argument(
             "--length", type=int, help="points per sample (default: 1 s at the file's rate)"
         )
+        overwrite_option(sub)
         _compression_option(sub)
         sub.set_defaults(run=run, threads=None)
     _add_import_manifest(sources)
     sources.metavar = "{" + ",".join(sources.choices) + "}"
 
 
-def _import_done(args: argparse.Namespace, write) -> int:
-    _check_directory_exists(args.out, "--out")
+def _import_done(args: argparse.Namespace, write, inputs) -> int:
+    check_outputs([("--out", args.out)], inputs, args.overwrite)
     if args.length is not None and args.length < 1:
         raise UsageError(f"--length must be >= 1, got {args.length}")
     with _input_errors():
         path = write()
     print(importers.summary_line(path), file=sys.stderr)
     return 0
+
+
+def _mat_inputs(directory: Path) -> list[tuple[str, Path]]:
+    """The .mat files under `directory` (subfolders included): a cwru or mfpt import's inputs."""
+    return (
+        [("DIR", path) for path in sorted(directory.rglob("*.mat"))] if directory.is_dir() else []
+    )
 
 
 def _import_cwru(args: argparse.Namespace) -> int:
@@ -534,6 +597,7 @@ def _import_cwru(args: argparse.Namespace) -> int:
             normal_fs=args.normal_fs,
             compression=args.compression,
         ),
+        _mat_inputs(args.directory),
     )
 
 
@@ -543,6 +607,7 @@ def _import_mfpt(args: argparse.Namespace) -> int:
         lambda: importers.import_mfpt(
             args.directory, args.out, length=args.length, compression=args.compression
         ),
+        _mat_inputs(args.directory),
     )
 
 
@@ -613,6 +678,8 @@ def _add_transfer(commands) -> None:
 
 
 def _transfer(args: argparse.Namespace) -> int:
+    inputs = [("--source", args.source), ("--target", args.target), ("--groups", args.groups)]
+    check_run_directory(args.out, TRANSFER_FILES, inputs)
     with _input_errors():
         config = TransferConfig(
             method=args.method,
@@ -657,17 +724,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
+    def command() -> int:
         args = build_parser().parse_args(argv)
-        if args.threads is not None:
-            if args.threads < 1:
-                raise UsageError(f"--threads must be >= 1, got {args.threads}")
-            torch.set_num_threads(args.threads)
-        return args.run(args)
-    except UsageError as error:
-        return report_error("diagnosis", error, 2)
-    except OSError as error:
-        return report_error("diagnosis", error, 1)
+        if args.threads is not None and args.threads < 1:
+            raise UsageError(f"--threads must be >= 1, got {args.threads}")
+        caller_threads = torch.get_num_threads()  # restored: main() leaves no global state
+        try:
+            set_threads(args.threads, getattr(args, "workers", 0))
+            return args.run(args)
+        finally:
+            torch.set_num_threads(caller_threads)
+
+    return run_command("diagnosis", command, (OSError,))
 
 
 def _add_import_manifest(sources) -> None:
@@ -679,13 +747,17 @@ def _add_import_manifest(sources) -> None:
         "CSV's folder), label (healthy/inner/outer/ball or an alias: normal, inner race, ir, "
         "outer race, or, b, rolling element...), fs (Hz, the same on every row), rpm; "
         "optional: variable (.mat, v5 or v7.3), column (.csv: header name or 0-based index), "
-        "channel (0-based, multi-channel .mat/.npy/.wav), recording (integer id, default the "
-        "row number), units (m/s^2, the default, or g; WAV integer PCM is first scaled to "
-        "[-1, 1]) and bearing (a catalogue name, e.g. 6205; or --bearing). A bad row is an "
-        "error naming the row and its file, and nothing is written.",
+        "channel (0-based, multi-channel .mat/.npy/.wav), recording (an integer or a text id "
+        "such as B_1000, default the row number; the files of rows sharing an id are joined "
+        "into one recording), units (m/s^2, the default, or g; WAV integer PCM is first scaled to "
+        "[-1, 1]) and bearing (a catalogue name, e.g. 6205; or --bearing). Header names in any "
+        "case, ',' or ';' between cells, UTF-8 with or without a byte order mark. A bad row "
+        "(also a constant signal, or one file listed twice) is an error naming the row and "
+        "its file, and nothing is written.",
     )
     manifest.add_argument("manifest", type=Path, metavar="FILE.csv", help="the manifest")
     manifest.add_argument("--out", type=Path, required=True, help="dataset file (HDF5)")
+    overwrite_option(manifest)
     manifest.add_argument(
         "--length", type=int, help="points per sample (default: 1 s at the rows' rate)"
     )
@@ -706,6 +778,7 @@ def _import_manifest(args: argparse.Namespace) -> int:
             bearing_name=args.bearing,
             compression=args.compression,
         ),
+        [("FILE.csv", args.manifest)],
     )
 
 

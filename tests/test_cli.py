@@ -220,6 +220,7 @@ def fake_paper(monkeypatch):
         return [out_dir / "fig1.png", out_dir / "fig2.png"]
 
     module.generate = generate
+    module.OUTPUT_FILES = ("fig1.png", "fig2.png")
     monkeypatch.setitem(sys.modules, "datagen.paper", module)
     monkeypatch.setattr(datagen, "paper", module, raising=False)
     return module

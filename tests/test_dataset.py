@@ -15,7 +15,7 @@ from datagen.config import load_config, to_toml
 from datagen.dataset import shard_ranges, write_on_dask, write_range
 from datagen.generator import CONDITION_UNITS, generate_sample, generate_samples
 from datagen.geometry import BearingGeometry
-from datagen.io import read_dataset
+from datagen.io import ResumeError, read_dataset
 
 from .test_generator import SMALL, run, set_options, small_spec
 
@@ -176,18 +176,22 @@ def test_cli_resume_reports_where_it_started(spec, tmp_path, reference):
 
 
 @pytest.mark.parametrize(
-    "seed, change",
-    [(SEED + 1, None), (SEED, "randomize.rpm=[1000, 1200]"), (SEED, "dataset.batch=3")],
+    "seed, change, difference",
+    [
+        (SEED + 1, None, f"seed {SEED + 1} there, {SEED} here"),
+        (SEED, "randomize.rpm=[1000, 1200]", "randomize.rpm [1000, 1200] there, [1500"),
+        (SEED, "dataset.batch=3", "dataset.batch 3 there, 2 here"),
+    ],
 )
-def test_a_partial_file_of_another_run_is_not_resumed(tmp_path, reference, seed, change):
+def test_a_partial_file_of_another_run_is_refused_naming_what_differs(
+    tmp_path, seed, change, difference
+):
     out = tmp_path / "data.h5"
     interrupt(small_spec(*BASE, *([change] if change else [])), out, seed)
-    reported = []
-    write_range(
-        small_spec(*BASE), out, SEED, 0, N, resume=True, progress=lambda d, _: reported.append(d)
-    )
-    assert reported[0] == 0
-    assert content(out) == content(reference)
+    before = partial_of(out).read_bytes()
+    with pytest.raises(ResumeError, match=re.escape(difference)):
+        write_range(small_spec(*BASE), out, SEED, 0, N, resume=True)
+    assert partial_of(out).read_bytes() == before and not out.exists()  # never a silent restart
 
 
 # --- Dask -------------------------------------------------------------------------------------

@@ -193,7 +193,7 @@ def test_resume_continues_a_matched_run(real, tmp_path):
     assert content(out) == content(reference)
 
 
-def test_resume_restarts_when_the_matched_file_differs(real, tmp_path):
+def test_resume_refuses_a_run_matched_to_another_file(real, tmp_path, capsys):
     other = real_like(tmp_path / "cwru.h5")  # the same values, other bytes
     with h5py.File(other, "r+") as file:
         file.attrs["note"] = "changed"
@@ -201,8 +201,8 @@ def test_resume_restarts_when_the_matched_file_differs(real, tmp_path):
     sections = resolved(real)
     out = tmp_path / "sim.h5"
     interrupt(sections, out)
-    status, stdout = generate(out, "--match", str(other), "--resume")
-    assert status == 0 and "resumed" not in stdout
+    status, _ = generate(out, "--match", str(other), "--resume")
+    assert status == 2 and "match.sha256 " in capsys.readouterr().err and not out.exists()
 
 
 def test_help_documents_match(capsys):

@@ -103,7 +103,7 @@ def test_generate_writes_figures_and_table(tmp_path):
         if path.suffix == ".png":
             assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (out_dir / "paper_comparison.md").read_text()
-    assert "datagen paper --out docs/figures" in table
+    assert "datagen paper --out docs/figures --overwrite" in table
     for row in (
         "| fBPFO, compound fault | 104.19 | 104.4 | 104.7 |",
         "| fBPB, ball fault | 135.5 | 135.5 | 136.5 |",

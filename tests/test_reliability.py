@@ -1,32 +1,53 @@
 """Data safety (issue 13): damaged files are detected and named, files are portable, model files
-load no code, and training refuses what cannot train."""
+load no code, training refuses what cannot train, no command loses a file (an existing output
+needs --overwrite, an input is never written over), and interrupted runs resume exactly
+(kill -9, Ctrl-C, another run's partial file, a closed pipe). docs/reliability.md lists the
+figures these tests measure."""
 
 import os
 import pickle
+import re
 import shutil
+import signal
 import subprocess
+import sys
+import time
+from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 import skops.io
 
+from datagen import dataset as generation
+from datagen.cli import INTERRUPT
 from datagen.cli import main as datagen
-from datagen.config import load_config
+from datagen.config import load_config, to_toml
 from datagen.dataset import write_range
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
-from datagen.io import DatasetError, read_dataset, write_dataset
+from datagen.io import (
+    DatasetError,
+    ResumeError,
+    partial_path,
+    partial_progress,
+    read_dataset,
+    write_dataset,
+)
+from datagen.paper import COMPARISON_FILE, OUTPUT_FILES
 from diagnosis.baselines import make_baseline
 from diagnosis.checkpoint import (
     SKLEARN_FILE,
     SKLEARN_TRUSTED_TYPES,
+    TORCH_FILE,
     checkpoint_dict,
     load_checkpoint,
     save_checkpoint,
 )
 from diagnosis.cli import main as diagnosis
 from diagnosis.data import WindowDataset
+
+from .test_dataset import content
 
 TINY = [
     "simulation.duration=0.1",
@@ -362,3 +383,518 @@ def test_a_class_without_validation_windows_is_named(tmp_path, capsys):
     error = capsys.readouterr().err
     assert f"warning: {data}: no validation windows of class(es) outer:" in error
     assert "no training windows" not in error
+
+
+# --- never lose a file: an existing output needs --overwrite, an input is never replaced -----
+
+REAL = Path(__file__).resolve().parent.parent / "data" / "cwru_excerpt.h5"
+SIMULATE = ["simulate", "--fault", "outer", "--duration", "0.05"]
+
+
+@pytest.fixture
+def inputs(tiny, tmp_path):
+    """Every kind of input file a writing command reads, in `tmp_path`: name -> path."""
+    paths = {
+        "data": tmp_path / "data.h5",
+        "real": tmp_path / "real.h5",
+        "config": tmp_path / "config.toml",
+        "rows": tmp_path / "rows.csv",
+        "mat": tmp_path / "mats" / "12k_Drive_End_B007_0_118.mat",
+        "figures": tmp_path / "figures",
+    }
+    shutil.copyfile(tiny, paths["data"])
+    shutil.copyfile(REAL, paths["real"])
+    paths["config"].write_text(to_toml(load_config(None, TINY)))
+    np.save(tmp_path / "x.npy", np.sin(np.arange(2000.0)))
+    paths["rows"].write_text("path,label,fs,rpm\nx.npy,healthy,1000,600\n")
+    paths["mat"].parent.mkdir()
+    paths["mat"].write_bytes(b"MATLAB 5.0 MAT-file: never read, the check comes first")
+    paths["figures"].mkdir()
+    return paths
+
+
+@pytest.fixture
+def no_paper_run(monkeypatch):
+    """`datagen paper` must stop at its checks: the real generate simulates for minutes."""
+
+    def generate(*_):
+        raise AssertionError("datagen paper ran although its output check should refuse")
+
+    monkeypatch.setattr("datagen.paper.generate", generate)
+
+
+def snapshot(folder: Path) -> dict[Path, bytes]:
+    """Every file under `folder` (hidden ones included) -> its bytes; links as their target."""
+    return {
+        path: (os.readlink(path).encode() if path.is_symlink() else path.read_bytes())
+        for path in sorted(folder.rglob("*"))
+        if path.is_file() or path.is_symlink()
+    }
+
+
+def refused(command, argv, capsys, *fragments) -> str:
+    """Run `command` (datagen or diagnosis main): exit status 2 and one line naming every
+    fragment; returns that line."""
+    assert command([str(arg) for arg in argv]) == 2
+    output = capsys.readouterr()
+    assert output.err.count("\n") == 1 and ": error: " in output.err, output.err
+    for fragment in fragments:
+        assert fragment in output.err, output.err
+    return output.err
+
+
+# (tool, argv with {out} for the output that exists, {input names} for the inputs)
+EXISTING_OUTPUTS = {
+    "generate": (datagen, ["generate", *[f"--set={o}" for o in TINY], "--out", "{out}"]),
+    "simulate --out": (datagen, [*SIMULATE, "--out", "{out}"]),
+    "simulate --plot": (datagen, [*SIMULATE, "--out", "{new}.h5", "--plot", "{out}"]),
+    "paper": (datagen, ["paper", "--out", "{figures}"]),
+    "import cwru": (diagnosis, ["import", "cwru", "{mats}", "--out", "{out}"]),
+    "import mfpt": (diagnosis, ["import", "mfpt", "{mats}", "--out", "{out}"]),
+    "import manifest": (diagnosis, ["import", "manifest", "{rows}", "--out", "{out}"]),
+    "predict --out": (
+        diagnosis,
+        ["predict", "--model", "{run}", "--data", "{data}", "--out", "{out}"],
+    ),
+    "evaluate --report": (
+        diagnosis,
+        ["evaluate", "--model", "{run}", "--data", "{data}", "--report", "{out}"],
+    ),
+    "evaluate --report's image": (
+        diagnosis,
+        ["evaluate", "--model", "{run}", "--data", "{data}", "--report", "{new}.json"],
+    ),
+}
+
+
+def fill(argv, inputs, forest, **paths):
+    values = {**{name: str(path) for name, path in inputs.items()}, "run": str(forest)}
+    values["mats"] = str(inputs["mat"].parent)
+    return [arg.format(**values, **{k: str(v) for k, v in paths.items()}) for arg in argv]
+
+
+@pytest.mark.parametrize("case", EXISTING_OUTPUTS)
+def test_an_existing_output_is_refused_without_overwrite(
+    case, inputs, forest, tmp_path, capsys, no_paper_run
+):
+    command, argv = EXISTING_OUTPUTS[case]
+    new = tmp_path / "new"
+    out = {
+        "paper": inputs["figures"] / OUTPUT_FILES[0],
+        "evaluate --report's image": new.with_suffix(".png"),
+    }.get(case, tmp_path / "precious.h5")
+    out.write_text("an earlier result")
+    before = snapshot(tmp_path)
+    refused(
+        command,
+        fill(argv, inputs, forest, out=out, new=new),
+        capsys,
+        str(out),
+        "exists; pass --overwrite to replace it",
+    )
+    assert snapshot(tmp_path) == before  # untouched, nothing half-written beside it
+
+
+# (tool, argv with --overwrite, the input it names as its output, the option that reads it)
+OWN_INPUTS = {
+    "generate --match": (datagen, ["generate", "--match", "{real}", "--out", "{real}"], "--match"),
+    "generate --config": (
+        datagen,
+        ["generate", "--config", "{config}", "--out", "{config}"],
+        "--config",
+    ),
+    "generate --background, symlink": (
+        datagen,
+        ["generate", "--background", "{real}", "--out", "{symlink}"],
+        "--background",
+    ),
+    "generate --match, hard link": (
+        datagen,
+        ["generate", "--match", "{real}", "--out", "{hardlink}"],
+        "--match",
+    ),
+    "simulate --out": (
+        datagen,
+        [*SIMULATE, "--config", "{config}", "--out", "{config}"],
+        "--config",
+    ),
+    "simulate --plot": (
+        datagen,
+        [*SIMULATE, "--config", "{config}", "--out", "{new}.h5", "--plot", "{config}"],
+        "--config",
+    ),
+    "paper": (
+        datagen,
+        ["paper", "--config", "{figures}/" + COMPARISON_FILE, "--out", "{figures}"],
+        "--config",
+    ),
+    "import cwru": (diagnosis, ["import", "cwru", "{mats}", "--out", "{mat}"], "DIR"),
+    "import mfpt": (diagnosis, ["import", "mfpt", "{mats}", "--out", "{mat}"], "DIR"),
+    "import manifest": (diagnosis, ["import", "manifest", "{rows}", "--out", "{rows}"], "FILE.csv"),
+    "predict --data": (
+        diagnosis,
+        ["predict", "--model", "{run}", "--data", "{data}", "--out", "{data}"],
+        "--data",
+    ),
+    "predict --model": (
+        diagnosis,
+        ["predict", "--model", "{run}", "--data", "{data}", "--out", "{run}/" + SKLEARN_FILE],
+        "--model",
+    ),
+    "evaluate --report": (
+        diagnosis,
+        ["evaluate", "--model", "{run}", "--data", "{data}", "--report", "{data}"],
+        "--data",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", OWN_INPUTS)
+def test_no_command_writes_onto_its_own_input_even_with_overwrite(
+    case, inputs, forest, tmp_path, capsys, no_paper_run
+):
+    command, argv, option = OWN_INPUTS[case]
+    if case == "paper":
+        shutil.copyfile(inputs["config"], inputs["figures"] / COMPARISON_FILE)
+    symlink, hardlink = tmp_path / "symlink.h5", tmp_path / "hardlink.h5"
+    symlink.symlink_to(inputs["real"])
+    os.link(inputs["real"], hardlink)
+    before = {**snapshot(tmp_path), **snapshot(forest)}
+    argv = fill(
+        [*argv, "--overwrite"],
+        inputs,
+        forest,
+        symlink=symlink,
+        hardlink=hardlink,
+        new=tmp_path / "new",
+    )
+    refused(command, argv, capsys, f"is the input {option} ", "--overwrite never replaces an input")
+    assert {**snapshot(tmp_path), **snapshot(forest)} == before  # the input byte for byte
+
+
+# (argv, the input placed where the run directory's files go)
+RUN_DIRECTORY_INPUTS = {
+    "train": (["train", "--data", "{input}", "--out", "{out}"], "metrics.json"),
+    "transfer": (
+        ["transfer", "--source", "{data}", "--target", "{input}", "--method", "none"]
+        + ["--out", "{out}"],
+        "embedding.png",
+    ),
+    "benchmark": (
+        [
+            "benchmark",
+            "--train",
+            "{input}",
+            "--test",
+            "{data}",
+            "--methods",
+            "rf",
+            "--out",
+            "{out}",
+        ],
+        "rf/train.h5",
+    ),
+    "ensemble": (["ensemble", "{out}", "{out}", "--out", "{out}"], TORCH_FILE),
+}
+
+
+@pytest.mark.parametrize("case", RUN_DIRECTORY_INPUTS)
+def test_run_directory_commands_never_replace_an_input(case, inputs, tmp_path, capsys):
+    """A run directory may exist (its files are replaced, docs/diagnosis.md), but not hold an
+    input under a name the command writes."""
+    argv, name = RUN_DIRECTORY_INPUTS[case]
+    out = tmp_path / "run"
+    placed = out / name
+    placed.parent.mkdir(parents=True)
+    shutil.copyfile(inputs["data"], placed)
+    before = snapshot(tmp_path)
+    values = {"input": placed, "out": out, "data": inputs["data"]}
+    argv = [arg.format(**values) for arg in argv]
+    refused(diagnosis, argv, capsys, f"--out {str(out)!r}: writing ", "would replace the input")
+    assert snapshot(tmp_path) == before
+
+
+def test_an_existing_run_directory_is_reused_and_overwrite_replaces_a_file(
+    inputs, forest, tmp_path, capsys
+):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "notes.txt").write_text("kept")
+    assert train_model(inputs["data"], run) == 0  # as documented: the run's files replaced
+    assert (run / SKLEARN_FILE).is_file() and (run / "notes.txt").read_text() == "kept"
+    out = tmp_path / "predictions.csv"
+    out.write_text("an earlier result")
+    predict = ["predict", "--model", str(forest), "--data", str(inputs["data"]), "--out", str(out)]
+    assert diagnosis([*predict, "--overwrite"]) == 0
+    assert out.read_text().startswith("sample,")
+
+
+def test_an_output_that_is_a_directory_is_refused_before_any_work(tmp_path, capsys):
+    started = time.perf_counter()
+    argv = ["generate", *[f"--set={o}" for o in TINY], "--samples", "100000", "--out", tmp_path]
+    refused(datagen, argv, capsys, f"--out {str(tmp_path)!r} is a directory; expected a file name")
+    assert time.perf_counter() - started < 5 and list(tmp_path.iterdir()) == []
+
+
+# --- interrupted runs: kill -9, Ctrl-C, another run's partial file, a closed pipe ------------
+
+KILL_SAMPLES = 600
+KILL_RUN = [
+    "simulation.duration=0.05",
+    "simulation.fs=12000",
+    "simulation.settle=0.02",
+    f"dataset.samples={KILL_SAMPLES}",
+    "dataset.seed=0",
+    "dataset.batch=4",
+]
+"""600 samples of 2 x 600 points, 4 a batch: about 5 s of generation in one worker thread."""
+KILLS = 20
+KILL_WINDOW_S = 0.8
+"""Each kill lands at a random time up to this long after the process first writes to the
+partial file (opening it; its first batch follows 0.15-0.25 s later, then one about every
+30 ms here), so most kills hit the batch loop and a chain of 20 seldom completes the run."""
+
+
+def generate_command(out: Path, *options) -> list[str]:
+    sets = [f"--set={o}" for o in KILL_RUN]
+    return [
+        sys.executable,
+        "-m",
+        "datagen.cli",
+        "generate",
+        *sets,
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        *options,
+    ]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The KILL_RUN dataset written in one go."""
+    path = tmp_path_factory.mktemp("uninterrupted") / "data.h5"
+    spec = dataset_spec(load_config(None, KILL_RUN), "--set")
+    return write_range(spec, path, 0, 0, KILL_SAMPLES)
+
+
+def bytes_but_created(path) -> bytes:
+    """The file's bytes with the text of its `created` attribute (the time its run started)
+    blanked."""
+    content = Path(path).read_bytes()
+    with h5py.File(path, "r") as file:
+        created = file.attrs["created"].encode()
+    assert content.count(created) == 1
+    return content.replace(created, b"\0" * len(created))
+
+
+def assert_same_dataset(path, reference):
+    """The same signals, labels, conditions and root attributes but `created` (the start time
+    of the run: a resumed file keeps its first run's), and the same bytes but those of
+    `created`."""
+    assert content(path) == content(reference)
+    assert bytes_but_created(path) == bytes_but_created(reference)
+
+
+def started_writing(process: subprocess.Popen, partial: Path, timeout: float = 60.0) -> bool:
+    """Wait until `process` has written to its partial file (the file appears, or its
+    modification time changes); False if the process ended first."""
+
+    def stamp():
+        return partial.stat().st_mtime_ns if partial.exists() else None
+
+    initial, deadline = stamp(), time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            return False
+        if stamp() != initial:
+            return True
+        time.sleep(0.005)
+    process.kill()
+    raise AssertionError(f"{partial}: no write within {timeout} s")
+
+
+def test_kill_9_at_random_points_then_resume_equals_an_uninterrupted_run(uninterrupted, tmp_path):
+    """KILLS kills (SIGKILL) of `datagen generate --resume`, each at a random time within
+    KILL_WINDOW_S of the process's first write to the partial file, each followed by another
+    --resume (itself killed, until the last, which completes). A run that completes before its
+    kill is checked and removed, and a new chain starts. The counts are printed (pytest -s)
+    for docs/reliability.md."""
+    rng = np.random.default_rng(20)
+    out, partial = tmp_path / "data.h5", partial_path(tmp_path / "data.h5")
+    tally = {"kills": 0, "mid_run": 0, "progressed": 0, "unreadable": 0, "completed_first": 0}
+    while tally["kills"] < KILLS:
+        before = partial_progress(partial)
+        process = subprocess.Popen(
+            generate_command(out, "--resume"), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        if started_writing(process, partial):
+            time.sleep(rng.uniform(0, KILL_WINDOW_S))
+        process.kill()
+        stderr = process.communicate()[1].decode()
+        tally["kills"] += 1
+        if process.returncode == 0:  # the run ended before the kill: a chain complete
+            tally["completed_first"] += 1
+            assert_same_dataset(out, uninterrupted)
+            out.unlink()
+            continue
+        assert process.returncode == -signal.SIGKILL, stderr
+        assert not out.exists()
+        tally["mid_run"] += 1
+        after = partial_progress(partial)
+        if after is None:
+            tally["unreadable"] += 1  # the next --resume starts afresh
+        elif after[0] > (0 if before is None else before[0]):
+            tally["progressed"] += 1
+    finished = subprocess.run(generate_command(out, "--resume"), capture_output=True, text=True)
+    assert finished.returncode == 0, finished.stderr
+    assert not partial.exists()
+    assert_same_dataset(out, uninterrupted)
+    print(f"\nkill -9 then --resume: {tally}")
+    assert tally["mid_run"] + tally["completed_first"] == KILLS
+    assert tally["mid_run"] >= KILLS // 2  # the kills did land while the partial file grew
+
+
+def test_ctrl_c_exits_130_with_one_line_and_keeps_a_resumable_partial(
+    uninterrupted, tmp_path, capsys
+):
+    out, partial = tmp_path / "data.h5", partial_path(tmp_path / "data.h5")
+    process = subprocess.Popen(
+        generate_command(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert started_writing(process, partial)  # the partial file is created ...
+    time.sleep(0.3)  # ... and a few batches written
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130 and stdout == ""
+    match = re.fullmatch(
+        rf"datagen: interrupted: (\d+) of {KILL_SAMPLES} samples kept in (\S+); continue "
+        r"with the same command and --resume\n",
+        stderr,
+    )
+    assert match, stderr
+    kept = int(match[1])
+    assert match[2] == str(partial) and partial_progress(partial) == (kept, KILL_SAMPLES)
+    assert 0 < kept < KILL_SAMPLES and not out.exists()
+    assert datagen(generate_command(out, "--resume")[3:]) == 0  # in-process, the same options
+    assert f"resumed after {kept}, " in capsys.readouterr().out
+    assert_same_dataset(out, uninterrupted)
+
+
+def test_a_ctrl_c_that_python_dropped_still_stops_generate_at_the_next_batch(
+    tmp_path, capsys, monkeypatch
+):
+    """A KeyboardInterrupt raised inside a weakref callback is only printed ("Exception ignored
+    in ...", seen once in ten SIGINTs here), so the handler also sets datagen.cli.INTERRUPT:
+    set as the handler does, with no exception, it stops the run after the batch."""
+    sample = generation.generate_sample
+
+    def generate_sample(spec, seed, index):
+        if index == 3:
+            INTERRUPT.set()
+        return sample(spec, seed, index)
+
+    monkeypatch.setattr(generation, "generate_sample", generate_sample)
+    out = tmp_path / "data.h5"
+    argv = ["generate", *[f"--set={o}" for o in TINY], "--workers", "1", "--out", str(out)]
+    assert datagen(argv) == 130
+    kept = partial_progress(partial_path(out))
+    assert kept is not None and 0 < kept[0] < 8 and not out.exists()
+    assert capsys.readouterr().err == (
+        f"datagen: interrupted: {kept[0]} of 8 samples kept in {partial_path(out)}; continue "
+        "with the same command and --resume\n"
+    )
+
+
+def test_ctrl_c_in_a_diagnosis_command_is_one_line_and_status_130(
+    tiny, tmp_path, capsys, monkeypatch
+):
+    def interrupted(*_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("diagnosis.cli.train", interrupted)
+    assert train_model(tiny, tmp_path / "run") == 130
+    assert capsys.readouterr().err == "diagnosis: interrupted\n"
+    assert not (tmp_path / "run").exists()
+
+
+def interrupted_partial(out: Path) -> Path:
+    """The TINY run of `out` stopped after its first batch (2 of 8 samples): its partial file."""
+    spec = dataset_spec(load_config(None, TINY), "--set")
+
+    def stop(done, _):
+        if done > 0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_range(spec, out, 0, 0, 8, progress=stop)
+    assert partial_progress(partial_path(out)) == (2, 8)
+    return partial_path(out)
+
+
+@pytest.mark.parametrize(
+    ("options", "difference"),
+    [
+        (["--seed", "1"], "dataset.seed 0 there, 1 here"),
+        (["--samples", "6"], "dataset.samples 8 there, 6 here"),
+        (
+            ["--set", "randomize.rpm=[1000.0, 1100.0]"],
+            "randomize.rpm [1500.0, 1900.0] there, [1000.0, 1100.0] here",
+        ),
+        ([], None),  # the same run without --resume
+    ],
+)
+def test_resume_of_another_run_exits_2_saying_what_differs(options, difference, tmp_path, capsys):
+    out = tmp_path / "data.h5"
+    partial = interrupted_partial(out)
+    before = partial.read_bytes()
+    if difference is None:
+        argv = ["generate", *[f"--set={o}" for o in TINY], "--out", out]
+        refused(
+            datagen, argv, capsys, f"an interrupted run left {partial}; continue it with --resume"
+        )
+    else:
+        argv = ["generate", *[f"--set={o}" for o in TINY], *options, "--out", out, "--resume"]
+        refused(
+            datagen, argv, capsys, f"--resume: {partial} was started by another run: {difference}"
+        )
+    assert partial.read_bytes() == before and not out.exists()
+    with pytest.raises(ResumeError, match="dataset.seed 0 there, 3 here"):
+        write_range(
+            dataset_spec(load_config(None, TINY + ["dataset.seed=3"])), out, 3, 0, 8, resume=True
+        )
+
+
+def test_resume_ignores_the_compression_option_and_inspect_names_a_partial(tiny, tmp_path, capsys):
+    out = tmp_path / "data.h5"
+    partial = interrupted_partial(out)
+    incomplete = "incomplete: 2 of 8 samples, continue with --resume"
+    for argv in (["inspect", partial], ["inspect", "--verify", partial]):
+        refused(datagen, argv, capsys, f"{partial}: {incomplete}")
+    refused(
+        datagen,
+        ["inspect", out],
+        capsys,
+        f"{out}: no such file; an interrupted run left {partial}: {incomplete}",
+    )
+    with pytest.raises(DatasetError, match=incomplete):
+        read_dataset(partial)
+    # compression is a writer option, not part of the run: the partial keeps its gzip
+    assert generate(out, "--resume", "--compression", "lzf") == out
+    assert "resumed after 2, " in capsys.readouterr().out
+    with h5py.File(out, "r") as file:
+        assert file["signals"].compression == "gzip"
+    assert_same_dataset(out, tiny)
+
+
+def test_a_closed_stdout_pipe_ends_quietly(tiny):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "datagen.cli", "inspect", str(tiny)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    process.stdout.close()  # as `| head -1` does, before the summary is written
+    stderr = process.stderr.read()
+    process.wait(timeout=60)
+    assert process.returncode in (0, 141) and stderr == b""
