@@ -110,6 +110,21 @@ def recording_text(value) -> str:
     return f"{number:g}" if number.is_integer() else str(value)
 
 
+def recording_names(attrs) -> dict[str, object]:
+    """Name -> recording id of the recordings an imported dataset file lists in its root
+    attribute ``recordings`` (JSON, `diagnosis.importers.write_recordings`): each one's
+    ``source`` (its file, e.g. ``normal_0_97.mat``) and, where a manifest gave it a text id
+    such as ``B_1000``, that text (``name``)."""
+    names = {}
+    for entry in json.loads(attrs.get("recordings", "[]")):
+        if entry.get("recording") is None:
+            continue
+        for key in ("source", "name"):
+            if entry.get(key):
+                names[str(entry[key])] = entry["recording"]
+    return names
+
+
 def ar_path(x: np.ndarray, fs: float, order: int = AR_ORDER) -> np.ndarray:
     """Denominator A(z) of the all-pole fit 1 / A(z) to the power spectrum of `x` ([..., L]
     segments, averaged; `fs` Hz): Yule-Walker equations on the autocorrelation of the
@@ -231,6 +246,9 @@ def load_healthy_baseline(
             raise BaselineError(
                 f"{where}: no condition {name!r}; expected a file of `diagnosis import`"
             )
+    if recordings is not None:  # a recording's file or text id stands for its id
+        names = recording_names(data.attrs)
+        recordings = [names.get(str(wanted), wanted) for wanted in recordings]
     used, held_out, ids, split = choose_segments(
         data.labels,
         data.label_names,

@@ -174,11 +174,11 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         if (
             len(weights) != len(classes)
             or not all(isinstance(w, int | float) and not isinstance(w, bool) for w in weights)
-            or any(w < 0 for w in weights)
+            or not all(math.isfinite(w) and w >= 0 for w in weights)
             or not sum(weights) > 0
         ):
             raise ValueError(
-                f"dataset.class_weights must be {len(classes)} non-negative numbers, not all 0, "
+                f"dataset.class_weights must be {len(classes)} finite numbers >= 0, not all 0, "
                 f"got {dataset.get('class_weights')!r}"
             )
         if not dataset["seed"] >= 0:
@@ -224,6 +224,7 @@ def _validated_background(table: dict, nominal: SimulationSetup) -> dict:
     components = ranges["components"]
     if (
         not components
+        or not all(isinstance(name, str) for name in components)  # set() needs hashables
         or len(set(components)) != len(components)
         or any(name not in BACKGROUND_COMPONENTS for name in components)
     ):

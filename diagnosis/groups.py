@@ -3,12 +3,13 @@ transfer`, the grades of bench/transfer.py).
 
 A table is a CSV file with a header row and one row per recording: the column ``recording``
 names the recording, either by its id (the condition ``recording`` that `diagnosis import`
-stores per sample, e.g. a CWRU file number) or by its source file name (as the importer stores
-it in the file's ``recordings`` attribute, e.g. ``12k_Drive_End_B007_0_118.mat``); the column
-``group`` names its group, or several separated by ``|`` (``Y1|Y``: the grade Y1 and the
-aggregate Y), so an aggregate is simply one more group its recordings belong to. Header names
-are matched case-insensitively, a UTF-8 byte order mark is tolerated and further columns are
-ignored. Rows are numbered as records of the file, the header being row 1.
+stores per sample, e.g. a CWRU file number), by its source file name or by the text id a
+manifest gave it (as the importer stores them in the file's ``recordings`` attribute, e.g.
+``12k_Drive_End_B007_0_118.mat`` or ``B_1000``); the column ``group`` names its group, or
+several separated by ``|`` (``Y1|Y``: the grade Y1 and the aggregate Y), so an aggregate is
+simply one more group its recordings belong to. Header names are matched case-insensitively,
+a UTF-8 byte order mark is tolerated and further columns are ignored. Rows are numbered as
+records of the file, the header being row 1.
 
 `read_groups` parses a table, `recording_groups` resolves it against a dataset file: every
 named recording must be in the file, each only once, and the file's recordings the table
@@ -18,12 +19,12 @@ does not name form the group ``ungrouped``.
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from datagen.baseline import recording_names
 from datagen.io import read_dataset
 
 RECORDING_CONDITION = "recording"
@@ -145,9 +146,10 @@ def recording_ids(data: str | Path, purpose: str = "needs"):
 
 
 def file_recordings(data: str | Path) -> tuple[list[int | float], dict[str, int | float]]:
-    """(the recording ids of dataset file `data` in sorted order, source file name -> id of
-    those the file's ``recordings`` attribute names). Raises ValueError naming the file when
-    it has no condition ``recording`` or a non-finite id."""
+    """(the recording ids of dataset file `data` in sorted order, name -> id of those the
+    file's ``recordings`` attribute names: source files and text ids,
+    `datagen.baseline.recording_names`). Raises ValueError naming the file when it has no
+    condition ``recording`` or a non-finite id."""
     meta, values = recording_ids(data, "groups of recordings need")
     if not np.isfinite(values).all():
         bad = np.flatnonzero(~np.isfinite(values))
@@ -155,11 +157,8 @@ def file_recordings(data: str | Path) -> tuple[list[int | float], dict[str, int 
             f"{data}: condition {RECORDING_CONDITION!r} is not finite for samples {bad.tolist()}"
         )
     ids = [_plain_id(value) for value in np.unique(values)]
-    sources = {}
-    for entry in json.loads(meta.attrs.get("recordings", "[]")):
-        if entry.get("source") and entry.get("recording") is not None:
-            sources[str(entry["source"])] = _plain_id(entry["recording"])
-    return ids, sources
+    names = {name: _plain_id(value) for name, value in recording_names(meta.attrs).items()}
+    return ids, names
 
 
 def _as_id(text: str) -> float | None:
@@ -172,14 +171,14 @@ def _as_id(text: str) -> float | None:
 def recording_groups(table: GroupTable, data: str | Path) -> dict[str, list[int | float]]:
     """Group name -> the ids of its recordings in dataset file `data`, in the table's order
     of groups, then ``ungrouped`` (the file's recordings the table does not name) when there
-    are any. A row's recording cell is a source file name the file stores, else a recording
-    id. Raises ValueError naming the table: recordings the file lacks (all listed, with
-    their rows), one recording named by two rows (by id and by file name)."""
-    ids, sources = file_recordings(data)
+    are any. A row's recording cell is a source file name or text id the file stores, else
+    a recording id. Raises ValueError naming the table: recordings the file lacks (all
+    listed, with their rows), one recording named by two rows (by id and by name)."""
+    ids, names = file_recordings(data)
     known = {float(value): value for value in ids}
     resolved, unknown = [], []
     for row in table.rows:
-        value = sources.get(row.recording)
+        value = names.get(row.recording)
         if value is None:
             value = known.get(_as_id(row.recording))
         if value is None:

@@ -16,10 +16,12 @@ MATLAB file, truncated, a Git LFS pointer, a missing variable, an unknown name) 
 from __future__ import annotations
 
 import csv
+import hashlib
+import io
 import json
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +78,9 @@ class Recording:
 
     signal: 1-D acceleration, m/s^2; fs: its rate, Hz; label: a class name; rpm: shaft speed;
     recording: an id unique within the import; conditions: further name -> (value, units),
-    constant over the recording; source: where it came from (e.g. the file name)."""
+    constant over the recording; source: where it came from (e.g. the file name, or the
+    files joined by " + "); name: the id as a manifest wrote it where that is not an integer
+    (e.g. ``B_1000``; `recording` then numbers the recordings), else empty."""
 
     signal: np.ndarray
     fs: float
@@ -85,6 +89,7 @@ class Recording:
     recording: int
     conditions: dict[str, tuple[float, str]] = field(default_factory=dict)
     source: str = ""
+    name: str = ""
 
 
 def _toml_value(value) -> str:
@@ -112,9 +117,9 @@ def write_recordings(
 
     Conditions per sample: ``recording`` (id), ``rpm``, ``offset_s`` (start of the sample in its
     recording) and each recording's own conditions (NaN where a recording lacks one). Root
-    attributes: ``source``, ``recordings`` (JSON: id, source, label, samples per recording)
-    and `extra_attrs`. All recordings must share one rate. `compression`: as in
-    `datagen.io.write_dataset`."""
+    attributes: ``source``, ``recordings`` (JSON: id, source, label, samples per recording,
+    and the text id ``name`` of a recording that has one) and `extra_attrs`. All recordings
+    must share one rate. `compression`: as in `datagen.io.write_dataset`."""
     if not recordings:
         raise ValueError(f"{path}: no recordings to write")
     rates = sorted({float(r.fs) for r in recordings})
@@ -154,9 +159,8 @@ def write_recordings(
         values.update(recording=r.recording, rpm=r.rpm)
         for index in range(count):
             rows.append({**values, "offset_s": index * length / fs})
-        summary.append(
-            {"recording": r.recording, "source": r.source, "label": r.label, "samples": count}
-        )
+        entry = {"recording": r.recording, "source": r.source, "label": r.label, "samples": count}
+        summary.append({**entry, "name": r.name} if r.name else entry)
     conditions = {
         name: (np.array([row.get(name, np.nan) for row in rows], dtype=np.float64), unit)
         for name, unit in units.items()
@@ -605,10 +609,35 @@ def _number(row: dict, name: str, kind=float):
     return value
 
 
-def read_manifest_row(row: dict, directory: Path, number: int) -> tuple[Recording, str | None]:
-    """One manifest row (a csv.DictReader dict) as a Recording and its bearing cell; paths
-    are relative to `directory`; the recording id defaults to the row `number`. Raises
-    ValueError (ImportFileError for the data file)."""
+@dataclass(frozen=True)
+class _ManifestRow:
+    """One manifest row, read: its number (1: the first row under the header), the Recording
+    of its file (id: the row number), the id of its recording as written (the ``recording``
+    cell, default the row number), its bearing cell and that catalogue bearing, and the
+    digest of its signal as read (so one signal listed twice is found however its rows name
+    it: another path to the file, channel 0 or none, another units cell)."""
+
+    number: int
+    recording: Recording
+    recording_id: str
+    bearing_name: str | None
+    geometry: BearingGeometry | None
+    digest: bytes
+
+
+def _check_varies(path: Path, signal: np.ndarray, what: str) -> None:
+    """ImportFileError for a signal that never changes (all zero: no sensor connected)."""
+    if not np.ptp(signal) > 0:
+        value = "0" if signal[0] == 0 else f"{signal[0]:g} m/s^2"
+        raise ImportFileError(
+            f"{path}: every value of {what} is {value}: a constant is no vibration signal "
+            "(a disconnected sensor or an empty channel?)"
+        )
+
+
+def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
+    """One manifest row (a dict of lower-case column names); paths are relative to
+    `directory`. Raises ValueError (ImportFileError for the data file)."""
     name = _cell(row, "path")
     if name is None:
         raise ValueError("no 'path' given")
@@ -616,11 +645,15 @@ def read_manifest_row(row: dict, directory: Path, number: int) -> tuple[Recordin
     suffix = path.suffix.lower()
     label = manifest_label(_cell(row, "label") or "")
     fs, rpm = _number(row, "fs"), _number(row, "rpm")
-    recording = number if _cell(row, "recording") is None else _number(row, "recording", int)
     channel = None if _cell(row, "channel") is None else _number(row, "channel", int)
     units = (_cell(row, "units") or "").lower()
     if units not in UNIT_SCALES:
         raise ValueError(f"unknown units {units!r}; allowed: m/s^2 (the default) or g")
+    bearing_name = _cell(row, "bearing")
+    try:
+        geometry = None if bearing_name is None else bearing(bearing_name)
+    except KeyError as error:
+        raise ValueError(error.args[0]) from None
     if suffix not in MANIFEST_FORMATS:
         raise ImportFileError(f"{path}: unknown format; allowed: {', '.join(MANIFEST_FORMATS)}")
     if not path.is_file():
@@ -639,36 +672,56 @@ def read_manifest_row(row: dict, directory: Path, number: int) -> tuple[Recordin
             raise ImportFileError(
                 f"{path}: the WAV file's rate is {rate:g} Hz, the row says {fs:g}"
             )
-    signal = _signal(path, signal, what) * UNIT_SCALES[units]
-    return (
-        Recording(signal=signal, fs=fs, label=label, rpm=rpm, recording=recording, source=name),
-        _cell(row, "bearing"),
+    read = _signal(path, signal, what)
+    signal = read * UNIT_SCALES[units]
+    _check_varies(path, signal, what)
+    return _ManifestRow(
+        number=number,
+        recording=Recording(
+            signal=signal, fs=fs, label=label, rpm=rpm, recording=number, source=name
+        ),
+        recording_id=_cell(row, "recording") or str(number),
+        bearing_name=bearing_name,
+        geometry=geometry,
+        digest=hashlib.sha256(read.tobytes()).digest(),
     )
 
 
-def read_manifest(
-    manifest: str | Path, *, bearing_name: str | None = None
-) -> tuple[list[Recording], BearingGeometry]:
-    """The recordings a manifest CSV lists and their bearing.
+MANIFEST_DELIMITERS = ",;"
+"""The cell separators a manifest may use, sniffed from its header line (';' is what
+spreadsheets write where the decimal mark is a comma)."""
+_INTEGER = re.compile(r"[+-]?\d+")
 
-    Columns: ``path`` (relative to the manifest's folder; .mat v5 or v7.3, .npy, .csv, .wav),
-    ``label`` (a class name or an alias, `LABEL_ALIASES`), ``fs`` (Hz), ``rpm``; optional
-    ``variable`` (.mat), ``column`` (.csv: header name or 0-based index), ``channel``
-    (0-based, a multi-channel .mat/.npy/.wav), ``recording`` (integer id, default the row
-    number, 1-based), ``units`` (m/s^2, the default, or g) and ``bearing`` (a catalogue name,
-    the same on every row that gives one; `bearing_name` where no row does). WAV integer PCM
-    is scaled to [-1, 1] before `units` applies. All rows must share one rate. Any problem is
-    an ImportFileError naming the manifest row and the file."""
-    manifest = Path(manifest)
+
+def _manifest_table(manifest: Path) -> list[dict]:
+    """The rows of a manifest as dicts of lower-case column names: UTF-8 with or without a
+    byte order mark (Excel writes one), ',' or ';' between cells, header names in any case
+    with any spaces around them. Raises ImportFileError for an unreadable file, a column
+    named twice, a required column missing or no rows."""
     _check_readable(manifest)
     try:
-        with open(manifest, newline="") as stream:
-            reader = csv.DictReader(stream)
-            columns = [c.strip() for c in reader.fieldnames or []]
-            reader.fieldnames = columns
-            rows = list(reader)
-    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        with open(manifest, newline="", encoding="utf-8-sig") as stream:
+            text = stream.read()
+    except (OSError, UnicodeDecodeError) as error:
+        raise ImportFileError(f"{manifest}: not a readable UTF-8 CSV file: {error}") from None
+    header = text.splitlines()[0] if text else ""
+    try:
+        delimiter = csv.Sniffer().sniff(header, delimiters=MANIFEST_DELIMITERS).delimiter
+    except csv.Error:  # a single column: no separator to find
+        delimiter = ","
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""), delimiter=delimiter)
+        columns = [name.strip().lower() for name in reader.fieldnames or []]
+        reader.fieldnames = columns
+        rows = list(reader)
+    except csv.Error as error:
         raise ImportFileError(f"{manifest}: not a readable CSV file: {error}") from None
+    repeated = sorted({name for name in columns if name and columns.count(name) > 1})
+    if repeated:
+        raise ImportFileError(
+            f"{manifest}: header: column(s) {', '.join(repeated)} named more than once "
+            "(names are matched in any case)"
+        )
     missing = [c for c in MANIFEST_REQUIRED if c not in columns]
     if missing:
         raise ImportFileError(
@@ -677,6 +730,89 @@ def read_manifest(
         )
     if not rows:
         raise ImportFileError(f"{manifest}: no rows")
+    return rows
+
+
+def _rows_text(manifest: Path, rows: Sequence[_ManifestRow]) -> str:
+    """'MANIFEST row N (FILE)', or 'rows N, M (FILE + FILE)' for the rows of one recording."""
+    numbers = ", ".join(str(row.number) for row in rows)
+    files = " + ".join(row.recording.source for row in rows)
+    return f"{manifest} row{'s' if len(rows) > 1 else ''} {numbers} ({files})"
+
+
+def _listed_twice(manifest: Path, earlier: _ManifestRow, row: _ManifestRow) -> ImportFileError:
+    where = _rows_text(manifest, [row])
+    first, again = earlier.recording.label, row.recording.label
+    if first != again:
+        return ImportFileError(
+            f"{where}: the same signal as row {earlier.number}, labelled {first!r} there and "
+            f"{again!r} here; a signal has one label"
+        )
+    return ImportFileError(
+        f"{where}: the same signal as row {earlier.number}: listed twice, its samples would "
+        "be counted twice"
+    )
+
+
+def _join_recordings(
+    manifest: Path, rows: Sequence[_ManifestRow]
+) -> list[tuple[Recording, list[_ManifestRow]]]:
+    """(recording, its rows) per recording id, in order of first appearance: the files of
+    the rows sharing an id concatenated in row order (they must share label and rpm; every
+    row has one rate). Integer ids are the recordings' ids; where any id is not an integer,
+    the recordings are numbered 1, 2, ... and keep the id as written as their name."""
+    numeric = all(_INTEGER.fullmatch(row.recording_id) for row in rows)
+    groups: dict[int | str, list[_ManifestRow]] = {}
+    for row in rows:
+        group = groups.setdefault(int(row.recording_id) if numeric else row.recording_id, [])
+        if group:
+            first, this = group[0].recording, row.recording
+            for what, there, here in (
+                ("label", repr(first.label), repr(this.label)),
+                ("rpm", f"{first.rpm:g}", f"{this.rpm:g}"),
+            ):
+                if there != here:
+                    raise ImportFileError(
+                        f"{_rows_text(manifest, [row])}: recording {row.recording_id!r} has "
+                        f"{what} {here} here and {there} in row {group[0].number}; the files "
+                        "of one recording share label, fs and rpm"
+                    )
+        group.append(row)
+    return [
+        (
+            replace(
+                group[0].recording,
+                signal=np.concatenate([row.recording.signal for row in group]),
+                recording=key if numeric else number,
+                source=" + ".join(row.recording.source for row in group),
+                name="" if numeric else key,
+            ),
+            group,
+        )
+        for number, (key, group) in enumerate(groups.items(), start=1)
+    ]
+
+
+def read_manifest(
+    manifest: str | Path, *, bearing_name: str | None = None, length: int | None = None
+) -> tuple[list[Recording], BearingGeometry]:
+    """The recordings a manifest CSV lists and their bearing.
+
+    Columns: ``path`` (relative to the manifest's folder; .mat v5 or v7.3, .npy, .csv, .wav),
+    ``label`` (a class name or an alias, `LABEL_ALIASES`), ``fs`` (Hz), ``rpm``; optional
+    ``variable`` (.mat), ``column`` (.csv: header name or 0-based index), ``channel``
+    (0-based, a multi-channel .mat/.npy/.wav), ``recording`` (an id, default the row number,
+    1-based: an integer, or any text such as a file name or ``B_1000``; rows of one id are
+    one recording, their files joined in row order), ``units`` (m/s^2, the default, or g)
+    and ``bearing`` (a catalogue name, the same on every row that gives one; `bearing_name`
+    where no row does). The file: UTF-8 (a byte order mark is fine), ',' or ';' between
+    cells, header names in any case. WAV integer PCM is scaled to [-1, 1] before `units`
+    applies. All rows must share one rate; each recording must hold `length` points (default
+    1 s). Refused with an ImportFileError naming the manifest, the row and the file: any
+    unreadable cell or file, a constant (e.g. all-zero) signal, one signal listed twice,
+    rows of one recording with another label or rpm."""
+    manifest = Path(manifest)
+    rows = _manifest_table(manifest)
     if bearing_name is not None:
         try:
             chosen = (bearing(bearing_name), f"--bearing {bearing_name!r}")
@@ -684,39 +820,46 @@ def read_manifest(
             raise ImportFileError(f"--bearing: {error.args[0]}") from None
     else:
         chosen = None
-    recordings = []
-    for number, row in enumerate(rows, start=1):
-        where = f"{manifest} row {number} ({_cell(row, 'path') or 'no path'})"
+    read: list[_ManifestRow] = []
+    signals: dict[bytes, _ManifestRow] = {}
+    for number, cells in enumerate(rows, start=1):
+        where = f"{manifest} row {number} ({_cell(cells, 'path') or 'no path'})"
         try:
-            recording, name = read_manifest_row(row, manifest.parent, number)
-            geometry = None if name is None else bearing(name)
+            row = _read_manifest_row(cells, manifest.parent, number)
         except ValueError as error:
             raise ImportFileError(f"{where}: {error}") from None
-        except KeyError as error:  # bearing(): unknown name
-            raise ImportFileError(f"{where}: {error.args[0]}") from None
-        first = recordings[0] if recordings else recording
-        if recording.fs != first.fs:
+        fs, first_fs = row.recording.fs, (read[0] if read else row).recording.fs
+        if fs != first_fs:
             raise ImportFileError(
-                f"{where}: fs {recording.fs:g} Hz differs from row 1's {first.fs:g} Hz; "
+                f"{where}: fs {fs:g} Hz differs from row 1's {first_fs:g} Hz; "
                 "all rows must share one rate (resample first)"
             )
-        if recording.recording in {r.recording for r in recordings}:
-            raise ImportFileError(f"{where}: recording id {recording.recording} used twice")
-        if geometry is not None:
+        if row.geometry is not None:
             if chosen is None:
-                chosen = (geometry, f"row {number}'s {name!r}")
-            elif geometry != chosen[0]:
+                chosen = (row.geometry, f"row {number}'s {row.bearing_name!r}")
+            elif row.geometry != chosen[0]:
                 raise ImportFileError(
-                    f"{where}: bearing {name!r} differs from {chosen[1]}; all rows must "
-                    "name the same bearing"
+                    f"{where}: bearing {row.bearing_name!r} differs from {chosen[1]}; all rows "
+                    "must name the same bearing"
                 )
-        recordings.append(recording)
+        earlier = signals.setdefault(row.digest, row)
+        if earlier is not row:
+            raise _listed_twice(manifest, earlier, row)
+        read.append(row)
     if chosen is None:
         raise ImportFileError(
             f"{manifest}: no bearing given: add a 'bearing' column (a catalogue name such as "
             "6205) or pass --bearing"
         )
-    return recordings, chosen[0]
+    joined = _join_recordings(manifest, read)
+    points = round(read[0].recording.fs) if length is None else int(length)
+    for recording, group in joined:
+        if recording.signal.size < points:
+            raise ImportFileError(
+                f"{_rows_text(manifest, group)}: {recording.signal.size} points, shorter than "
+                f"one sample of {points}"
+            )
+    return [recording for recording, _ in joined], chosen[0]
 
 
 def import_manifest(
@@ -728,14 +871,7 @@ def import_manifest(
     compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
     """The recordings a manifest lists (`read_manifest`) as one dataset file."""
-    recordings, geometry = read_manifest(manifest, bearing_name=bearing_name)
-    points = round(recordings[0].fs) if length is None else int(length)
-    for number, r in enumerate(recordings, start=1):
-        if r.signal.size < points:
-            raise ImportFileError(
-                f"{manifest} row {number} ({r.source}): {r.signal.size} points, shorter than "
-                f"one sample of {points}"
-            )
+    recordings, geometry = read_manifest(manifest, bearing_name=bearing_name, length=length)
     return write_recordings(
         out,
         recordings,

@@ -439,7 +439,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
             f"{train_samples.size} samples, validation {len(val_set)} windows of "
             f"{val_samples.size} samples ({config.split} split), {window_text(window_record)}, "
             f"input {config.input} {list(train_set.item_shape)}, device {device}, "
-            f"{world.size} process(es)"
+            f"{world.size} process(es){'' if baseline else thread_text()}"
         )
     if baseline:
         model = make_baseline(config.model, config.seed)
@@ -463,6 +463,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         "best_epoch": best_epoch,
         "epochs_run": len(history),
         "world_size": world.size,
+        "torch_threads": None if baseline else torch.get_num_threads(),
         "windows": window_record,
         "split": {
             "method": config.split,
@@ -485,6 +486,11 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         f"wrote {model_file}"
     )
     return metrics
+
+
+def thread_text() -> str:
+    """', N torch thread(s)': the trained weights depend on the count (diagnosis/threads.py)."""
+    return f", {torch.get_num_threads()} torch thread(s)"
 
 
 def check_split_classes(data: Path, train_samples, val_samples, log: Log | None) -> None:

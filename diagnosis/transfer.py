@@ -64,6 +64,7 @@ from .training import (
     resolve_device,
     resolve_windows,
     split_samples,
+    thread_text,
     window_dataset,
     window_text,
 )
@@ -603,7 +604,7 @@ def transfer(
         f"transfer {config.method}: {training.model} on {source.name} ({len(train_set)} "
         f"training, {len(val_set)} validation windows) -> {target.name} ({len(test_set)} test "
         f"windows), {window_text(window_record)}, input {training.input} "
-        f"{list(train_set.item_shape)}, device {device}"
+        f"{list(train_set.item_shape)}, device {device}{thread_text()}"
     )
 
     fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
@@ -674,6 +675,7 @@ def transfer(
         "model": training.model,
         "training": spec.to_dict(),
         "windows": window_record,
+        "torch_threads": torch.get_num_threads(),
         "source": {
             "history": history,
             "best_epoch": best_epoch,

@@ -1,6 +1,7 @@
 """Shared fixtures: the reference paper's operating point and defects; small generated
 datasets for the diagnosis tests."""
 
+import os
 from pathlib import Path
 
 import pytest
@@ -78,13 +79,19 @@ def test_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def one_torch_thread():
-    """One intra-op thread: the models are small, and the CPUs are shared."""
+    """One intra-op thread: the models are small, and the CPUs are shared. OMP_NUM_THREADS=1
+    makes it the default of the commands run in the module too (diagnosis/threads.py)."""
     import torch  # only the diagnosis tests need it
 
-    threads = torch.get_num_threads()
+    threads, variable = torch.get_num_threads(), os.environ.get("OMP_NUM_THREADS")
     torch.set_num_threads(1)
+    os.environ["OMP_NUM_THREADS"] = "1"
     yield
     torch.set_num_threads(threads)
+    if variable is None:
+        del os.environ["OMP_NUM_THREADS"]
+    else:
+        os.environ["OMP_NUM_THREADS"] = variable
 
 
 REPORT_KEYS = [  # the keys of an evaluation report, in order

@@ -4,6 +4,7 @@ listed in a CSV file; label aliases, units, and one-line errors naming the row a
 
 import contextlib
 import io
+import json
 from pathlib import Path
 
 import h5py
@@ -84,6 +85,7 @@ def test_round_trip_of_every_format_through_the_cli(tmp_path):
     assert data.bearing == bearing("6205")
     recordings = data.conditions["recording"][0]
     assert recordings.tolist() == [1, 1, 2, 2, 7, 7, 4, 4, 5, 5]
+    assert not any("name" in entry for entry in json.loads(data.attrs["recordings"]))
     assert data.labels.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 3, 3]
     assert (
         data.conditions["rpm"][0].tolist()
@@ -107,7 +109,8 @@ def test_bearing_option_and_default_recording_ids(tmp_path):
     assert status == 0, stderr
     data = read_dataset(out, load_signals=False)
     assert data.shape == (4, 1, 500) and set(data.conditions["recording"][0]) == {1}
-    status, _, stderr = run(["import", "manifest", manifest, "--out", out, "--bearing", "nope"])
+    other = tmp_path / "other.h5"  # --out exists now: refused before --bearing is looked at
+    status, _, stderr = run(["import", "manifest", manifest, "--out", other, "--bearing", "nope"])
     assert status == 2 and "--bearing: unknown bearing 'nope'" in stderr
 
 
@@ -217,11 +220,6 @@ def test_bad_row_is_a_one_line_error_naming_row_and_file(tmp_path, name, make, r
             "row 2 (good.npy): bearing '6204' differs from row 1's '6205'",
         ),
         (
-            "path,label,fs,rpm,recording,bearing",
-            ("good.npy,healthy,1000,600,3,6205", "good.npy,inner,1000,600,3,"),
-            "recording id 3 used twice",
-        ),
-        (
             "path,label,fs,rpm,units,bearing",
             ("good.npy,healthy,1000,600,mV,6205",),
             "unknown units 'mv'",
@@ -249,3 +247,168 @@ def test_missing_manifest_and_short_signal(tmp_path):
         ["import", "manifest", manifest, "--out", tmp_path / "o.h5", "--length", 5000]
     )
     assert status == 2 and "row 1 (good.npy): 2000 points, shorter than one sample" in stderr
+
+
+# --- manifests as people write them (issue 13, item 6) ---------------------------------------
+
+
+def import_rows(directory: Path, text: bytes | str, *options) -> tuple[int, str, Path]:
+    """Write manifest.csv (bytes as given, text as UTF-8) and import it: (status, stderr,
+    the output path)."""
+    manifest = directory / "manifest.csv"
+    manifest.write_bytes(text if isinstance(text, bytes) else text.encode())
+    out = directory / "out.h5"
+    status, stdout, stderr = run(["import", "manifest", manifest, "--out", out, *options])
+    assert stdout == ""
+    return status, stderr, out
+
+
+@pytest.mark.parametrize("delimiter", [",", ";"])
+@pytest.mark.parametrize("bom", [b"", b"\xef\xbb\xbf"], ids=["utf8", "excel-bom"])
+def test_a_spreadsheet_saved_manifest_imports(tmp_path, delimiter, bom):
+    np.save(tmp_path / "a.npy", tone(5))
+    np.save(tmp_path / "b.npy", tone(7))
+    lines = [
+        [" Path ", "LABEL", "Fs", " RPM", "Recording", "Bearing "],
+        ["a.npy", "healthy", "1000", "600", "3", "6205"],
+        ["b.npy", "Inner Race", "1000", "700", "", ""],
+    ]
+    text = "".join(delimiter.join(cells) + "\r\n" for cells in lines)  # Excel: CRLF
+    status, stderr, out = import_rows(tmp_path, bom + text.encode())
+    assert status == 0, stderr
+    data = read_dataset(out)
+    assert data.labels.tolist() == [0, 0, 1, 1]
+    assert data.conditions["recording"][0].tolist() == [3, 3, 2, 2]  # id, else the row number
+    assert data.conditions["rpm"][0].tolist() == [600, 600, 700, 700]
+    np.testing.assert_allclose(data.signals[:2, 0].reshape(-1), tone(5), rtol=1e-6, atol=1e-7)
+
+
+def test_text_recording_ids_are_numbered_and_kept_by_name(tmp_path):
+    from datagen.baseline import load_healthy_baseline
+    from diagnosis.groups import read_groups, recording_groups
+
+    for name, frequency in (("h1", 5), ("inner", 7), ("h2", 6), ("outer", 8)):
+        np.save(tmp_path / f"{name}.npy", tone(frequency))
+    rows = [
+        "h1.npy,healthy,1000,600,H_1",
+        "inner.npy,inner,1000,600,inner.npy",
+        "h2.npy,healthy,1000,600,H_2",
+        "outer.npy,outer,1000,600,",  # the row number, as text among text ids
+    ]
+    status, stderr, out = import_rows(
+        tmp_path, "\n".join(["path,label,fs,rpm,recording", *rows]) + "\n", "--bearing", "6205"
+    )
+    assert status == 0, stderr
+    data = read_dataset(out, load_signals=False)
+    assert data.conditions["recording"][0].tolist() == [1, 1, 2, 2, 3, 3, 4, 4]
+    listed = json.loads(data.attrs["recordings"])
+    assert [(e["recording"], e["name"], e["source"]) for e in listed] == [
+        (1, "H_1", "h1.npy"),
+        (2, "inner.npy", "inner.npy"),
+        (3, "H_2", "h2.npy"),
+        (4, "4", "outer.npy"),
+    ]
+    # a group table names them as written, or by their numbers
+    table = tmp_path / "groups.csv"
+    table.write_text("recording,group\nH_2,second healthy\ninner.npy,faulty\n4,faulty\n")
+    assert recording_groups(read_groups(table), out) == {
+        "second healthy": [3],
+        "faulty": [2, 4],
+        "ungrouped": [1],
+    }
+    # and so does datagen generate --background-recordings
+    chosen = load_healthy_baseline(out, FS, bearing("6205"), ["y"], 500, ["H_2"], "drawn")
+    assert chosen.recordings == (3,) and chosen.samples == (4, 5) and chosen.held_out == (0, 1)
+
+
+def test_the_files_of_one_recording_id_are_joined_in_row_order(tmp_path):
+    first, second, other = tone(5)[:1500], tone(9)[:1300], tone(3)
+    for name, signal in (("a", first), ("b", second), ("x", other)):
+        np.save(tmp_path / f"{name}.npy", signal)
+    rows = ["a.npy,ball,1000,600,run 1", "x.npy,healthy,1000,600,", "b.npy,Ball,1000,600,run 1"]
+    status, stderr, out = import_rows(
+        tmp_path,
+        "\n".join(["path,label,fs,rpm,recording,bearing", *rows]) + "\n",
+        "--bearing",
+        "6205",
+    )
+    assert status == 0, stderr
+    data = read_dataset(out)
+    assert data.conditions["recording"][0].tolist() == [1, 1, 2, 2]
+    assert data.conditions["offset_s"][0].tolist() == [0, 1, 0, 1]
+    joined = np.concatenate([first, second])[:2000]  # 2800 points: 2 samples, the rest dropped
+    np.testing.assert_allclose(data.signals[:2, 0].reshape(-1), joined, rtol=1e-6, atol=1e-7)
+    listed = json.loads(data.attrs["recordings"])
+    assert [(e["name"], e["source"], e["samples"]) for e in listed] == [
+        ("run 1", "a.npy + b.npy", 2),
+        ("2", "x.npy", 2),
+    ]
+
+
+def _constant_csv(path: Path) -> None:
+    path.write_text("accel\n" + "0.3\n" * N)
+
+
+# (files to make: name -> signal or a function of the path, the rows, the row the error names,
+# the expected message)
+REFUSED = [
+    (
+        {"a.npy": tone(5), "b.npy": tone(6)},
+        ["a.npy,ball,1000,600,7", "b.npy,inner,1000,600,7"],
+        "row 2 (b.npy)",
+        "recording '7' has label 'inner' here and 'ball' in row 1; the files of one recording "
+        "share label, fs and rpm",
+    ),
+    (
+        {"a.npy": tone(5), "b.npy": tone(6)},
+        ["a.npy,ball,1000,600,B_7", "b.npy,ball,1000,700,B_7"],
+        "row 2 (b.npy)",
+        "recording 'B_7' has rpm 700 here and 600 in row 1",
+    ),
+    (
+        {"a.npy": tone(5)},
+        ["a.npy,healthy,1000,600,", "a.npy,inner,1000,600,"],
+        "row 2 (a.npy)",
+        "the same signal as row 1, labelled 'healthy' there and 'inner' here",
+    ),
+    (
+        {"a.npy": tone(5), "b.npy": tone(6)},
+        ["a.npy,outer,1000,600,1", "b.npy,outer,1000,600,2", "./a.npy,OR,1000,600,3"],
+        "row 3 (./a.npy)",
+        "the same signal as row 1: listed twice",
+    ),
+    (
+        {"a.npy": tone(5), "zero.npy": np.zeros(N)},
+        ["a.npy,healthy,1000,600,", "zero.npy,inner,1000,600,"],
+        "row 2 (zero.npy)",
+        "every value of the array is 0: a constant is no vibration signal",
+    ),
+    (
+        {"a.npy": tone(5), "flat.csv": _constant_csv},
+        ["a.npy,healthy,1000,600,", "flat.csv,inner,1000,600,"],
+        "row 2 (flat.csv)",
+        "every value of column 0 is 0.3 m/s^2: a constant is no vibration signal",
+    ),
+]
+
+
+@pytest.mark.parametrize(("files", "rows", "row", "message"), REFUSED)
+def test_recordings_that_cannot_be_right_are_refused(tmp_path, files, rows, row, message):
+    for name, signal in files.items():
+        signal(tmp_path / name) if callable(signal) else np.save(tmp_path / name, signal)
+    before = set(tmp_path.iterdir())
+    status, stderr, _ = import_rows(
+        tmp_path, "\n".join(["path,label,fs,rpm,recording", *rows]) + "\n", "--bearing", "6205"
+    )
+    assert status == 2 and stderr.startswith("diagnosis: error: ") and stderr.count("\n") == 1
+    assert f"manifest.csv {row}: " in stderr and message in stderr, stderr
+    assert set(tmp_path.iterdir()) == before | {tmp_path / "manifest.csv"}
+
+
+def test_a_column_named_twice_in_any_case_is_refused(tmp_path):
+    np.save(tmp_path / "a.npy", tone(5))
+    status, stderr, out = import_rows(
+        tmp_path, "path,label,fs,rpm,Label\na.npy,healthy,1000,600,inner\n", "--bearing", "6205"
+    )
+    assert status == 2 and "header: column(s) label named more than once" in stderr
+    assert not out.exists()
