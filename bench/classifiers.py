@@ -59,7 +59,7 @@ def generate(out: Path, samples: int, seed: int, band) -> None:
     sets = [part for setting in band for part in ("--set", setting)]
     run(
         [tool("datagen"), "generate", "--config", str(CONFIG), "--samples", str(samples)]
-        + ["--seed", str(seed), "--out", str(out), *sets]
+        + ["--seed", str(seed), "--out", str(out), "--overwrite", *sets]
     )
 
 

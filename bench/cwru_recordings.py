@@ -114,7 +114,7 @@ def main(argv=None) -> int:
         return _bench(args, args.data, band)
     with tempfile.TemporaryDirectory(prefix="cwru_recordings_") as work:
         data = Path(work) / "cwru.h5"
-        run([tool("diagnosis"), "import", "cwru", args.cwru, "--out", data])
+        run([tool("diagnosis"), "import", "cwru", args.cwru, "--out", data, "--overwrite"])
         return _bench(args, data, band)
 
 

@@ -283,7 +283,11 @@ def background_cost(args) -> None:
     specs = {}
     for fs in (12000.0, 25600.0):
         for enabled in (False, True):
-            overrides = [f"simulation.fs={fs}", f"background.enabled={str(enabled).lower()}"]
+            overrides = [
+                f"simulation.fs={fs}",
+                f"randomize.resonance_frequency=[1000.0, {0.4 * fs}]",  # as --match caps it
+                f"background.enabled={str(enabled).lower()}",
+            ]
             if fs == 12000.0:  # the bundled excerpt's bearing, rate, speeds and classes
                 overrides = as_overrides(matched(EXCERPT, generic)) + overrides
             specs[(fs, "on" if enabled else "off")] = dataset_spec(

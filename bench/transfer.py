@@ -313,7 +313,7 @@ def _targets(args, work: Path, grades: GroupTable | None) -> list[Target]:
         if source is None:
             continue
         real = work / f"{prefix}.h5"
-        run([tool("diagnosis"), "import", importer, source, "--out", real])
+        run([tool("diagnosis"), "import", importer, source, "--out", real, "--overwrite"])
         if groups is not None:
             recording_groups(groups, real)  # an unknown recording stops here, not mid-run
         _, windows = resolve_windows(training_config(args, 0), real)
@@ -372,7 +372,8 @@ def _bench(args, work: Path, grades: GroupTable | None) -> int:
             background = ["--background", target.real] if args.healthy_baseline else []
             run(
                 [tool("datagen"), "generate", "--config", args.config, "--match", target.real]
-                + ["--samples", args.samples, "--seed", seed, "--out", source, *sets_options]
+                + ["--samples", args.samples, "--seed", seed, "--out", source, "--overwrite"]
+                + sets_options
                 + background
             )
             if target.importer == "manifest" and target.groups is None:

@@ -192,37 +192,60 @@ def machine_background(
     shape = (n_channels, length)
     shares = draw["shares"]
 
+    oscillators: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
     def phases(count: int) -> np.ndarray:
         return rng.uniform(0, 2 * math.pi, (n_channels, count, 1))
 
-    def tones(frequencies, amplitudes) -> np.ndarray:
-        frequencies = np.asarray(frequencies, dtype=float)[None, :, None]
-        amplitudes = np.asarray(amplitudes, dtype=float)[None, :, None]
-        angle = 2 * math.pi * frequencies * t + phases(frequencies.shape[1])
-        return (amplitudes * np.cos(angle)).sum(axis=1)
+    def tones(fundamental: float, orders, amplitudes) -> np.ndarray:
+        """sum_k a_k cos(h_k theta + phi_ck), theta = 2 pi f t, for increasing whole orders
+        h_k: cos(h theta) and sin(h theta) by the Chebyshev recurrence x_(h+1) = 2 cos(theta)
+        x_h - x_(h-1), one cosine and one sine in all instead of one per tone (the tones were
+        the background's main cost)."""
+        angles = phases(len(orders))[:, :, 0]
+        if fundamental not in oscillators:  # the shaft's and the supply's serve twice
+            theta = 2 * math.pi * fundamental * t
+            oscillators[fundamental] = np.cos(theta), np.sin(theta)
+        cos_h, sin_h = (x.copy() for x in oscillators[fundamental])  # rewritten in place below
+        twice = 2 * cos_h
+        cos_prev, sin_prev = np.ones(length), np.zeros(length)
+        reached, total = 1, np.zeros(shape)
+        for column, (order, amplitude) in enumerate(zip(orders, amplitudes, strict=True)):
+            for _ in range(order - reached):
+                # x_(h+1) = 2 cos(theta) x_h - x_(h-1), written over x_(h-1): no new array
+                cos_prev *= -1
+                cos_prev += twice * cos_h
+                sin_prev *= -1
+                sin_prev += twice * sin_h
+                cos_prev, cos_h = cos_h, cos_prev
+                sin_prev, sin_h = sin_h, sin_prev
+            reached = order
+            for channel in range(n_channels):
+                phase = angles[channel, column]
+                total[channel] += (amplitude * math.cos(phase)) * cos_h
+                total[channel] -= (amplitude * math.sin(phase)) * sin_h
+        return total
 
     components = {}
     k = np.arange(1, draw["shaft_harmonics"] + 1)
-    components["shaft"] = tones(k * shaft_hz, k ** -draw["shaft_decay"])
+    components["shaft"] = tones(shaft_hz, k.tolist(), k ** -draw["shaft_decay"])
     f_e = draw["electrical_frequency"]
     kept = {h: a for h, a in draw["electrical_amplitudes"].items() if h * f_e < BAND_LIMIT * fs}
     components["electrical"] = (
-        tones([h * f_e for h in kept], list(kept.values())) if kept else np.zeros(shape)
+        tones(f_e, list(kept), list(kept.values())) if kept else np.zeros(shape)
     )
     mesh = draw["mesh_frequency"]
     second = draw["mesh_harmonic"] if 2 * mesh < BAND_LIMIT * fs else 0.0
-    carrier = tones([mesh, 2 * mesh], [1.0, second])
-    sidebands = 1 + draw["mesh_sidebands"] * np.cos(2 * math.pi * shaft_hz * t + phases(1)[:, 0])
-    components["mesh"] = carrier * sidebands
+    carrier = tones(mesh, [1, 2], [1.0, second])
+    components["mesh"] = carrier * (1 + tones(shaft_hz, [1], [draw["mesh_sidebands"]]))
     white = rng.standard_normal(shape)
     noise = math.sqrt(1 - draw["noise_colour"]) * _unit_rms(white) + math.sqrt(
         draw["noise_colour"]
     ) * pink_noise(rng, shape)
     shaped = _resonant_path(noise, fs, draw["path"], direct=True)
-    modulation = 1 + draw["modulation_depth"] * np.cos(
-        2 * math.pi * draw["modulation_frequency"] * t + phases(1)[:, 0]
-    )
-    components["broadband"] = shaped * modulation
+    rate = draw["modulation_frequency"]  # 1x or 2 f_e
+    base, order = (f_e, 2) if np.isclose(rate, 2 * f_e) and rate != shaft_hz else (rate, 1)
+    components["broadband"] = shaped * (1 + tones(base, [order], [draw["modulation_depth"]]))
     components["impulses"] = _impulse_train(rng, draw, fs, shape)
     return {
         name: math.sqrt(shares[name]) * _unit_rms(signal) if shares[name] > 0 else np.zeros(shape)

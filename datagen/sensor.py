@@ -26,16 +26,17 @@ def resonance_filter(frequency: float, damping: float, fs: float) -> tuple[np.nd
         raise ValueError(f"resonance frequency must be in (0, fs/2 = {fs / 2}) Hz, got {frequency}")
     if not damping > 0:
         raise ValueError(f"resonance damping must be > 0, got {damping}")
+    # R(s) = w s / (s^2 + 2 zeta w s + w^2) (Q 2 zeta = 1) with s = k (1 - 1/z) / (1 + 1/z),
+    # k = w / tan(pi f / fs): the bilinear transform pre-warped to map `frequency` exactly,
+    # written out (scipy.signal.bilinear's polynomial algebra costs 2 ms a call).
     omega = 2 * np.pi * frequency
-    quality = 1 / (2 * damping)
-    numerator = [quality * 2 * damping * omega, 0.0]
-    denominator = [1.0, 2 * damping * omega, omega**2]
-    return sps.bilinear(numerator, denominator, fs=_prewarped_rate(frequency, fs))
-
-
-def _prewarped_rate(frequency: float, fs: float) -> float:
-    """Sampling rate for scipy.signal.bilinear that maps `frequency` exactly (pre-warping)."""
-    return np.pi * frequency / np.tan(np.pi * frequency / fs)
+    k = omega / np.tan(np.pi * frequency / fs)
+    a0 = k * k + 2 * damping * omega * k + omega**2
+    b = np.array([omega * k, 0.0, -omega * k]) / a0
+    a = np.array(
+        [1.0, (2 * omega**2 - 2 * k * k) / a0, (k * k - 2 * damping * omega * k + omega**2) / a0]
+    )
+    return b, a
 
 
 def transmission_path(

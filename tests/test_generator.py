@@ -311,6 +311,21 @@ def test_fault_lines_stand_out_in_the_envelope_spectra(order_spectra):
 # --- transmission path and noise --------------------------------------------------------------
 
 
+def test_the_resonance_filter_is_the_prewarped_bilinear_transform_of_its_analog_form():
+    from scipy import signal as sps
+
+    from datagen.sensor import resonance_filter
+
+    for frequency, damping, fs in ((3000.0, 0.03, 12000.0), (20000.0, 0.08, 64000.0)):
+        omega = 2 * np.pi * frequency
+        warped = np.pi * frequency / np.tan(np.pi * frequency / fs)
+        expected = sps.bilinear([omega, 0.0], [1.0, 2 * damping * omega, omega**2], fs=warped)
+        for mine, theirs in zip(resonance_filter(frequency, damping, fs), expected, strict=True):
+            np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-15)
+        _, response = sps.freqz(*resonance_filter(frequency, damping, fs), [frequency], fs=fs)
+        np.testing.assert_allclose(abs(response[0]), 1 / (2 * damping), rtol=1e-9)  # peak Q
+
+
 def test_transmission_path_passes_a_steady_input_without_ringing():
     # A record is a window of a running machine: the housing must not ring at its start as if
     # struck by a step (the resonances are band-passes, so a steady input passes unchanged).
