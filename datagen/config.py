@@ -343,12 +343,11 @@ def load_config(path: str | Path | None = None, overrides=()) -> dict[str, dict]
             sections = _flatten(tomllib.loads(text), source)
         except tomllib.TOMLDecodeError as error:
             raise ConfigError(f"{source}: malformed TOML: {error}") from None
-    for override in overrides:
+    checked = validate(sections, source)
+    for override in overrides:  # each checked on its own: a later one must not hide it
         section, key, value = parse_override(override)
-        sections.setdefault(section, {})[key] = value
-    if overrides and path is None:
-        source = "--set"
-    return _merge(DEFAULTS, validate(sections, source))
+        checked = _merge(checked, validate({section: {key: value}}, f"--set {override}"))
+    return _merge(DEFAULTS, checked)
 
 
 def to_toml(sections: dict[str, dict]) -> str:

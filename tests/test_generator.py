@@ -396,6 +396,18 @@ def test_nominal_mode_uses_the_configured_values():
 # --- config validation through the CLI ------------------------------------------------------
 
 
+def test_a_bad_set_is_named_as_the_set_even_when_another_option_replaces_it(tmp_path, capsys):
+    # a later --samples must not hide a bad --set dataset.samples, and the error names the
+    # --set, not the config file
+    out = tmp_path / "out.h5"
+    argv = ["generate", "--config", "configs/default.toml", "--out", str(out), "--samples", "4"]
+    status = main([*argv, "--set", "dataset.samples=many"])
+    stderr = capsys.readouterr().err
+    assert status == 2 and stderr.count("\n") == 1, stderr
+    assert "--set dataset.samples=many: dataset.samples must be of type int" in stderr
+    assert "default.toml" not in stderr and not out.exists()
+
+
 @pytest.mark.parametrize(
     "override, fragments",
     [

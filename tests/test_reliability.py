@@ -151,6 +151,34 @@ def test_byte_damage_in_any_sample_is_detected_and_named(tiny, forest, tmp_path,
         assert named in capsys.readouterr().err and not run.exists()
 
 
+CORRUPTIONS = 20
+
+
+def test_random_byte_damage_at_20_offsets_is_detected_every_time(tiny, tmp_path, capsys):
+    # 20 random offsets anywhere in the signals' stored chunks (the bulk of the file), one
+    # damaged copy each: every one is found by reading and by inspect --verify, naming the
+    # sample whose chunk holds the offset
+    spans = chunk_spans(tiny)
+    rng = np.random.default_rng(29)
+    total = sum(size for _, size in spans)
+    detected = 0
+    for position in rng.choice(total, size=CORRUPTIONS, replace=False):
+        sample = 0
+        while position >= spans[sample][1]:
+            position -= spans[sample][1]
+            sample += 1
+        offset = int(spans[sample][0] + position)
+        damaged = corrupted_copy(tiny, offset, tmp_path / f"random_{offset}.h5")
+        named = f"{damaged}: sample {sample} is damaged"
+        with pytest.raises(DatasetError, match=named):
+            read_dataset(damaged)
+        capsys.readouterr()
+        assert datagen(["inspect", "--verify", str(damaged)]) == 2
+        assert named in capsys.readouterr().err
+        detected += 1
+    assert detected == CORRUPTIONS
+
+
 def test_a_damage_found_in_a_loader_worker_is_named_on_one_line(tiny, tmp_path, capsys):
     start, size = chunk_spans(tiny)[6]
     damaged = corrupted_copy(tiny, start + size // 2, tmp_path / "damaged.h5")
