@@ -42,7 +42,6 @@ from diagnosis.baselines import fault_orders
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.evaluation import predict_proba
 
-ROOT = Path(__file__).resolve().parents[1]
 LINES = ("shaft", "ftf", "bpfo", "bpfi", "ball")
 RULE = {"bpfo": "outer", "bpfi": "inner", "ball": "ball"}
 """The rule's lines and the class each one names."""
@@ -91,9 +90,9 @@ def windows_of(signals: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    source = parser.add_mutually_exclusive_group()
+    source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--data", type=Path, help="an imported CWRU file")
-    source.add_argument("--cwru", type=Path, default=ROOT.parent / "shared/realdata/cwru")
+    source.add_argument("--cwru", type=Path, help="the CWRU 12 kHz drive-end .mat files")
     parser.add_argument("--model", type=Path, action="append", default=[], help="repeatable")
     parser.add_argument(
         "--simulated",

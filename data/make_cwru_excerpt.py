@@ -2,8 +2,7 @@
 (4 s healthy at 0 hp; 2 s of each of two inner, outer and ball faults at 0 and 2 hp), as 1 s
 samples at 12 kHz in m/s^2: 4 samples per class.
 
-Usage: python data/make_cwru_excerpt.py [CWRU_DIR] (default ../shared/realdata/cwru beside the
-repository).
+Usage: python data/make_cwru_excerpt.py CWRU_DIR (the CWRU 12 kHz drive-end .mat files).
 The source files' names and sha256 go into the root attribute ``source_files``.
 """
 
@@ -37,7 +36,6 @@ SECONDS = {
 """Source file -> seconds taken from its start."""
 REPOSITORY = Path(__file__).resolve().parent.parent
 OUT = REPOSITORY / "data" / "cwru_excerpt.h5"
-DEFAULT_SOURCE = REPOSITORY.parent / "shared" / "realdata" / "cwru"
 
 
 def main(directory: Path) -> None:
@@ -68,4 +66,6 @@ def main(directory: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT_SOURCE)
+    if len(sys.argv) != 2:
+        sys.exit("usage: python data/make_cwru_excerpt.py CWRU_DIR")
+    main(Path(sys.argv[1]))

@@ -7,9 +7,10 @@ sample in the condition ``recording`` so that ``--split by-condition --split-con
 --split-bins 0`` never puts parts of one recording on both sides.
 
 Sources: the CWRU Bearing Data Center 12 kHz drive-end set (`read_cwru_file`, `import_cwru`)
-and the MFPT Society fault data (`read_mfpt_file`, `import_mfpt`); see
-/work/shared/realdata/README.md for their provenance. Any file that cannot be read (not a
-MATLAB file, truncated, a Git LFS pointer, a missing variable, an unknown name) raises
+and the MFPT Society fault data (`read_mfpt_file`, `import_mfpt`; data by Eric Bechhoefer /
+MFPT Society, CC BY-NC-SA 4.0); the CWRU excerpt's provenance is in data/README.md. Any file
+that cannot be read (not a MATLAB file, truncated, a Git LFS pointer, a missing variable, an
+unknown name) raises
 `ImportFileError` naming it, and nothing is written.
 """
 

@@ -5,6 +5,7 @@ the one-line errors for bad files (exit status 2, the file named, nothing writte
 import contextlib
 import csv
 import io
+import os
 from pathlib import Path
 
 import h5py
@@ -26,7 +27,9 @@ from diagnosis.importers import (
 )
 
 EXCERPT = Path(__file__).resolve().parent.parent / "data" / "cwru_excerpt.h5"
-REALDATA = Path("/work/shared/realdata")
+REALDATA = Path(os.environ.get("BEARINGSIM_REALDATA", "/nonexistent"))
+"""A directory holding cwru/ and MANIFEST.csv of the real data (optional; the test that reads
+it is skipped without it)."""
 
 
 def run(argv) -> tuple[int, str, str]:
@@ -262,7 +265,7 @@ def test_bundled_cwru_excerpt():
     assert np.all((rms > 0.3) & (rms < 100))  # m/s^2: 0.03 .. 10 g
 
 
-@pytest.mark.skipif(not (REALDATA / "cwru").is_dir(), reason="needs /work/shared/realdata")
+@pytest.mark.skipif(not (REALDATA / "cwru").is_dir(), reason="set BEARINGSIM_REALDATA")
 def test_import_the_whole_cwru_directory_matches_the_manifest(tmp_path):
     out = tmp_path / "cwru.h5"
     status, _, stderr = run(["import", "cwru", REALDATA / "cwru", "--out", out])
