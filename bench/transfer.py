@@ -70,6 +70,7 @@ from diagnosis.checkpoint import load_checkpoint
 from diagnosis.data import WindowDataset
 from diagnosis.evaluation import DEFAULT_BANDS, HEALTHY, dataset_report, predict_proba
 from diagnosis.groups import GroupTable, read_groups, recording_groups
+from diagnosis.importers import manifest_table
 from diagnosis.training import TrainConfig, resolve_windows, window_text
 from diagnosis.transfer import FINETUNE_SOURCE_WEIGHT, TransferConfig, transfer
 
@@ -335,9 +336,8 @@ def _condition_groups(target: Target, source: Path, work: Path) -> GroupTable | 
     ...: the operating conditions in order of appearance); in the healthy-baseline mode also
     "background conditions" and "other conditions": whether a healthy recording of that
     condition is in the source's background. None where the manifest has no such column."""
-    with open(target.source, newline="", encoding="utf-8-sig") as stream:
-        rows = list(csv.DictReader(stream))
-    if not rows or "condition" not in rows[0] or "recording" not in rows[0]:
+    rows = manifest_table(target.source)  # as `diagnosis import manifest` reads it
+    if "condition" not in rows[0] or "recording" not in rows[0]:
         return None
     conditions = list(dict.fromkeys(row["condition"] for row in rows))
     record = baseline_samples(read_dataset(source, load_signals=False).attrs)

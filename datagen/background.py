@@ -43,6 +43,7 @@ import numpy as np
 
 from .geometry import BearingGeometry, characteristic_frequencies
 from .sensor import pink_noise, transmission_path
+from .signals import rms
 
 COMPONENTS = ("shaft", "electrical", "mesh", "broadband", "impulses")
 BEARING_CLEARANCE = 0.05
@@ -93,8 +94,8 @@ def _integer(rng: np.random.Generator, bounds) -> int:
 
 
 def _unit_rms(x: np.ndarray) -> np.ndarray:
-    rms = np.sqrt(np.mean(x**2, axis=-1, keepdims=True))
-    return x / np.where(rms > 0, rms, 1.0)
+    level = rms(x)
+    return x / np.where(level > 0, level, 1.0)
 
 
 def _resonant_path(x: np.ndarray, fs: float, path: dict, direct: bool) -> np.ndarray:
@@ -281,7 +282,7 @@ def background_conditions(draw: dict, components: dict[str, np.ndarray], scale: 
     """The per-sample conditions of a background (docs/schema.md): each component's rms in the
     stored signal (m/s^2, the channels' mean, after `scale` [C, 1]) and the drawn frequencies."""
     conditions = {
-        f"background_{name}_rms": float(np.mean(np.sqrt(np.mean((signal * scale) ** 2, axis=-1))))
+        f"background_{name}_rms": float(np.mean(rms(signal * scale)))
         for name, signal in components.items()
     }
     conditions.update(

@@ -31,6 +31,7 @@ from .integrator import OperatingPoint, simulate
 from .model import SystemParameters
 from .motion import Motion, ornstein_uhlenbeck
 from .sensor import add_noise, transmission_path
+from .signals import rms
 
 DEFECT_KINDS = ("inner", "outer", "ball")
 CLASS_ALIASES = {"healthy": (), "compound": ("ball", "outer")}
@@ -392,18 +393,18 @@ def _on_baseline(
     segment, which, start = baseline.segment(rng, spec.length)
     ratio_db = _uniform(rng, spec.sections["background"]["ratio_db"])
     draw["rpm"] = baseline.run_rpm[which]
-    setup, conditions, motion = _setup(spec, kinds, draw)
-    if not kinds:
+    if not kinds:  # nothing simulated: no drawn quantity describes the sample
         conditions = {name: np.nan for name in CONDITION_UNITS} | {"rpm": draw["rpm"]}
         signal = segment
     else:
+        setup, conditions, motion = _setup(spec, kinds, draw)
         bearing = _bearing_signal(spec, setup, motion)
         bearing = (
             apply_path(bearing, baseline.ar)
             if baseline.ar is not None
             else _drawn_path(spec, bearing, draw)
         )
-        scale = _rms(segment) / _rms(bearing) * 10 ** (ratio_db / 20)
+        scale = rms(segment) / rms(bearing) * 10 ** (ratio_db / 20)
         signal = segment + bearing * scale
         conditions["background_ratio_db"] = ratio_db
         unused = ["snr_db", "noise_colour", "sensor_gain"]
@@ -415,13 +416,8 @@ def _on_baseline(
     first, per_sample = baseline.run_samples[which], baseline.runs[which].shape[-1]
     conditions["baseline_sample"] = float(first[start * len(first) // per_sample])
     conditions["baseline_offset_s"] = baseline.run_offset[which] + start / spec.fs
-    conditions["background_rms"] = float(np.mean(_rms(segment)))
+    conditions["background_rms"] = float(np.mean(rms(segment)))
     return Sample(label, signal.astype(np.float32), conditions)
-
-
-def _rms(x: np.ndarray) -> np.ndarray:
-    """Root mean square along the last axis, kept as [..., 1]."""
-    return np.sqrt(np.mean(x**2, axis=-1, keepdims=True))
 
 
 def with_baseline(spec: DatasetSpec, baseline: HealthyBaseline) -> DatasetSpec:
@@ -465,11 +461,12 @@ def _machine_background(
     components = machine_background(draw, shaft_hz, spec.fs, *bearing.shape)
     # the components are independent but not exactly uncorrelated over a finite record: the
     # sum's own rms sets the exact ratio
-    scale = _rms(bearing) / 10 ** (ratio_db / 20) / _rms(sum(components.values()))
-    background = sum(components.values()) * scale
+    total = sum(components.values())
+    scale = rms(bearing) / 10 ** (ratio_db / 20) / rms(total)
+    background = total * scale
     conditions.update(background_conditions(draw, components, scale))
     conditions["background_ratio_db"] = ratio_db
-    conditions["background_rms"] = float(np.mean(np.sqrt(np.mean(background**2, axis=-1))))
+    conditions["background_rms"] = float(np.mean(rms(background)))
     return background
 
 

@@ -11,6 +11,11 @@ import numpy as np
 from scipy import signal as sps
 
 
+def rms(x: np.ndarray) -> np.ndarray:
+    """Root mean square of `x` along the last axis, kept as [..., 1] (the unit of x)."""
+    return np.sqrt(np.mean(np.square(x), axis=-1, keepdims=True))
+
+
 def amplitude_spectrum(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     """Single-sided amplitude spectrum of `x` (last axis) sampled at `fs` Hz, Hann window.
 

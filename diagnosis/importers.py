@@ -694,7 +694,7 @@ spreadsheets write where the decimal mark is a comma)."""
 _INTEGER = re.compile(r"[+-]?\d+")
 
 
-def _manifest_table(manifest: Path) -> list[dict]:
+def manifest_table(manifest: Path) -> list[dict]:
     """The rows of a manifest as dicts of lower-case column names: UTF-8 with or without a
     byte order mark (Excel writes one), ',' or ';' between cells, header names in any case
     with any spaces around them. Raises ImportFileError for an unreadable file, a column
@@ -813,7 +813,7 @@ def read_manifest(
     unreadable cell or file, a constant (e.g. all-zero) signal, one signal listed twice,
     rows of one recording with another label or rpm."""
     manifest = Path(manifest)
-    rows = _manifest_table(manifest)
+    rows = manifest_table(manifest)
     if bearing_name is not None:
         try:
             chosen = (bearing(bearing_name), f"--bearing {bearing_name!r}")
