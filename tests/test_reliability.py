@@ -747,7 +747,8 @@ def test_kill_9_at_random_points_then_resume_equals_an_uninterrupted_run(uninter
     """KILLS kills (SIGKILL) of `datagen generate --resume`, each at a random time within
     KILL_WINDOW_S of the process's first write to the partial file, each followed by another
     --resume (itself killed, until the last, which completes). A run that completes before its
-    kill is checked and removed, and a new chain starts. The counts are printed (pytest -s)
+    kill (or is killed between the rename of its partial file and its exit) is checked and
+    removed, and a new chain starts. The counts are printed (pytest -s)
     for docs/reliability.md."""
     rng = np.random.default_rng(20)
     out, partial = tmp_path / "data.h5", partial_path(tmp_path / "data.h5")
@@ -762,13 +763,16 @@ def test_kill_9_at_random_points_then_resume_equals_an_uninterrupted_run(uninter
         process.kill()
         stderr = process.communicate()[1].decode()
         tally["kills"] += 1
-        if process.returncode == 0:  # the run ended before the kill: a chain complete
+        # The run ended before the kill, or the kill landed after the rename of the partial
+        # file and before the exit: either way a chain complete.
+        if process.returncode == 0 or out.exists():
+            assert process.returncode in (0, -signal.SIGKILL), stderr
+            assert not partial.exists()
             tally["completed_first"] += 1
             assert_same_dataset(out, uninterrupted)
             out.unlink()
             continue
         assert process.returncode == -signal.SIGKILL, stderr
-        assert not out.exists()
         tally["mid_run"] += 1
         after = partial_progress(partial)
         if after is None:
