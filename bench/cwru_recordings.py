@@ -40,7 +40,6 @@ from datagen.io import read_dataset
 from datagen.signals import amplitude_at, envelope_spectrum
 from diagnosis.baselines import fault_orders
 from diagnosis.checkpoint import load_checkpoint
-from diagnosis.evaluation import predict_proba
 
 LINES = ("shaft", "ftf", "bpfo", "bpfi", "ball")
 RULE = {"bpfo": "outer", "bpfi": "inner", "ball": "ball"}
@@ -141,7 +140,7 @@ def _bench(args, path: Path, band) -> int:
     for model_path in args.model:
         trained = load_checkpoint(model_path)
         dataset = trained.dataset(path)
-        proba = predict_proba(trained, dataset)
+        proba = trained.predict_proba(dataset)
         verdicts[str(model_path)] = np.array(trained.label_names)[proba.argmax(axis=1)]
         sample_of[str(model_path)] = dataset.samples
 

@@ -17,15 +17,18 @@ import os
 import platform
 import shlex
 import sys
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
 import numba
 from common import cpu_model, median_wall_times  # bench/common.py, beside this script
 
-from datagen.config import FAULTS, build_setup, load_config
-from datagen.integrator import DEFAULT_MAX_STEP, SampleGrid, simulate
+from datagen.config import build_spec, load_config
+from datagen.faults import FAULTS
+from datagen.integrator import SampleGrid, simulate
 from datagen.reference import simulate_reference
+from datagen.spec import DEFAULT_MAX_STEP
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper_er16k.toml"
 # From t = 0 through the pitted ball's first pass of the load zone (about 61-69 ms).
@@ -49,29 +52,32 @@ def main():
     numba.set_num_threads(1)
 
     config = load_config(CONFIG)
-    setups = {fault: build_setup(config, fault, str(CONFIG)) for fault in FAULTS}
-    options = setups["healthy"].options
-    fs, record = options["fs"], {key: options[key] for key in ("duration", "settle")}
+    specs = {fault: build_spec(config, fault, str(CONFIG)) for fault in FAULTS}
+    fs, duration, settle = (getattr(specs["healthy"], key) for key in ("fs", "duration", "settle"))
+    record = {"duration": duration, "settle": settle}
 
-    def run(solver, setup, record):
-        options = {**setup.options, **record, "max_step": DEFAULT_MAX_STEP}
-        return solver(setup.geometry, setup.operating, setup.defects, setup.system, **options)
+    def runs(record):
+        """The specs of every fault with the record `record` at the default step."""
+        return {
+            fault: replace(spec, **record, max_step=DEFAULT_MAX_STEP)
+            for fault, spec in specs.items()
+        }
 
-    run(simulate, setups["compound"], {"duration": 0.01, "settle": 0.0})  # JIT warm-up
+    simulate(replace(specs["compound"], duration=0.01, settle=0.0))  # JIT warm-up
 
     numba_walls = median_wall_times(
         args.repeats,
-        {fault: partial(run, simulate, setup, record) for fault, setup in setups.items()},
+        {fault: partial(simulate, spec) for fault, spec in runs(record).items()},
     )
     reference_walls = median_wall_times(
         args.reference_repeats,
         {
-            fault: partial(run, simulate_reference, setup, REFERENCE_RECORD)
-            for fault, setup in setups.items()
+            fault: partial(simulate_reference, spec)
+            for fault, spec in runs(REFERENCE_RECORD).items()
         },
     )
     rows = []
-    for fault in setups:
+    for fault in specs:
         numba_rate = simulated_seconds(fs, **record) / numba_walls[fault]
         reference_rate = simulated_seconds(fs, **REFERENCE_RECORD) / reference_walls[fault]
         rows.append((fault, numba_rate, reference_rate, numba_rate / reference_rate))

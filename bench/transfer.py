@@ -68,7 +68,7 @@ from datagen.baseline import baseline_samples
 from datagen.io import read_dataset
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.data import WindowDataset
-from diagnosis.evaluation import DEFAULT_BANDS, HEALTHY, dataset_report, predict_proba
+from diagnosis.evaluation import DEFAULT_BANDS, HEALTHY, dataset_report
 from diagnosis.groups import GroupTable, read_groups, recording_groups
 from diagnosis.importers import manifest_table
 from diagnosis.training import TrainConfig, resolve_windows, window_text
@@ -115,7 +115,7 @@ def score(run_dir: Path, target: Target, test_samples: list[int]) -> dict:
     trained = load_checkpoint(run_dir)
     dataset = WindowDataset(target.real, samples=np.asarray(test_samples), **trained.input_config)
     groups = None if target.groups is None else recording_groups(target.groups, target.real)
-    proba = predict_proba(trained, dataset)
+    proba = trained.predict_proba(dataset)
     return dataset_report(dataset, proba, trained.label_names, DEFAULT_BANDS, groups)
 
 

@@ -1,4 +1,4 @@
-"""TOML configuration of a simulation: loading, validation, overrides, and model objects.
+"""TOML configuration of a simulation: loading, validation, overrides, and the simulation spec.
 
 Units are SI (m, kg, N, s, Hz, N/m, N s/m, Pa) except angles, which are given in degrees in keys
 ending in ``_deg``, and the outer-race defect position, given as a clock position (``clock``,
@@ -12,30 +12,20 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from dataclasses import dataclass
+from collections.abc import Collection
 from pathlib import Path
 
 import tomli_w
 
-from .defects import PROFILES, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
+from .defects import BallDefect, Defect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
+from .faults import FAULTS, class_defects
 from .geometry import BearingGeometry, bearing
-from .integrator import OperatingPoint, Simulation, simulate
-from .model import SystemParameters
-
-FAULTS = ("healthy", "inner", "outer", "ball", "compound")
-"""Fault names in label order, the same as the generator's default classes: compound = ball +
-outer race (the reference paper's case)."""
-FAULT_DEFECTS = {
-    "healthy": (),
-    "outer": ("outer",),
-    "inner": ("inner",),
-    "ball": ("ball",),
-    "compound": ("ball", "outer"),
-}
+from .spec import OperatingPoint, SimulationSpec, SystemParameters
 
 
 class ConfigError(ValueError):
-    """A configuration is malformed or names an impossible setup."""
+    """A configuration is malformed or names an impossible setup (the message names the
+    source and the key)."""
 
 
 _GEOMETRY_KEYS = {
@@ -193,7 +183,7 @@ DEFAULTS: dict[str, dict] = {
     "dataset": {
         "samples": 100,
         "seed": 0,
-        "classes": ["healthy", "inner", "outer", "ball", "compound"],
+        "classes": list(FAULTS),
         "randomize": True,
         "batch": 32,
     },
@@ -330,8 +320,31 @@ def parse_override(text: str) -> tuple[str, str, object]:
 
 
 def load_config(path: str | Path | None = None, overrides=()) -> dict[str, dict]:
-    """Read a TOML config (or only the defaults if `path` is None), apply `overrides`
-    ('section.key=value'), validate, and return the resolved sections."""
+    """Read a config: the built-in defaults, replaced by a TOML file's values, then by
+    overrides.
+
+    Parameters
+    ----------
+    path : str, pathlib.Path or None
+        A TOML file (docs/config.md; a bundled one by name: `datagen.resources.config_path`);
+        None: the defaults alone.
+    overrides : iterable of str
+        ``"section.key=value"`` texts, the value in TOML syntax (a bare word is text),
+        applied in order, each validated on its own.
+
+    Returns
+    -------
+    dict of str to dict
+        The resolved sections, ``"section"`` (dotted for nested tables, ``"defects.outer"``)
+        -> key -> value, in the units of docs/config.md: `build_spec` and
+        `datagen.generator.dataset_spec` read them.
+
+    Raises
+    ------
+    ConfigError
+        For an unreadable file, malformed TOML, an unknown section or key, or a value of the
+        wrong type, naming the source and the key.
+    """
     source = str(path) if path is not None else "defaults"
     sections: dict[str, dict] = {}
     if path is not None:
@@ -361,23 +374,6 @@ def to_toml(sections: dict[str, dict]) -> str:
     return tomli_w.dumps(document)
 
 
-@dataclass(frozen=True)
-class SimulationSetup:
-    """Everything `integrator.simulate` needs, built from a config and a fault name."""
-
-    geometry: BearingGeometry
-    operating: OperatingPoint
-    defects: tuple
-    system: SystemParameters
-    options: dict  # keyword arguments of simulate()
-    channels: tuple[str, ...]
-    fault: str
-
-    def run(self) -> Simulation:
-        """Simulate this setup."""
-        return simulate(self.geometry, self.operating, self.defects, self.system, **self.options)
-
-
 def _geometry(table: dict) -> BearingGeometry:
     """A catalogue bearing (bearing.name) with any geometry key overriding it, or a fully
     user-defined bearing when n_balls, ball_diameter and pitch_diameter are all given."""
@@ -396,68 +392,98 @@ def _geometry(table: dict) -> BearingGeometry:
     return BearingGeometry(**{**base.to_dict(), **fields})
 
 
-def build_setup(sections: dict[str, dict], fault: str, source: str = "config") -> SimulationSetup:
-    """Model objects for `fault` (one of FAULTS) from resolved config sections; physical
-    impossibilities (negative load, a defect wider than the ball, ...) raise ConfigError."""
+def build_spec(sections: dict[str, dict], fault: str, source: str = "config") -> SimulationSpec:
+    """The simulation spec of one fault case of a config (what ``datagen simulate`` runs).
+
+    Parameters
+    ----------
+    sections : dict of str to dict
+        Resolved config sections (`load_config`).
+    fault : str
+        One of `datagen.faults.FAULTS`: ``healthy``, ``inner``, ``outer``, ``ball`` or
+        ``compound`` (ball + outer race); the config's ``[defects.KIND]`` tables give the
+        defects.
+    source : str
+        The config's name in error messages.
+
+    Returns
+    -------
+    SimulationSpec
+        The run, at the config's nominal values; `datagen.integrator.simulate` runs it.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown fault or a physical impossibility (a load <= 0, a defect wider than
+        the ball, an unknown bearing, ...), naming the source and the key.
+    """
     if fault not in FAULTS:
         raise ConfigError(f"unknown fault {fault!r}; allowed: {', '.join(FAULTS)}")
     try:
         geometry = _geometry(sections["bearing"])
-        system = SystemParameters(**sections.get("system", {}))
         op = sections["operating"]
-        operating = OperatingPoint(op["rpm"], op["load"])
-        defects = tuple(
-            _defect(kind, sections[f"defects.{kind}"], geometry) for kind in FAULT_DEFECTS[fault]
-        )
         sim = sections["simulation"]
-        channels = tuple(sim["channels"])
-        if (
-            not channels
-            or any(c not in CHANNELS for c in channels)
-            or len(set(channels)) != len(channels)
-        ):
-            raise ValueError(
-                f"simulation.channels must be a non-empty list of distinct "
-                f"{', '.join(CHANNELS)}, got {sim['channels']!r}"
-            )
-        for key in ("fs", "duration", "max_step"):
-            if not sim[key] > 0:
-                raise ValueError(f"simulation.{key} must be > 0, got {sim[key]!r}")
-        if not sim["settle"] >= 0:
-            raise ValueError(f"simulation.settle must be >= 0 s, got {sim['settle']!r}")
         if "length" in sim and not sim["length"] > 0:
             raise ValueError(f"simulation.length must be > 0 samples, got {sim['length']!r}")
-        options = {
-            # a length in samples, when given, sets the duration
-            "duration": sim["length"] / sim["fs"] if "length" in sim else sim["duration"],
-            "fs": sim["fs"],
-            "settle": sim["settle"],
-            "max_step": sim["max_step"],
-            "cage_angle0": math.radians(sim["cage_angle_deg"]),
-            "hertz_constant": _hertz(sections["bearing"]),
-            "unbalance": op["unbalance"],
-            "unbalance_phase": math.radians(op["unbalance_phase_deg"]),
-            "misalignment": op["misalignment"],
-            "misalignment_phase": math.radians(op["misalignment_phase_deg"]),
-        }
+        kinds = class_defects(fault)
+        # a length in samples, when given, sets the duration (the spec refuses an fs <= 0)
+        if "length" in sim and sim["fs"] > 0:
+            duration = sim["length"] / sim["fs"]
+        else:
+            duration = sim["duration"]
+        return SimulationSpec(
+            geometry,
+            OperatingPoint(
+                op["rpm"],
+                op["load"],
+                op["unbalance"],
+                math.radians(op["unbalance_phase_deg"]),
+                op["misalignment"],
+                math.radians(op["misalignment_phase_deg"]),
+            ),
+            build_defects(kinds, {kind: sections[f"defects.{kind}"] for kind in kinds}),
+            SystemParameters(**sections.get("system", {})),
+            fs=sim["fs"],
+            duration=duration,
+            settle=sim["settle"],
+            max_step=sim["max_step"],
+            hertz_constant=sections["bearing"].get("hertz_constant"),
+            cage_angle0=math.radians(sim["cage_angle_deg"]),
+        )
     except ValueError as error:
         raise ConfigError(f"{source}: {error}") from None
-    return SimulationSetup(geometry, operating, defects, system, options, channels, fault)
 
 
-def _hertz(table: dict):
-    value = table.get("hertz_constant")
-    if value is not None and not value > 0:
-        raise ValueError(f"bearing.hertz_constant must be > 0 N/m^1.5, got {value!r}")
-    return value
-
-
-def _defect(kind: str, table: dict, geometry: BearingGeometry):
-    if table.get("profile", "rectangular") not in PROFILES:
-        raise ValueError(
-            f"defects.{kind}.profile must be one of {', '.join(PROFILES)}, got {table['profile']!r}"
+def output_channels(sections: dict[str, dict], source: str = "config") -> tuple[str, ...]:
+    """The acceleration channels to write (simulation.channels, of CHANNELS), in order."""
+    channels = tuple(sections["simulation"]["channels"])
+    if (
+        not channels
+        or any(c not in CHANNELS for c in channels)
+        or len(set(channels)) != len(channels)
+    ):
+        raise ConfigError(
+            f"{source}: simulation.channels must be a non-empty list of distinct "
+            f"{', '.join(CHANNELS)}, got {sections['simulation']['channels']!r}"
         )
-    try:
+    return channels
+
+
+_DEFECT_ORDER = ("outer", "inner", "ball")
+"""The order of the defects of a spec, whatever the order of the class's kinds: the kernel sums
+the defects' drops in order, and with three of them the order can change the last bit."""
+
+
+def build_defects(kinds: Collection[str], tables: dict[str, dict]) -> tuple[Defect, ...]:
+    """The defects of the kinds `kinds` from their [defects.KIND] values `tables[kind]`: size
+    (`width` or `diameter`, m), `depth` (m), position (`clock`, h, on the outer race;
+    `angle_deg`, deg, elsewhere), `ball` (index of the pitted ball) and `profile`; in the order
+    outer, inner, ball. The one builder of defects, for the configs and the generator's draws."""
+    defects = []
+    for kind in _DEFECT_ORDER:
+        if kind not in kinds:
+            continue
+        table = tables[kind]
         if kind == "outer":
             defect = OuterRaceDefect(
                 table["width"], table["depth"], clock_to_angle(table["clock"]), table["profile"]
@@ -474,7 +500,5 @@ def _defect(kind: str, table: dict, geometry: BearingGeometry):
                 math.radians(table["angle_deg"]),
                 table["profile"],
             )
-        defect.pack(geometry)  # validates sizes against the bearing
-    except ValueError as error:
-        raise ValueError(f"defects.{kind}: {error}") from None
-    return defect
+        defects.append(defect)
+    return tuple(defects)

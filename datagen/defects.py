@@ -18,37 +18,23 @@ Two entry/exit profiles are offered:
 
 Angles follow the model's convention: measured from +x (horizontal) towards +y (up), so the load
 zone centre under a downward load is at -pi/2 ("6 o'clock").
+
+Each defect validates itself when it is made; `check_fits` checks it against a bearing (the
+simulation spec, datagen/spec.py, does so for its defects). The kernel reads them packed into a
+table by `datagen.model.pack`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-import numpy as np
+from typing import ClassVar
 
 from ._jit import kernel
+from .faults import SIZE_KEYS
 from .geometry import BearingGeometry
 
 PROFILES = ("rectangular", "smoothed")
-
-# Layout of one row of the packed defect table read by the numba kernel.
-(
-    KIND,
-    COS_HALF_WIDTH,
-    SIN_HALF_WIDTH,
-    DEPTH,
-    COS_POSITION,
-    SIN_POSITION,
-    PROFILE,
-    BALL_INDEX,
-    BALL_RADIUS,
-    OUTER_RADIUS,
-    INNER_RADIUS,
-    POSITION,
-) = range(12)
-DEFECT_FIELDS = 12
-OUTER_KIND, INNER_KIND, BALL_KIND = 0.0, 1.0, 2.0
 
 
 def clock_to_angle(clock: float) -> float:
@@ -66,33 +52,83 @@ def defect_drop(half_chord, ball_radius, race_radius, concave, depth):
     return min(depth, ball_sag - race_sag if concave else ball_sag + race_sag)
 
 
-def _check_profile(profile: str):
+def check_profile(profile: str, key: str) -> None:
+    """Raise ValueError unless `profile` (the value of config key `key`) is one of PROFILES."""
     if profile not in PROFILES:
-        raise ValueError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}")
+        raise ValueError(f"{key} must be one of {', '.join(PROFILES)}, got {profile!r}")
 
 
-def _check_size(kind: str, name: str, value: float, geometry: BearingGeometry):
-    if not value > 0:
-        raise ValueError(f"{kind} defect {name} must be > 0 m, got {value!r}")
-    if value >= geometry.ball_diameter:
+def _check(defect: Defect) -> None:
+    """The checks every defect passes on its own: size (m) and depth (m) > 0, a finite angle
+    (rad), a known profile; messages name the [defects.KIND] config key."""
+    section = f"defects.{defect.kind}"
+    size_key = SIZE_KEYS[defect.kind]
+    size = getattr(defect, size_key)
+    if not size > 0:
+        raise ValueError(f"{section}.{size_key} must be > 0 m, got {size!r}")
+    if not defect.depth > 0:
+        raise ValueError(f"{section}.depth must be > 0 m, got {defect.depth!r}")
+    if not math.isfinite(defect.angle):
+        raise ValueError(f"{section}: the defect angle must be finite, got {defect.angle!r}")
+    check_profile(defect.profile, f"{section}.profile")
+
+
+def check_fits(defect: Defect, geometry: BearingGeometry) -> None:
+    """Raise ValueError unless `defect` fits the bearing `geometry`: its size (m) below the ball
+    diameter, a pit's ball one of the bearing's balls."""
+    size_key = SIZE_KEYS[defect.kind]
+    size = getattr(defect, size_key)
+    if not size < geometry.ball_diameter:
         raise ValueError(
-            f"{kind} defect {name} ({value!r} m) must be smaller than the ball diameter "
-            f"({geometry.ball_diameter!r} m)"
+            f"defects.{defect.kind}.{size_key} ({size!r} m) must be smaller than the ball "
+            f"diameter ({geometry.ball_diameter!r} m)"
+        )
+    if isinstance(defect, BallDefect) and not defect.ball < geometry.n_balls:
+        raise ValueError(
+            f"defects.ball.ball must be in 0..{geometry.n_balls - 1} (the bearing's balls), "
+            f"got {defect.ball!r}"
         )
 
 
 @dataclass(frozen=True)
 class OuterRaceDefect:
-    """A spall on the stationary outer race.
+    """A spall on the stationary outer race: every ball that passes drops into it (BPFO).
 
-    width: chord b along the raceway, m; depth: h, m; angle: centre position, rad (default
-    -pi/2, 6 o'clock, centre of the load zone); profile: 'rectangular' or 'smoothed'.
+    Parameters
+    ----------
+    width : float
+        Chord b of the spall along the raceway, m.
+    depth : float
+        Depth h, m (the drop is the smaller of h and the ball's geometric sag into the chord).
+    angle : float
+        Centre position, rad from +x towards +y (default -pi/2: 6 o'clock, the centre of the
+        load zone; `clock_to_angle` converts a clock position).
+    profile : str
+        ``"rectangular"`` (the drop jumps at the edges) or ``"smoothed"`` (it follows the
+        ball's path into the gap).
+
+    Raises
+    ------
+    ValueError
+        For a size <= 0, a value that is not finite or an unknown profile.
+
+    References
+    ----------
+    .. [1] The 4-DOF shaft + pedestal compound ball + outer-race fault model of Lanzhou
+       University of Technology (NSFC grant 51765034), verified on the ER-16K bearing of a
+       SpectraQuest rig: eqs. 1-17.
+    .. [2] Patil et al., Int. J. Mech. Sci. 52 (2010) 1193: the time-varying displacement
+       approach.
     """
 
     width: float
     depth: float
     angle: float = -math.pi / 2
     profile: str = "rectangular"
+    kind: ClassVar[str] = "outer"
+
+    def __post_init__(self):
+        _check(self)
 
     def half_angle(self, geometry: BearingGeometry) -> float:
         """Half the angular extent of the defect seen from the bearing centre, rad."""
@@ -104,34 +140,40 @@ class OuterRaceDefect:
             self.width / 2, geometry.ball_radius, geometry.outer_raceway_radius, True, self.depth
         )
 
-    def pack(self, geometry: BearingGeometry) -> np.ndarray:
-        _check_size("outer-race", "width", self.width, geometry)
-        if not self.depth > 0:
-            raise ValueError(f"outer-race defect depth must be > 0 m, got {self.depth!r}")
-        _check_profile(self.profile)
-        return _row(
-            OUTER_KIND,
-            self.half_angle(geometry),
-            self.depth,
-            self.angle,
-            self.profile,
-            -1,
-            geometry,
-        )
-
 
 @dataclass(frozen=True)
 class InnerRaceDefect:
-    """A spall on the rotating inner race.
+    """A spall on the rotating inner race: it turns with the shaft and meets the balls at BPFI.
 
-    width: chord b along the raceway, m; depth: h, m; angle: position at t = 0, rad (it turns
-    with the shaft); profile: 'rectangular' or 'smoothed'.
+    Parameters
+    ----------
+    width : float
+        Chord b of the spall along the raceway, m.
+    depth : float
+        Depth h, m.
+    angle : float
+        Position at t = 0, rad from +x towards +y (it turns with the shaft).
+    profile : str
+        ``"rectangular"`` or ``"smoothed"``, as for `OuterRaceDefect`.
+
+    Raises
+    ------
+    ValueError
+        For a size <= 0, a value that is not finite or an unknown profile.
+
+    References
+    ----------
+    Those of `OuterRaceDefect`.
     """
 
     width: float
     depth: float
     angle: float = -math.pi / 2
     profile: str = "rectangular"
+    kind: ClassVar[str] = "inner"
+
+    def __post_init__(self):
+        _check(self)
 
     def half_angle(self, geometry: BearingGeometry) -> float:
         """Half the angular extent of the defect seen from the bearing centre, rad."""
@@ -143,31 +185,37 @@ class InnerRaceDefect:
             self.width / 2, geometry.ball_radius, geometry.inner_raceway_radius, False, self.depth
         )
 
-    def pack(self, geometry: BearingGeometry) -> np.ndarray:
-        _check_size("inner-race", "width", self.width, geometry)
-        if not self.depth > 0:
-            raise ValueError(f"inner-race defect depth must be > 0 m, got {self.depth!r}")
-        _check_profile(self.profile)
-        return _row(
-            INNER_KIND,
-            self.half_angle(geometry),
-            self.depth,
-            self.angle,
-            self.profile,
-            -1,
-            geometry,
-        )
-
 
 @dataclass(frozen=True)
 class BallDefect:
-    """A pit on one ball.
+    """A pit on one ball: it strikes the outer and the inner race once each per ball turn
+    (2 BSF).
 
-    diameter: pit diameter L, m; depth: pit depth, m; ball: index of the faulty ball (0-based);
-    angle: angle of the pit on the ball at t = 0, rad, measured from the ball's contact with the
-    outer race (pi = facing the inner race). The pit angle advances at the ball spin rate, so the
-    pit meets the outer race near angle 0 and the inner race near pi: two impacts per ball
-    revolution. profile: 'rectangular' or 'smoothed'.
+    Parameters
+    ----------
+    diameter : float
+        Pit diameter L, m.
+    depth : float
+        Pit depth, m.
+    ball : int
+        Index of the faulty ball (0-based).
+    angle : float
+        Angle of the pit on the ball at t = 0, rad, from the ball's contact with the outer race
+        (pi: facing the inner race). It advances at the ball spin rate, so the pit meets the
+        outer race near 0 and the inner race near pi.
+    profile : str
+        ``"rectangular"`` or ``"smoothed"``, as for `OuterRaceDefect`.
+
+    Raises
+    ------
+    ValueError
+        For a size <= 0, a value that is not finite, a ball index < 0 or an unknown profile.
+
+    References
+    ----------
+    .. [1] The 4-DOF shaft + pedestal compound ball + outer-race fault model of Lanzhou
+       University of Technology (NSFC grant 51765034), verified on the ER-16K bearing of a
+       SpectraQuest rig: eqs. 1-17 (with an outer-race spall: the compound fault).
     """
 
     diameter: float
@@ -175,6 +223,12 @@ class BallDefect:
     ball: int = 0
     angle: float = 0.0
     profile: str = "rectangular"
+    kind: ClassVar[str] = "ball"
+
+    def __post_init__(self):
+        _check(self)
+        if not (int(self.ball) == self.ball and self.ball >= 0):
+            raise ValueError(f"defects.ball.ball must be an index >= 0, got {self.ball!r}")
 
     def half_angle(self, geometry: BearingGeometry) -> float:
         """Half the angular extent of the pit seen from the ball centre, rad."""
@@ -189,45 +243,6 @@ class BallDefect:
             defect_drop(half, r, geometry.inner_raceway_radius, False, self.depth),
         )
 
-    def pack(self, geometry: BearingGeometry) -> np.ndarray:
-        _check_size("ball", "diameter", self.diameter, geometry)
-        if not self.depth > 0:
-            raise ValueError(f"ball defect depth must be > 0 m, got {self.depth!r}")
-        if not 0 <= self.ball < geometry.n_balls:
-            raise ValueError(
-                f"ball defect ball index must be in 0..{geometry.n_balls - 1}, got {self.ball!r}"
-            )
-        _check_profile(self.profile)
-        return _row(
-            BALL_KIND,
-            self.half_angle(geometry),
-            self.depth,
-            self.angle,
-            self.profile,
-            self.ball,
-            geometry,
-        )
-
 
 Defect = OuterRaceDefect | InnerRaceDefect | BallDefect
-
-
-def _row(kind, half_angle, depth, position, profile, ball, geometry):
-    row = np.zeros(DEFECT_FIELDS)
-    row[KIND] = kind
-    row[COS_HALF_WIDTH], row[SIN_HALF_WIDTH] = math.cos(half_angle), math.sin(half_angle)
-    row[DEPTH] = depth
-    row[COS_POSITION], row[SIN_POSITION] = math.cos(position), math.sin(position)
-    row[POSITION] = position
-    row[PROFILE] = PROFILES.index(profile)
-    row[BALL_INDEX] = ball
-    row[BALL_RADIUS] = geometry.ball_radius
-    row[OUTER_RADIUS] = geometry.outer_raceway_radius
-    row[INNER_RADIUS] = geometry.inner_raceway_radius
-    return row
-
-
-def pack_defects(defects, geometry: BearingGeometry) -> np.ndarray:
-    """Defects -> float64 table [n, DEFECT_FIELDS] for the numba kernel (validates each)."""
-    rows = [defect.pack(geometry) for defect in defects]
-    return np.array(rows, dtype=np.float64).reshape(len(rows), DEFECT_FIELDS)
+"""Any defect; `kind` is its name in the fault vocabulary (datagen/faults.py)."""

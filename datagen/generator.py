@@ -23,18 +23,16 @@ import numpy as np
 from .background import COMPONENTS as BACKGROUND_COMPONENTS
 from .background import background_conditions, draw_background, machine_background
 from .baseline import HealthyBaseline, apply_path
-from .config import CHANNELS, SCHEMA, ConfigError, SimulationSetup, build_setup
-from .contact import combined_contact_constant
-from .defects import PROFILES, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
-from .geometry import BearingGeometry, bsf, cage_frequency, rpm_to_hz
-from .integrator import OperatingPoint, simulate
-from .model import SystemParameters
+from .config import CHANNELS, SCHEMA, ConfigError, build_defects, build_spec, output_channels
+from .defects import check_profile, clock_to_angle
+from .faults import DEFECT_KINDS, SIZE_KEYS, class_defects
+from .geometry import bsf, cage_frequency, rpm_to_hz
+from .integrator import Simulation, simulate
 from .motion import Motion, ornstein_uhlenbeck
 from .sensor import add_noise, transmission_path
 from .signals import rms
+from .spec import OperatingPoint, SimulationSpec
 
-DEFECT_KINDS = ("inner", "outer", "ball")
-CLASS_ALIASES = {"healthy": (), "compound": ("ball", "outer")}
 MAX_RESONANCES = 3
 FLUCTUATION_KINDS = ("none", "sine", "random_walk")
 
@@ -97,46 +95,54 @@ CONDITION_UNITS: dict[str, str] = {
 }
 
 
-def class_defects(name: str) -> tuple[str, ...]:
-    """Defect kinds of a class name: 'healthy', 'inner', 'outer', 'ball', 'compound' (= ball +
-    outer, the reference paper's case) or a '+'-joined combination such as 'inner+outer'."""
-    if name in CLASS_ALIASES:
-        return CLASS_ALIASES[name]
-    kinds = tuple(name.split("+"))
-    if not kinds or any(k not in DEFECT_KINDS for k in kinds) or len(set(kinds)) != len(kinds):
-        raise ValueError(
-            f"dataset.classes: unknown class {name!r}; allowed: healthy, compound, "
-            f"{', '.join(DEFECT_KINDS)} or distinct kinds joined by '+' (e.g. 'inner+outer')"
-        )
-    return kinds
-
-
 @dataclass(frozen=True)
 class DatasetSpec:
-    """The validated `[dataset]` and `[randomize]` sections plus the nominal setup."""
+    """A dataset's generator, validated (`dataset_spec` makes it from a config).
+
+    Attributes
+    ----------
+    sections : dict of str to dict
+        The resolved config (`datagen.config.load_config`), stored in every file it writes.
+    classes : tuple of str
+        The class names, index = label.
+    weights : numpy.ndarray
+        The probability of each class per sample (``dataset.class_weights``, normalized).
+    randomize : dict
+        The validated ``[randomize]`` ranges.
+    enabled : bool
+        ``dataset.randomize``: draw from the ranges (else the nominal values).
+    nominal : SimulationSpec
+        The healthy bearing at the config's nominal values (its fs, duration, bearing).
+    channels : tuple of str
+        The output channels, of ``("x", "y")``.
+    background : dict or None
+        The validated ``[background]`` section where it is enabled (and ``dataset.randomize``
+        is on).
+    baseline : HealthyBaseline or None
+        Real healthy segments to build the samples on (datagen/baseline.py), or None.
+    """
 
     sections: dict
     classes: tuple[str, ...]
     weights: np.ndarray
     randomize: dict
     enabled: bool
-    nominal: SimulationSetup
+    nominal: SimulationSpec
+    channels: tuple[str, ...]
     background: dict | None = None
     """The validated [background] section where it is enabled (and dataset.randomize is on)."""
     baseline: HealthyBaseline | None = None
     """Real healthy segments to build the samples on (datagen/baseline.py), or None."""
 
     @property
-    def channels(self) -> tuple[str, ...]:
-        return self.nominal.channels
-
-    @property
     def fs(self) -> float:
-        return self.nominal.options["fs"]
+        """Sampling rate, Hz."""
+        return self.nominal.fs
 
     @property
     def length(self) -> int:
-        return round(self.nominal.options["duration"] * self.fs)
+        """Samples per channel of a record."""
+        return round(self.nominal.duration * self.fs)
 
 
 def _check_range(key: str, value, integer=False, section="randomize") -> tuple[float, float]:
@@ -156,9 +162,31 @@ def _check_range(key: str, value, integer=False, section="randomize") -> tuple[f
 
 
 def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
-    """Validate the generator sections of a resolved config (see config.SCHEMA)."""
+    """The dataset generator of a resolved config, validated.
+
+    Parameters
+    ----------
+    sections : dict of str to dict
+        Resolved config sections (`datagen.config.load_config`): ``[dataset]`` (samples,
+        seed, classes, class_weights, randomize, batch), ``[randomize]``, ``[background]`` and
+        the nominal run's sections (docs/config.md).
+    source : str
+        The config's name in error messages.
+
+    Returns
+    -------
+    DatasetSpec
+        What `generate_sample` and `datagen.dataset.write_range` read.
+
+    Raises
+    ------
+    ConfigError
+        For a bad class list or weight, a range [low, high] that is inverted or impossible for
+        the bearing, naming the source and the key.
+    """
     try:
-        nominal = build_setup(sections, "healthy", source)
+        nominal = build_spec(sections, "healthy", source)
+        channels = output_channels(sections, source)
         dataset = sections["dataset"]
         classes = tuple(dataset["classes"])
         for name in classes:
@@ -170,7 +198,7 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         if not dataset["randomize"]:  # the nominal defects, checked against the bearing
             for kind in DEFECT_KINDS:
                 if any(kind in class_defects(name) for name in classes):
-                    build_setup(sections, kind, source)
+                    build_spec(sections, kind, source)
         weights = dataset.get("class_weights", [1.0] * len(classes))
         if (
             len(weights) != len(classes)
@@ -202,6 +230,7 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         randomize,
         dataset["randomize"],
         nominal,
+        channels,
         background if background["enabled"] and dataset["randomize"] else None,
     )
 
@@ -209,7 +238,7 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
 BACKGROUND_INTEGER_KEYS = ("shaft_harmonics", "pole_pairs", "mesh_teeth")
 
 
-def _validated_background(table: dict, nominal: SimulationSetup) -> dict:
+def _validated_background(table: dict, nominal: SimulationSpec) -> dict:
     """The [background] section checked: known components, ranges [low, high], counts >= 1,
     slip below 1, depths in [0, 1], impulse orders > 0."""
     ranges = {}
@@ -251,9 +280,9 @@ def _validated_background(table: dict, nominal: SimulationSetup) -> dict:
     return ranges
 
 
-def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
+def _validated_ranges(table: dict, nominal: SimulationSpec) -> dict:
     ball_diameter = nominal.geometry.ball_diameter
-    nyquist = nominal.options["fs"] / 2
+    nyquist = nominal.fs / 2
     ranges = {}
     positive = {
         "rpm",
@@ -297,10 +326,7 @@ def _validated_ranges(table: dict, nominal: SimulationSetup) -> dict:
             f"randomize.resonance_frequency must stay below fs/2 = {nyquist} Hz, "
             f"got {table['resonance_frequency']!r}"
         )
-    if ranges["profile"] not in PROFILES:
-        raise ValueError(
-            f"randomize.profile must be one of {', '.join(PROFILES)}, got {ranges['profile']!r}"
-        )
+    check_profile(ranges["profile"], "randomize.profile")
     if ranges["speed_fluctuation_kind"] not in FLUCTUATION_KINDS:
         raise ValueError(
             f"randomize.speed_fluctuation_kind must be one of {', '.join(FLUCTUATION_KINDS)}, "
@@ -337,11 +363,37 @@ class Sample:
 
 
 def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True) -> Sample:
-    """Sample `index` of the dataset (config, seed): draw, simulate, pass through the sensor.
-    With `noise` False the measurement noise is left out and all else is unchanged: the clean
-    signal behind the stored one (the noise is drawn last from the sample's stream). With a
-    healthy baseline (`spec.baseline`), the sample is built on a real healthy segment
-    instead (`_on_baseline`)."""
+    """One sample of a dataset: draw, simulate, pass through the housing and the sensor.
+
+    Sample `index` is a pure function of (spec, seed, index): its random stream is
+    ``SeedSequence(seed, spawn_key=(index,))`` (`sample_rng`), so any sample of a file can be
+    regenerated alone, bit for bit.
+
+    Parameters
+    ----------
+    spec : DatasetSpec
+        The generator (`dataset_spec`).
+    seed : int
+        The dataset's seed (``dataset.seed``).
+    index : int
+        The sample's index in the dataset.
+    noise : bool
+        False: leave out the measurement noise, all else unchanged (the noise is drawn last
+        from the sample's stream): the clean signal behind the stored one.
+
+    Returns
+    -------
+    Sample
+        ``label`` (index into ``spec.classes``), ``signal`` float32 [C, L] in m/s^2 (C =
+        ``spec.channels``, L = ``spec.length``) and ``conditions``, every drawn value by
+        name (units: `CONDITION_UNITS`). With a healthy baseline (``spec.baseline``) it is
+        built on a real healthy segment (`_on_baseline`).
+
+    Raises
+    ------
+    SimulationError
+        When the drawn run's integration diverges.
+    """
     rng = sample_rng(seed, index)
     label = int(rng.choice(len(spec.classes), p=spec.weights))
     kinds = class_defects(spec.classes[label])
@@ -361,9 +413,9 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
     return Sample(label, signal.astype(np.float32), conditions)
 
 
-def _bearing_signal(spec: DatasetSpec, setup: SimulationSetup, motion) -> np.ndarray:
+def _bearing_signal(spec: DatasetSpec, setup: SimulationSpec, motion) -> np.ndarray:
     """The simulated pedestal acceleration of the spec's channels, m/s^2 [C, L]."""
-    simulation = setup.run() if motion is None else _run_with_motion(setup, motion)
+    simulation = simulate(setup) if motion is None else _run_with_motion(setup, motion)
     return simulation.acceleration[[CHANNELS.index(name) for name in spec.channels]]
 
 
@@ -512,7 +564,7 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         "ball_strike_share": r["ball_strike_share"],
         "cage_angle_deg": _uniform(rng, (0, 360)),
         "clearance": _uniform(rng, r["clearance"]),
-        "hertz_constant": scaled(_hertz(spec)),
+        "hertz_constant": scaled(spec.nominal.contact_constant),
         "shaft_mass": scaled(nominal_system.shaft_mass),
         "pedestal_mass": scaled(nominal_system.pedestal_mass),
         "pedestal_stiffness": scaled(nominal_system.pedestal_stiffness),
@@ -540,33 +592,26 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
     return draw
 
 
-SIZE_KEYS = {"outer": "outer_width", "inner": "inner_width", "ball": "ball_diameter"}
-"""The draw's size (width or diameter, m) of each defect kind."""
-
-
 def _tie_compound_sizes(draw: dict, kinds: tuple[str, ...], ranges: dict) -> None:
     """Size a compound's further defects from its first (in `kinds` order; compound = ball +
     outer: the ball pit): size = first size x compound_size_ratio, kept inside each defect's
     own range. A spall much larger than the pit masks the pit's impacts, and the sample is
     then a single fault in all but its label."""
-    first = draw[SIZE_KEYS[kinds[0]]]
+    first = draw[_size_key(kinds[0])]
     for kind in kinds[1:]:
-        key = SIZE_KEYS[kind]
+        key = _size_key(kind)
         draw[key] = float(np.clip(first * draw["compound_size_ratio"], *ranges[key]))
 
 
-def _hertz(spec: DatasetSpec) -> float:
-    """Nominal Hertz constant: the config's override or the bearing's Hamrock-Brewe value."""
-    return spec.nominal.options["hertz_constant"] or combined_contact_constant(
-        spec.nominal.geometry
-    )
+def _size_key(kind: str) -> str:
+    """The draw's (and the randomize section's) size of a defect kind, m: 'outer_width', ..."""
+    return f"{kind}_{SIZE_KEYS[kind]}"
 
 
 def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
     """Nominal conditions; only the initial angles vary."""
     s = spec.sections
-    system = spec.nominal.system
-    options = spec.nominal.options
+    system, operating = spec.nominal.system, spec.nominal.operating
     draw = {
         "rpm": s["operating"]["rpm"],
         "load_n": s["operating"]["load"],
@@ -581,94 +626,48 @@ def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         "ball_angle_deg": _uniform(rng, (0, 360)),
         "cage_angle_deg": _uniform(rng, (0, 360)),
         "clearance": spec.nominal.geometry.radial_clearance,
-        "hertz_constant": _hertz(spec),
+        "hertz_constant": spec.nominal.contact_constant,
         "shaft_mass": system.shaft_mass,
         "pedestal_mass": system.pedestal_mass,
         "pedestal_stiffness": system.pedestal_stiffness,
         "shaft_damping": system.shaft_damping,
         "pedestal_damping": system.pedestal_damping,
-        "unbalance_n": options["unbalance"],
-        "unbalance_phase": options["unbalance_phase"],
-        "misalignment_n": options["misalignment"],
-        "misalignment_phase": options["misalignment_phase"],
+        "unbalance_n": operating.unbalance,
+        "unbalance_phase": operating.unbalance_phase,
+        "misalignment_n": operating.misalignment,
+        "misalignment_phase": operating.misalignment_phase,
     }
     return draw
 
 
+_DRAWN_SYSTEM = (
+    "shaft_mass",
+    "pedestal_mass",
+    "pedestal_stiffness",
+    "shaft_damping",
+    "pedestal_damping",
+)
+"""The system parameters a sample draws (within randomize.system_tolerance of the nominal)."""
+
+
 def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
-    """Model objects, stored conditions and slip/speed/strike motion for one sample."""
+    """Simulation spec, stored conditions and slip/speed/strike motion for one sample."""
     nominal = spec.nominal
-    profiles = {
-        kind: spec.randomize["profile"]
-        if spec.enabled
-        else spec.sections[f"defects.{kind}"]["profile"]
-        for kind in DEFECT_KINDS
-    }
-    geometry = BearingGeometry(
-        **{**nominal.geometry.to_dict(), "radial_clearance": draw["clearance"]}
-    )
-    system = SystemParameters(
-        **{
-            **nominal.system.__dict__,
-            **{
-                k: draw[k]
-                for k in (
-                    "shaft_mass",
-                    "pedestal_mass",
-                    "pedestal_stiffness",
-                    "shaft_damping",
-                    "pedestal_damping",
-                )
-            },
-        }
-    )
-    defects = []
-    if "outer" in kinds:
-        defects.append(
-            OuterRaceDefect(
-                draw["outer_width"],
-                draw["outer_depth"],
-                clock_to_angle(draw["outer_clock"]),
-                profiles["outer"],
-            )
-        )
-    if "inner" in kinds:
-        defects.append(
-            InnerRaceDefect(
-                draw["inner_width"],
-                draw["inner_depth"],
-                math.radians(draw["inner_angle_deg"]),
-                profiles["inner"],
-            )
-        )
-    if "ball" in kinds:
-        defects.append(
-            BallDefect(
-                draw["ball_diameter"],
-                draw["ball_depth"],
-                0,
-                math.radians(draw["ball_angle_deg"]),
-                profiles["ball"],
-            )
-        )
-    load = draw["load_n"]
-    options = {
-        **nominal.options,
-        "hertz_constant": draw["hertz_constant"],
-        "cage_angle0": math.radians(draw["cage_angle_deg"]),
-        "unbalance": draw["unbalance_n"],
-        "unbalance_phase": draw["unbalance_phase"],
-        "misalignment": draw["misalignment_n"],
-        "misalignment_phase": draw["misalignment_phase"],
-    }
-    setup = SimulationSetup(
-        geometry,
-        OperatingPoint(draw["rpm"], load),
-        tuple(defects),
-        system,
-        options,
-        nominal.channels,
-        "+".join(kinds) or "healthy",
+    setup = replace(
+        nominal,
+        geometry=replace(nominal.geometry, radial_clearance=draw["clearance"]),
+        operating=OperatingPoint(
+            draw["rpm"],
+            draw["load_n"],
+            draw["unbalance_n"],
+            draw["unbalance_phase"],
+            draw["misalignment_n"],
+            draw["misalignment_phase"],
+        ),
+        defects=build_defects(kinds, _defect_tables(spec, kinds, draw)),
+        system=replace(nominal.system, **{name: draw[name] for name in _DRAWN_SYSTEM}),
+        hertz_constant=draw["hertz_constant"],
+        cage_angle0=math.radians(draw["cage_angle_deg"]),
     )
     conditions = {name: np.nan for name in CONDITION_UNITS}
     for name in CONDITION_UNITS:
@@ -697,7 +696,20 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict):
     return setup, conditions, (draw, spec.randomize["speed_fluctuation_kind"])
 
 
-def _run_with_motion(setup: SimulationSetup, motion):
+def _defect_tables(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict) -> dict[str, dict]:
+    """The [defects.KIND] values (config.build_defects) of a sample's defect kinds: the draw's
+    `KIND_KEY` for each key KEY of the section, the profile of `randomize.profile` (nominal
+    mode: the section's), and the pit on ball 0 (the cage angle is drawn: any ball would do)."""
+    tables = {}
+    for kind in kinds:
+        section = f"defects.{kind}"
+        drawn = {key: draw[f"{kind}_{key}"] for key in SCHEMA[section] if f"{kind}_{key}" in draw}
+        profile = spec.randomize["profile"] if spec.enabled else spec.sections[section]["profile"]
+        tables[kind] = {**drawn, "ball": 0, "profile": profile}
+    return tables
+
+
+def _run_with_motion(setup: SimulationSpec, motion) -> Simulation:
     """Simulate with speed fluctuation, bounded cage slip and intermittent pit strikes."""
     draw, fluctuation_kind = motion
     rng = np.random.default_rng(draw["motion_seed"])
@@ -711,7 +723,7 @@ def _run_with_motion(setup: SimulationSetup, motion):
     passage_time = 1 / (geometry.n_balls * cage_frequency(geometry, shaft_hz))
     correlation = draw["slip_correlation"] * passage_time
     step = min(correlation, 1 / frequency) / 16
-    span = setup.options["settle"] + setup.options["duration"] + 1.0
+    span = setup.settle + setup.duration + 1.0
     times = np.arange(int(span / step) + 2) * step
     if fluctuation_kind == "sine":
         speed = 1 + amplitude * np.sin(
@@ -731,11 +743,4 @@ def _run_with_motion(setup: SimulationSetup, motion):
         strikes *= rng.uniform(low, high, revolutions)
     else:
         strikes *= low
-    return simulate(
-        geometry,
-        operating,
-        setup.defects,
-        setup.system,
-        **setup.options,
-        motion=Motion(step, speed, jitter, strikes),
-    )
+    return simulate(setup, Motion(step, speed, jitter, strikes))

@@ -1,8 +1,9 @@
 """Deep-groove ball bearing geometry and rolling kinematics.
 
-All lengths in metres, angles in radians, frequencies in Hz. The kinematic frequencies assume
-pure rolling, a stationary outer race and a rotating inner race (Harris & Kotzalas, *Rolling
-Bearing Analysis*, 5th ed., 2007, vol. 1, ch. 10; the reference paper's eqs. 22-23).
+All lengths in metres, angles in radians, frequencies in Hz, angular rates in rad/s. The
+kinematic frequencies assume pure rolling, a stationary outer race and a rotating inner race
+(Harris & Kotzalas, *Rolling Bearing Analysis*, 5th ed., 2007, vol. 1, ch. 10; the reference
+paper's eqs. 22-23).
 """
 
 from __future__ import annotations
@@ -18,20 +19,37 @@ STEEL_POISSON_RATIO = 0.3
 
 @dataclass(frozen=True)
 class BearingGeometry:
-    """A single-row deep-groove ball bearing.
+    """A single-row deep-groove ball bearing (frozen; checked when made).
 
-    Attributes
+    Parameters
     ----------
-    name: catalogue designation (free text for user-defined bearings).
-    n_balls: number of balls Z.
-    ball_diameter: ball diameter d, m.
-    pitch_diameter: pitch diameter D, m.
-    contact_angle: nominal contact angle alpha, rad (0 for a radially loaded deep-groove bearing).
-    inner_groove_curvature: inner groove radius / ball diameter f_i, dimensionless (> 0.5).
-    outer_groove_curvature: outer groove radius / ball diameter f_o, dimensionless (> 0.5).
-    radial_clearance: radial clearance c_r between ball and races, m.
-    youngs_modulus: Young's modulus of balls and races, Pa.
-    poisson_ratio: Poisson's ratio of balls and races, dimensionless.
+    name : str
+        Catalogue designation (free text for user-defined bearings).
+    n_balls : int
+        Number of balls Z (>= 3).
+    ball_diameter : float
+        Ball diameter d, m.
+    pitch_diameter : float
+        Pitch diameter D, m (> d).
+    contact_angle : float
+        Nominal contact angle alpha, rad (0 for a radially loaded deep-groove bearing).
+    inner_groove_curvature, outer_groove_curvature : float
+        Groove radius / ball diameter f_i, f_o, dimensionless (> 0.5).
+    radial_clearance : float
+        Radial clearance c_r between ball and races, m.
+    youngs_modulus : float
+        Young's modulus of balls and races, Pa.
+    poisson_ratio : float
+        Poisson's ratio of balls and races, dimensionless.
+
+    Raises
+    ------
+    ValueError
+        Listing every value out of range.
+
+    See Also
+    --------
+    bearing : the catalogue (ER-16K, 6205-2RS, 6203-2RS, 6204).
     """
 
     name: str
@@ -116,8 +134,24 @@ def _short_form(name: str) -> str:
 
 
 def bearing(name: str) -> BearingGeometry:
-    """Look up a catalogue bearing by name, case-insensitively; short forms such as '6205' or
-    'er16k' are accepted. Raises KeyError naming the known bearings."""
+    """Look up a catalogue bearing by name.
+
+    Parameters
+    ----------
+    name : str
+        A catalogue name (``ER-16K``, ``6205-2RS``, ``6203-2RS``, ``6204``), in any case;
+        short forms without the seal suffix or dash (``6205``, ``er16k``) are accepted.
+
+    Returns
+    -------
+    BearingGeometry
+        The bearing, with the default groove curvatures, clearance and steel.
+
+    Raises
+    ------
+    KeyError
+        Naming the known bearings.
+    """
     wanted = _short_form(name)
     for entry_name, geometry in CATALOGUE.items():
         if _short_form(entry_name) == wanted:
@@ -159,7 +193,31 @@ def ball_defect_frequency(geometry: BearingGeometry, shaft_hz: float) -> float:
 
 
 def characteristic_frequencies(geometry: BearingGeometry, shaft_hz: float) -> dict[str, float]:
-    """All defect frequencies of `geometry` at shaft speed `shaft_hz` (Hz), in Hz."""
+    """The kinematic defect frequencies of a bearing (pure rolling, stationary outer race).
+
+    Parameters
+    ----------
+    geometry : BearingGeometry
+        The bearing.
+    shaft_hz : float
+        Shaft (inner-race) rotation frequency f_r, Hz (rpm / 60).
+
+    Returns
+    -------
+    dict of str to float
+        In Hz: ``shaft`` f_r; ``ftf`` the cage, f_r/2 (1 - d cos(alpha)/D); ``bpfo`` ball pass,
+        outer race, Z FTF; ``bpfi`` ball pass, inner race, Z f_r/2 (1 + d cos(alpha)/D);
+        ``bsf`` ball spin, D/(2d) f_r (1 - (d cos(alpha)/D)^2); ``ball`` the ball-defect
+        impact rate, 2 BSF.
+
+    References
+    ----------
+    .. [1] T. A. Harris, M. N. Kotzalas, *Rolling Bearing Analysis*, 5th ed., vol. 1, 2007,
+       ch. 10.
+    .. [2] The 4-DOF shaft + pedestal compound ball + outer-race fault model of Lanzhou
+       University of Technology (NSFC grant 51765034), verified on the ER-16K bearing of a
+       SpectraQuest rig: eqs. 22-23 (BPFO, f_BPB = 2 BSF).
+    """
     return {
         "shaft": shaft_hz,
         "ftf": cage_frequency(geometry, shaft_hz),
@@ -173,3 +231,33 @@ def characteristic_frequencies(geometry: BearingGeometry, shaft_hz: float) -> di
 def rpm_to_hz(rpm: float) -> float:
     """Shaft speed in rev/min -> Hz."""
     return rpm / 60.0
+
+
+def kinematic_rates(geometry: BearingGeometry, rpm: float) -> dict[str, float]:
+    """The angular rates that drive the model: cage, shaft and ball spin (pure rolling).
+
+    Parameters
+    ----------
+    geometry : BearingGeometry
+        The bearing.
+    rpm : float
+        Shaft speed, rev/min.
+
+    Returns
+    -------
+    dict of str to float
+        In rad/s: ``cage`` 2 pi FTF (the balls' orbit), ``shaft`` 2 pi f_r and ``spin``
+        2 pi BSF (a ball about its own axis, relative to the cage); the frequencies as in
+        `characteristic_frequencies`.
+
+    References
+    ----------
+    .. [1] T. A. Harris, M. N. Kotzalas, *Rolling Bearing Analysis*, 5th ed., vol. 1, 2007,
+       ch. 10.
+    """
+    shaft_hz = rpm_to_hz(rpm)
+    return {
+        "cage": 2 * math.pi * cage_frequency(geometry, shaft_hz),
+        "shaft": 2 * math.pi * shaft_hz,
+        "spin": 2 * math.pi * bsf(geometry, shaft_hz),
+    }

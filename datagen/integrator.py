@@ -5,8 +5,9 @@ The model is integrated at an internal rate M x fs (M an integer, so the interna
 dt = 1/(M fs) <= `max_step`), the pedestal acceleration (m/s^2, what a housing accelerometer
 sees) is taken at every internal step, low-pass filtered and decimated by M with a polyphase
 FIR (Kaiser window, stop-band below -80 dB above the output Nyquist frequency), and the first
-`settle` seconds are discarded. The default internal step comes from the convergence study in
-tests/test_convergence.py.
+`settle` seconds are discarded. The default internal step (spec.DEFAULT_MAX_STEP) comes from the
+convergence study in tests/test_convergence.py. A run is described by a simulation spec
+(datagen/spec.py), packed for the kernel by `model.pack`.
 """
 
 from __future__ import annotations
@@ -18,13 +19,12 @@ import numpy as np
 from scipy import signal
 
 from ._jit import kernel
-from .contact import combined_contact_constant
-from .defects import DEFECT_FIELDS, pack_defects
-from .geometry import BearingGeometry, bsf, cage_frequency, characteristic_frequencies, rpm_to_hz
+from .geometry import characteristic_frequencies, rpm_to_hz
 from .model import (
     A_CAGE,
     A_SHAFT,
     A_SPIN,
+    DEFECT_FIELDS,
     P_CR,
     P_K,
     P_KP,
@@ -36,17 +36,15 @@ from .model import (
     P_YS0,
     P_Z,
     Scratch,
-    SystemParameters,
     contact_forces,
     derivatives,
     exact_angles,
-    pack_parameters,
+    pack,
     place_elements,
 )
 from .motion import Motion, angle_track, strike_table
+from .spec import SimulationSpec
 
-DEFAULT_MAX_STEP = 1e-5
-"""Largest internal RK4 step, s (convergence study: tests/test_convergence.py)."""
 ANTIALIAS_WINDOW = ("kaiser", 8.6)
 _FILTER_TAIL = 16  # output samples simulated beyond the end so the FIR tail is not cut off
 
@@ -56,25 +54,26 @@ class SimulationError(RuntimeError):
 
 
 @dataclass(frozen=True)
-class OperatingPoint:
-    """Shaft speed (rev/min) and radial load carried by the bearing (N, downward)."""
-
-    rpm: float
-    load: float
-
-    def __post_init__(self):
-        if not (self.rpm > 0 and math.isfinite(self.rpm)):
-            raise ValueError(f"operating.rpm must be a finite number > 0, got {self.rpm!r}")
-        if not (self.load > 0 and math.isfinite(self.load)):
-            raise ValueError(f"operating.load must be a finite number > 0 N, got {self.load!r}")
-
-
-@dataclass(frozen=True)
 class Simulation:
-    """A simulated accelerometer record.
+    """A simulated accelerometer record (what `simulate` and `simulate_reference` return).
 
-    acceleration: pedestal acceleration [2, L] (x, y), m/s^2; fs: sampling rate, Hz;
-    frequencies: characteristic defect frequencies at this speed, Hz; dt: internal step, s.
+    Attributes
+    ----------
+    acceleration : numpy.ndarray
+        Pedestal acceleration [2, L], rows x (horizontal) and y (vertical, up), m/s^2: what a
+        housing accelerometer sees; L = round(duration x fs).
+    fs : float
+        Sampling rate, Hz.
+    dt : float
+        Internal integration step, s.
+    frequencies : dict of str to float
+        The kinematic defect frequencies at this speed, Hz
+        (`datagen.geometry.characteristic_frequencies`: shaft, ftf, bpfo, bpfi, bsf, ball).
+    hertz_constant : float
+        The load-deflection constant K used, N/m^1.5.
+    static_state : numpy.ndarray
+        The state the run started from at t = 0, the static equilibrium of the defect-free
+        bearing: displacements (m) and velocities (m/s) of shaft and pedestal.
     """
 
     acceleration: np.ndarray
@@ -88,39 +87,6 @@ class Simulation:
     def time(self) -> np.ndarray:
         """Sample times, s (0 at the end of the settling period)."""
         return np.arange(self.acceleration.shape[1]) / self.fs
-
-
-def kinematic_rates(geometry: BearingGeometry, rpm: float) -> dict:
-    """Angular rates (rad/s) of cage, shaft and ball spin at `rpm`."""
-    shaft_hz = rpm_to_hz(rpm)
-    return {
-        "cage_rate": 2 * math.pi * cage_frequency(geometry, shaft_hz),
-        "shaft_rate": 2 * math.pi * shaft_hz,
-        "spin_rate": 2 * math.pi * bsf(geometry, shaft_hz),
-    }
-
-
-def build_parameters(
-    geometry: BearingGeometry,
-    system: SystemParameters,
-    operating: OperatingPoint,
-    *,
-    hertz_constant: float | None = None,
-    cage_angle0: float = 0.0,
-    **excitation,
-) -> np.ndarray:
-    """Packed kernel parameters; `excitation` passes unbalance/misalignment terms through."""
-    stiffness = combined_contact_constant(geometry) if hertz_constant is None else hertz_constant
-    return pack_parameters(
-        system,
-        hertz_constant=stiffness,
-        clearance=geometry.radial_clearance,
-        load=operating.load,
-        n_balls=geometry.n_balls,
-        cage_angle0=cage_angle0,
-        **kinematic_rates(geometry, operating.rpm),
-        **excitation,
-    )
 
 
 def static_equilibrium(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -395,46 +361,48 @@ def decimate(samples: np.ndarray, factor: int) -> np.ndarray:
     return signal.resample_poly(samples, 1, factor, axis=-1, window=ANTIALIAS_WINDOW)
 
 
-def simulate(
-    geometry: BearingGeometry,
-    operating: OperatingPoint,
-    defects=(),
-    system: SystemParameters | None = None,
-    *,
-    duration: float = 1.0,
-    fs: float = 25_600.0,
-    settle: float = 0.2,
-    max_step: float = DEFAULT_MAX_STEP,
-    hertz_constant: float | None = None,
-    cage_angle0: float = 0.0,
-    motion: Motion | None = None,
-    **excitation,
-) -> Simulation:
-    """Simulate `duration` seconds (after `settle` s) of pedestal acceleration sampled at `fs` Hz.
+def simulate(spec: SimulationSpec, motion: Motion | None = None) -> Simulation:
+    """Simulate one run of the bearing model: the pedestal acceleration of a spec.
 
-    defects: any sequence of OuterRaceDefect / InnerRaceDefect / BallDefect (combined by sum);
-    hertz_constant: overrides the Hamrock-Brewe K, N/m^1.5; cage_angle0: cage angle at t = 0,
-    rad; motion: speed fluctuation, cage slip and intermittent pit strikes (motion.Motion, from
-    t = 0 at the start of settling; steady rolling when None); excitation: unbalance,
-    unbalance_phase, misalignment, misalignment_phase (N, rad).
+    From the static equilibrium under the load, the 4 degrees of freedom (shaft and pedestal,
+    x and y) are integrated with fixed RK4 steps of at most ``spec.max_step`` (compiled), the
+    acceleration is anti-alias filtered and decimated to ``spec.fs`` and the first
+    ``spec.settle`` seconds are discarded (module docstring). Deterministic.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        The bearing, operating point, defects, system and record.
+    motion : Motion or None
+        Speed fluctuation, cage slip and intermittent pit strikes (`datagen.motion.Motion`,
+        from t = 0 at the start of settling); None: steady rolling at the kinematic rates.
+
+    Returns
+    -------
+    Simulation
+        ``spec.duration`` s of pedestal acceleration (x, y), m/s^2, at ``spec.fs`` Hz.
+
+    Raises
+    ------
+    SimulationError
+        When the integration diverges (a non-finite state; the message gives the time, step
+        and spec) or the static equilibrium is not found.
+
+    See Also
+    --------
+    datagen.reference.simulate_reference : the same equations with an adaptive solver.
+
+    References
+    ----------
+    .. [1] The 4-DOF shaft + pedestal compound ball + outer-race fault model of Lanzhou
+       University of Technology (NSFC grant 51765034), verified on the ER-16K bearing of a
+       SpectraQuest rig: eqs. 18-21 (the equations of motion) and 1-17 (the defects).
+    .. [2] B. J. Hamrock, D. E. Brewe, "Simplified solution for stresses and deformations",
+       J. Lubrication Technology 105 (1983) 171-177: the Hertz contact constant.
     """
-    if not duration > 0 or not fs > 0 or not settle >= 0 or not max_step > 0:
-        raise ValueError(
-            f"need duration > 0 s, fs > 0 Hz, settle >= 0 s and max_step > 0 s; got "
-            f"duration={duration!r}, fs={fs!r}, settle={settle!r}, max_step={max_step!r}"
-        )
-    system = SystemParameters() if system is None else system
-    table = pack_defects(defects, geometry)
-    p = build_parameters(
-        geometry,
-        system,
-        operating,
-        hertz_constant=hertz_constant,
-        cage_angle0=cage_angle0,
-        **excitation,
-    )
+    p, table = pack(spec)
     y0, _ = static_equilibrium(p)
-    grid = SampleGrid.for_record(fs, duration, settle, max_step)
+    grid = SampleGrid.for_record(spec.fs, spec.duration, spec.settle, spec.max_step)
     dt, n_steps = grid.dt, grid.n_steps
     scratch = Scratch(p, table)
     if motion is None:  # steady rolling: the kernel advances the angles at constant rates
@@ -442,20 +410,22 @@ def simulate(
         strikes = np.ones((table.shape[0], 1))
     else:
         track = angle_track(p, dt, n_steps, motion)
-        strikes = strike_table(table, track, motion.ball_strikes)
+        strikes = strike_table(spec.defects, track, motion.ball_strikes)
     accel, bad_step = integrate_rk4(
         y0, p, table, strikes, scratch.pitch_cos, scratch.pitch_sin, track, dt, n_steps
     )
+    geometry, operating = spec.geometry, spec.operating
     if bad_step >= 0:
         raise SimulationError(
             f"non-finite state at t = {bad_step * dt:.6g} s (dt = {dt:.3g} s) for "
             f"{geometry.name} at {operating.rpm} rpm, {operating.load} N, "
             f"K = {p[P_K]:.4g} N/m^1.5, "
-            f"clearance {geometry.radial_clearance:.3g} m, {system}, defects {list(defects)}"
+            f"clearance {geometry.radial_clearance:.3g} m, {spec.system}, "
+            f"defects {list(spec.defects)}"
         )
     return Simulation(
         acceleration=grid.record(accel.T),
-        fs=float(fs),
+        fs=float(spec.fs),
         dt=dt,
         frequencies=characteristic_frequencies(geometry, rpm_to_hz(operating.rpm)),
         hertz_constant=float(p[P_K]),

@@ -46,7 +46,8 @@ GZIP_LEVEL = 1
 
 
 class DatasetError(ValueError):
-    """A file is not a readable dataset of this schema, or it is damaged."""
+    """A file is not a readable dataset of this schema (docs/schema.md), or it is damaged;
+    the message names the file and the field or sample."""
 
 
 class ResumeError(ValueError):
@@ -129,12 +130,35 @@ def _signal_blocks(node: h5py.Dataset, where: str) -> Iterator[tuple[int, np.nda
 
 @dataclass(frozen=True)
 class Dataset:
-    """Contents of a dataset file.
+    """The contents of a dataset file (`read_dataset`; layout in docs/schema.md).
 
-    signals: [N, C, L] float32, m/s^2 (None when not loaded); shape: (N, C, L);
-    labels: [N] int32, index into label_names;
-    conditions: name -> ([N] values, units); attrs: every root attribute as plain Python
-    values (extra attributes of the writer included)."""
+    Attributes
+    ----------
+    signals : numpy.ndarray or None
+        [N, C, L] float32, m/s^2 (None when not loaded).
+    shape : tuple of int
+        (N samples, C channels, L points).
+    labels : numpy.ndarray
+        [N] int32, index into `label_names`.
+    fs : float
+        Sampling rate, Hz.
+    channels : list of str
+        The channel names (``x``, ``y``, ...).
+    label_names : list of str
+        The class names.
+    conditions : dict of str to tuple
+        Name -> ([N] values, units): every drawn or recorded condition (``rpm``, ``load_n``,
+        ``snr_db``, ``outer_width``, ...; NaN where it does not apply).
+    config : str
+        The generating config as TOML text (for an imported file, the import's record:
+        source, files, length, fs).
+    bearing : BearingGeometry
+        The bearing.
+    seed : int or None
+        The generator's seed (None: deterministic or imported).
+    attrs : dict
+        Every root attribute as plain Python values (extra attributes of the writer included).
+    """
 
     signals: np.ndarray | None
     shape: tuple[int, int, int]
@@ -472,8 +496,27 @@ def _attr(node, name: str, where: str):
 
 
 def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
-    """Read and validate a dataset file; DatasetError names the file and the bad field. With
-    `load_signals` False, `signals` is None (everything else is read)."""
+    """Read and validate a dataset file (docs/schema.md): generated or imported.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The HDF5 file.
+    load_signals : bool
+        False: leave `Dataset.signals` None and read everything else (labels, conditions,
+        attributes), for a quick look at a large file.
+
+    Returns
+    -------
+    Dataset
+        Signals in m/s^2, labels, conditions with their units, bearing, config and seed.
+
+    Raises
+    ------
+    DatasetError
+        For a missing or unreadable file, one of another schema version, a partial file of an
+        interrupted run, a malformed field or a damaged chunk, naming the file and the field.
+    """
     where = str(path)
     partial = partial_path(path)
     if not os.path.lexists(path) and (progress := partial_progress(partial)) is not None:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import _GEOMETRY_KEYS, CHANNELS, FAULTS, ConfigError, _geometry, load_config
+from .config import _GEOMETRY_KEYS, CHANNELS, ConfigError, _geometry, load_config
 from .contact import combined_contact_constant
-from .generator import class_defects
+from .faults import FAULTS, class_defects
 from .geometry import BearingGeometry, bearing
 from .io import DatasetError, read_dataset
 

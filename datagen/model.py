@@ -20,65 +20,25 @@ An optional contact damping c_c adds c_c times the relative shaft-pedestal veloc
 ball j's contact normal to each loaded ball's force (Q_j >= 0; the rotation of the normal and
 dH_j/dt are neglected).
 
-The hot functions are numba-compiled and work on plain float64 arrays; `pack_parameters` builds
-the parameter vector they read.
+The hot functions are numba-compiled and work on plain float64 arrays; `pack` builds the
+parameter vector and the defect table they read from a simulation spec (datagen/spec.py).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from ._jit import kernel
-from .defects import (
-    BALL_INDEX,
-    BALL_KIND,
-    BALL_RADIUS,
-    COS_HALF_WIDTH,
-    COS_POSITION,
-    DEPTH,
-    INNER_KIND,
-    INNER_RADIUS,
-    KIND,
-    OUTER_KIND,
-    OUTER_RADIUS,
-    POSITION,
-    PROFILE,
-    SIN_HALF_WIDTH,
-    SIN_POSITION,
-    defect_drop,
-)
+from .defects import PROFILES, BallDefect, Defect, defect_drop
+from .geometry import BearingGeometry, kinematic_rates
+from .spec import SimulationSpec
 
+# Layout of the packed kernel inputs, read only by the compiled kernels (here, in
+# integrator.py and in motion.py); everything else works on the spec dataclasses.
 
-@dataclass(frozen=True)
-class SystemParameters:
-    """Lumped masses (kg), stiffnesses (N/m) and dampings (N s/m) of the shaft-pedestal system.
-
-    Defaults: pedestal values and shaft damping from the 4-DOF shaft-pedestal literature for this
-    rig class; shaft mass: the effective mass moving with the inner race at the contact
-    frequencies, about 1 kg on the reference rig (docs/physics.md, configs/paper_er16k.toml);
-    k_s = 0 (the shaft is held by the bearing).
-    """
-
-    shaft_mass: float = 1.0
-    pedestal_mass: float = 12.638
-    shaft_stiffness: float = 0.0
-    pedestal_stiffness: float = 15.1e6
-    shaft_damping: float = 1376.8
-    pedestal_damping: float = 2210.7
-    contact_damping: float = 0.0
-
-    def __post_init__(self):
-        for name, value in asdict(self).items():
-            positive = name in ("shaft_mass", "pedestal_mass", "pedestal_stiffness")
-            if not (value > 0 if positive else value >= 0) or not math.isfinite(value):
-                bound = "> 0" if positive else ">= 0"
-                raise ValueError(f"system.{name} must be finite and {bound}, got {value!r}")
-
-
-# Indices into the packed parameter vector.
+# Indices into the parameter vector p.
 (
     P_MS,
     P_MP,
@@ -104,25 +64,36 @@ class SystemParameters:
 ) = range(21)
 N_PARAMETERS = 21
 
+# Columns of one row of the defect table.
+(
+    KIND,
+    COS_HALF_WIDTH,
+    SIN_HALF_WIDTH,
+    DEPTH,
+    COS_POSITION,
+    SIN_POSITION,
+    PROFILE,
+    BALL_INDEX,
+    BALL_RADIUS,
+    OUTER_RADIUS,
+    INNER_RADIUS,
+    POSITION,
+) = range(12)
+DEFECT_FIELDS = 12
 
-def pack_parameters(
-    system: SystemParameters,
-    *,
-    hertz_constant: float,
-    clearance: float,
-    load: float,
-    n_balls: int,
-    cage_rate: float,
-    shaft_rate: float,
-    spin_rate: float,
-    cage_angle0: float = 0.0,
-    shaft_rest=(0.0, 0.0),
-    unbalance: float = 0.0,
-    unbalance_phase: float = 0.0,
-    misalignment: float = 0.0,
-    misalignment_phase: float = 0.0,
-) -> np.ndarray:
-    """Parameter vector of the numba kernel. Rates in rad/s, forces in N, angles in rad."""
+OUTER_CODE, INNER_CODE, BALL_CODE = 0, 1, 2
+"""Integer codes of the defect kinds in the KIND column of the defect table (stored as floats)."""
+KIND_CODES = {"outer": OUTER_CODE, "inner": INNER_CODE, "ball": BALL_CODE}
+"""The code of each defect kind, by its name (Defect.kind, datagen/faults.py)."""
+
+
+def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's inputs from a simulation spec: the parameter vector p [N_PARAMETERS] (SI:
+    kg, N/m, N s/m, N/m^1.5, m, N; rates in rad/s, angles in rad; P_XS0, P_YS0 are left 0 for
+    `integrator.static_equilibrium` to fill in) and the defect table [n_defects, DEFECT_FIELDS]
+    (lengths in m, angles as their cos/sin), one row per defect in the spec's order."""
+    system, operating, geometry = spec.system, spec.operating, spec.geometry
+    rates = kinematic_rates(geometry, operating.rpm)
     p = np.zeros(N_PARAMETERS)
     p[P_MS], p[P_MP] = system.shaft_mass, system.pedestal_mass
     p[P_KS], p[P_KP] = system.shaft_stiffness, system.pedestal_stiffness
@@ -131,16 +102,34 @@ def pack_parameters(
         system.pedestal_damping,
         system.contact_damping,
     )
-    p[P_K], p[P_CR], p[P_W], p[P_Z] = hertz_constant, clearance, load, n_balls
-    p[P_W_CAGE], p[P_W_SHAFT], p[P_W_SPIN] = cage_rate, shaft_rate, spin_rate
-    p[P_THETA0] = cage_angle0
-    p[P_XS0], p[P_YS0] = shaft_rest
+    p[P_K], p[P_CR] = spec.contact_constant, geometry.radial_clearance
+    p[P_W], p[P_Z] = operating.load, geometry.n_balls
+    p[P_W_CAGE], p[P_W_SHAFT], p[P_W_SPIN] = rates["cage"], rates["shaft"], rates["spin"]
+    p[P_THETA0] = spec.cage_angle0
     # Rotating forces at shaft angle 0, as (cos, sin) components of amplitude x phase.
-    p[P_UNBALANCE_C] = unbalance * math.cos(unbalance_phase)
-    p[P_UNBALANCE_S] = unbalance * math.sin(unbalance_phase)
-    p[P_MISALIGN_C] = misalignment * math.cos(misalignment_phase)
-    p[P_MISALIGN_S] = misalignment * math.sin(misalignment_phase)
-    return p
+    p[P_UNBALANCE_C] = operating.unbalance * math.cos(operating.unbalance_phase)
+    p[P_UNBALANCE_S] = operating.unbalance * math.sin(operating.unbalance_phase)
+    p[P_MISALIGN_C] = operating.misalignment * math.cos(operating.misalignment_phase)
+    p[P_MISALIGN_S] = operating.misalignment * math.sin(operating.misalignment_phase)
+    table = np.zeros((len(spec.defects), DEFECT_FIELDS))
+    for row, defect in zip(table, spec.defects, strict=True):
+        _pack_defect(row, defect, geometry)
+    return p, table
+
+
+def _pack_defect(row: np.ndarray, defect: Defect, geometry: BearingGeometry) -> None:
+    """One row of the defect table (see `pack`); a race spall's ball index is -1."""
+    half_angle, position = defect.half_angle(geometry), defect.angle
+    row[KIND] = KIND_CODES[defect.kind]
+    row[COS_HALF_WIDTH], row[SIN_HALF_WIDTH] = math.cos(half_angle), math.sin(half_angle)
+    row[DEPTH] = defect.depth
+    row[COS_POSITION], row[SIN_POSITION] = math.cos(position), math.sin(position)
+    row[POSITION] = position
+    row[PROFILE] = PROFILES.index(defect.profile)
+    row[BALL_INDEX] = defect.ball if isinstance(defect, BallDefect) else -1
+    row[BALL_RADIUS] = geometry.ball_radius
+    row[OUTER_RADIUS] = geometry.outer_raceway_radius
+    row[INNER_RADIUS] = geometry.inner_raceway_radius
 
 
 # Rows of the angle array: the kernel sees time only through these rotating angles.
@@ -200,14 +189,14 @@ def place_elements(
         kind = defects[k, KIND]
         cp, sp = defects[k, COS_POSITION], defects[k, SIN_POSITION]
         phases[k, 2] = 1.0
-        if kind == OUTER_KIND:
+        if kind == OUTER_CODE:
             phases[k, 0], phases[k, 1] = cp, sp
             continue
-        moving = A_SHAFT if kind == INNER_KIND else A_SPIN
+        moving = A_SHAFT if kind == INNER_CODE else A_SPIN
         c, s = angles[moving, 0], angles[moving, 1]
         phases[k, 0] = c * cp - s * sp
         phases[k, 1] = s * cp + c * sp
-        if kind == BALL_KIND:
+        if kind == BALL_CODE:
             turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / (2.0 * math.pi)
             revolution = min(max(int(math.floor(turn)), 0), strikes.shape[1] - 1)
             phases[k, 2] = strikes[k, revolution]
@@ -236,7 +225,7 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
         sin_def = phases[k, 1]
         r = defects[k, BALL_RADIUS]
         depth = defects[k, DEPTH]
-        if kind == BALL_KIND:
+        if kind == BALL_CODE:
             # The pit faces the outer race near spin angle 0 and the inner race near pi.
             if (
                 ball != int(defects[k, BALL_INDEX])
@@ -251,7 +240,7 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
             else:
                 total += share * defect_drop(edge, r, defects[k, INNER_RADIUS], False, depth)
         elif cos_ball * cos_def + sin_ball * sin_def > defects[k, COS_HALF_WIDTH]:
-            outer = kind == OUTER_KIND
+            outer = kind == OUTER_CODE
             race = defects[k, OUTER_RADIUS] if outer else defects[k, INNER_RADIUS]
             offset = abs(sin_ball * cos_def - cos_ball * sin_def)
             total += defect_drop(_edge_distance(defects, k, race, offset), r, race, outer, depth)

@@ -22,13 +22,14 @@ bounded jitter keeps every line sharp (tests/test_motion.py).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
 
 from ._jit import kernel
-from .defects import BALL_KIND, KIND, POSITION
+from .defects import BallDefect, Defect
 from .model import A_CAGE, A_SHAFT, A_SPIN, P_THETA0, P_W_CAGE, P_W_SHAFT, P_W_SPIN
 
 
@@ -130,24 +131,24 @@ def ornstein_uhlenbeck(
     return lfilter([1.0], [1.0, -decay], shocks)
 
 
-def strike_table(defects: np.ndarray, track: np.ndarray, pattern=None) -> np.ndarray:
-    """Per packed defect and ball revolution, the share of its full drop the defect makes:
-    ones for race defects; for ball pits `pattern` (a 1-D array of shares in [0, 1] over the
-    pit's revolutions, 0 where it misses the races; ones when None). Shape [n_defects,
-    n_revolutions]."""
+def strike_table(defects: Sequence[Defect], track: np.ndarray, pattern=None) -> np.ndarray:
+    """Per defect of `defects` (in the order of the kernel's defect table) and ball revolution,
+    the share of its full drop the defect makes: ones for race defects; for ball pits `pattern`
+    (a 1-D array of shares in [0, 1] over the pit's revolutions, 0 where it misses the races;
+    ones when None). Revolutions count from pit angle -pi/2 (model.place_elements) along the
+    spin angles (rad) of `track`. Shape [n_defects, n_revolutions]."""
+    pits = [k for k, defect in enumerate(defects) if isinstance(defect, BallDefect)]
     n_revolutions = 1
-    for k in range(defects.shape[0]):
-        if defects[k, KIND] == BALL_KIND:
-            turns = (track[-1, A_SPIN] + defects[k, POSITION] + math.pi / 2) / (2 * math.pi)
-            n_revolutions = max(n_revolutions, int(math.floor(turns)) + 1)
-    table = np.ones((defects.shape[0], n_revolutions))
+    for k in pits:
+        turns = (track[-1, A_SPIN] + defects[k].angle + math.pi / 2) / (2 * math.pi)
+        n_revolutions = max(n_revolutions, int(math.floor(turns)) + 1)
+    table = np.ones((len(defects), n_revolutions))
     if pattern is not None:
         pattern = np.asarray(pattern, dtype=float)
         if pattern.ndim != 1 or pattern.shape[0] < n_revolutions:
             raise ValueError(
                 f"ball strike pattern needs {n_revolutions} revolutions, got {pattern.shape}"
             )
-        for k in range(defects.shape[0]):
-            if defects[k, KIND] == BALL_KIND:
-                table[k] = pattern[:n_revolutions]
+        for k in pits:
+            table[k] = pattern[:n_revolutions]
     return table

@@ -21,12 +21,13 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy import signal as sps
 
-from .config import build_setup, load_config
-from .integrator import Simulation
+from .config import build_spec, load_config
+from .integrator import Simulation, simulate
 from .io import atomic_output
+from .resources import bundled_config
 from .signals import amplitude_at, amplitude_spectrum, envelope, envelope_spectrum
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper_er16k.toml"
+DEFAULT_CONFIG = bundled_config("paper_er16k")
 VERTICAL = 1  # row of Simulation.acceleration: pedestal y
 N_HARMONICS = 3
 LINE_NAMES = {"bpfo": "fBPFO", "ball": "fBPB"}
@@ -124,8 +125,8 @@ def _varied(sections: dict, entries: tuple[str, ...], value: float) -> dict:
 
 
 def simulate_fault(sections: dict, fault: str) -> Simulation:
-    """Simulate `fault` (one of config.FAULTS) with the resolved config `sections`."""
-    return build_setup(sections, fault).run()
+    """Simulate `fault` (one of faults.FAULTS) with the resolved config `sections`."""
+    return simulate(build_spec(sections, fault))
 
 
 def peak_frequency(freqs: np.ndarray, amplitudes: np.ndarray, near: float) -> float:
@@ -666,15 +667,15 @@ def _markdown(
 
 
 def _display_path(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(DEFAULT_CONFIG.parent.parent))
-    except ValueError:
-        return str(path)
+    """A bundled config by its name in the source tree (configs/NAME.toml), another as given."""
+    if path.resolve().parent == DEFAULT_CONFIG.resolve().parent:
+        return f"configs/{path.name}"
+    return str(path)
 
 
 def generate(out_dir: Path, config_path: Path | None = None) -> list[Path]:
     """Write the paper's verification figures (PNG) and `paper_comparison.md` into `out_dir`
-    (created if needed), from `config_path` (default: configs/paper_er16k.toml). Returns the
+    (created if needed), from `config_path` (default: the bundled paper_er16k). Returns the
     paths written."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

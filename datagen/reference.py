@@ -2,9 +2,10 @@
 
 The same 4-DOF equations of motion as `datagen.model` (reference paper, eqs. 18-21), written
 plainly in NumPy from the dataclasses, vectorized over the balls, and with none of the numba
-kernels or packed arrays. Only the shared plumbing is reused: the static solution y0
-(`build_parameters` + `static_equilibrium`), the sample bookkeeping and the anti-alias
-decimation, so that a comparison with `datagen.integrator.simulate` tests the integration alone.
+kernels or packed arrays. Only the shared plumbing is reused: the simulation spec
+(datagen/spec.py), the static solution y0 (`model.pack` + `integrator.static_equilibrium`), the
+sample bookkeeping and the anti-alias decimation, so that a comparison with
+`datagen.integrator.simulate` tests the integration alone.
 
     m_s x_s'' = U_x(t) - c_s x_s' - k_s (x_s - x_s0) - F_x
     m_s y_s'' = U_y(t) - W - c_s y_s' - k_s (y_s - y_s0) - F_y
@@ -56,19 +57,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .contact import combined_contact_constant
-from .defects import BallDefect, InnerRaceDefect, OuterRaceDefect, pack_defects
-from .geometry import BearingGeometry, bsf, cage_frequency, characteristic_frequencies, rpm_to_hz
-from .integrator import (
-    DEFAULT_MAX_STEP,
-    OperatingPoint,
-    SampleGrid,
-    Simulation,
-    SimulationError,
-    build_parameters,
-    static_equilibrium,
-)
-from .model import SystemParameters
+from .defects import BallDefect, InnerRaceDefect, OuterRaceDefect
+from .geometry import BearingGeometry, characteristic_frequencies, kinematic_rates, rpm_to_hz
+from .integrator import SampleGrid, Simulation, SimulationError, static_equilibrium
+from .model import pack
+from .spec import SimulationSpec
 
 _SHORTEST_PIECE = 1e-13  # s; coinciding entry/exit instants split off no piece of their own
 
@@ -209,36 +202,19 @@ class ReferenceModel:
     vectors are handled as complex numbers x + i y.
     """
 
-    def __init__(
-        self,
-        geometry: BearingGeometry,
-        system: SystemParameters,
-        operating: OperatingPoint,
-        defects,
-        y0: np.ndarray,
-        *,
-        hertz_constant: float,
-        cage_angle0: float,
-        unbalance: float,
-        unbalance_phase: float,
-        misalignment: float,
-        misalignment_phase: float,
-    ):
-        shaft_hz = rpm_to_hz(operating.rpm)
-        self.rates = {
-            "cage": 2 * np.pi * cage_frequency(geometry, shaft_hz),
-            "shaft": 2 * np.pi * shaft_hz,
-            "spin": 2 * np.pi * bsf(geometry, shaft_hz),
-        }
+    def __init__(self, spec: SimulationSpec, y0: np.ndarray):
+        geometry, operating = spec.geometry, spec.operating
+        self.rates = kinematic_rates(geometry, operating.rpm)
         self.geometry = geometry
-        self.system = system
+        self.system = spec.system
         self.load = operating.load
-        self.hertz_constant = hertz_constant
-        self.ball_angles0 = cage_angle0 + 2 * np.pi * np.arange(geometry.n_balls) / geometry.n_balls
+        self.hertz_constant = spec.contact_constant
+        n_balls = geometry.n_balls
+        self.ball_angles0 = spec.cage_angle0 + 2 * np.pi * np.arange(n_balls) / n_balls
         self.shaft_rest = complex(y0[0], y0[1])
-        self.unbalance = unbalance * np.exp(1j * unbalance_phase)
-        self.misalignment = misalignment * np.exp(1j * misalignment_phase)
-        self.defects = [_prepare(defect, geometry, self.rates) for defect in defects]
+        self.unbalance = operating.unbalance * np.exp(1j * operating.unbalance_phase)
+        self.misalignment = operating.misalignment * np.exp(1j * operating.misalignment_phase)
+        self.defects = [_prepare(defect, geometry, self.rates) for defect in spec.defects]
 
     def ball_angles(self, t):
         """theta_j at time(s) t, rad, [..., Z]."""
@@ -353,67 +329,55 @@ class ReferenceModel:
 
 
 def simulate_reference(
-    geometry: BearingGeometry,
-    operating: OperatingPoint,
-    defects=(),
-    system: SystemParameters | None = None,
-    *,
-    duration: float = 1.0,
-    fs: float = 25_600.0,
-    settle: float = 0.2,
-    max_step: float = DEFAULT_MAX_STEP,
-    hertz_constant: float | None = None,
-    cage_angle0: float = 0.0,
-    unbalance: float = 0.0,
-    unbalance_phase: float = 0.0,
-    misalignment: float = 0.0,
-    misalignment_phase: float = 0.0,
-    rtol: float = 1e-10,
-    atol: float = 1e-15,
+    spec: SimulationSpec, *, rtol: float = 1e-10, atol: float = 1e-15
 ) -> Simulation:
-    """Reference counterpart of `datagen.integrator.simulate`, same arguments and result.
+    """The run of `datagen.integrator.simulate` (steady rolling), by an independent solver.
 
-    The pedestal acceleration (m/s^2) is evaluated at the instants where the RK4 path records
-    it, t = i dt with dt = 1/(M fs) <= max_step (s), from the adaptive solution, then decimated
-    and trimmed identically; so max_step only sets the sample grid, not the solver's step.
-    rtol, atol: DOP853 tolerances (atol in m and m/s; displacements are ~1e-6 m).
+    The same equations, written plainly in NumPy (module docstring), integrated with scipy's
+    adaptive DOP853, split at every defect entry and exit. The pedestal acceleration is
+    evaluated where the RK4 path records it, t = i dt with dt = 1/(M fs) <= ``spec.max_step``,
+    then decimated and trimmed identically: ``max_step`` only sets the sample grid, not the
+    solver's step. Much slower than `simulate` (docs/performance.md): a check of it.
+
+    Parameters
+    ----------
+    spec : SimulationSpec
+        The run.
+    rtol : float
+        DOP853's relative tolerance.
+    atol : float
+        Its absolute tolerance, m and m/s (displacements are ~1e-6 m).
+
+    Returns
+    -------
+    Simulation
+        As `simulate` returns it: pedestal acceleration (x, y), m/s^2, at ``spec.fs`` Hz.
+
+    Raises
+    ------
+    SimulationError
+        When the solver fails or the static equilibrium is not found.
+
+    References
+    ----------
+    .. [1] The 4-DOF shaft + pedestal compound ball + outer-race fault model of Lanzhou
+       University of Technology (NSFC grant 51765034), verified on the ER-16K bearing of a
+       SpectraQuest rig: eqs. 1-21.
+    .. [2] E. Hairer, S. P. Norsett, G. Wanner, *Solving Ordinary Differential Equations I*,
+       2nd ed., Springer, 1993: DOP853 (`scipy.integrate.solve_ivp`).
     """
-    if not duration > 0 or not fs > 0 or not settle >= 0 or not max_step > 0:
-        raise ValueError(
-            f"need duration > 0 s, fs > 0 Hz, settle >= 0 s and max_step > 0 s; got "
-            f"duration={duration!r}, fs={fs!r}, settle={settle!r}, max_step={max_step!r}"
-        )
-    pack_defects(defects, geometry)  # the same validation as simulate(); the table is not used
-    system = SystemParameters() if system is None else system
-    stiffness = combined_contact_constant(geometry) if hertz_constant is None else hertz_constant
-    y0, _ = static_equilibrium(
-        build_parameters(
-            geometry, system, operating, hertz_constant=stiffness, cage_angle0=cage_angle0
-        )
-    )
-    model = ReferenceModel(
-        geometry,
-        system,
-        operating,
-        defects,
-        y0,
-        hertz_constant=stiffness,
-        cage_angle0=cage_angle0,
-        unbalance=unbalance,
-        unbalance_phase=unbalance_phase,
-        misalignment=misalignment,
-        misalignment_phase=misalignment_phase,
-    )
-    grid = SampleGrid.for_record(fs, duration, settle, max_step)
+    y0, _ = static_equilibrium(pack(spec)[0])
+    model = ReferenceModel(spec, y0)
+    grid = SampleGrid.for_record(spec.fs, spec.duration, spec.settle, spec.max_step)
     t_samples = grid.times
     states = model.integrate(y0, t_samples, rtol=rtol, atol=atol)
     excitation = model.excitation(t_samples, model.sides(t_samples))
     accel = model.derivative(t_samples, states, excitation)[6:8]
     return Simulation(
         acceleration=grid.record(accel),
-        fs=float(fs),
+        fs=float(spec.fs),
         dt=grid.dt,
-        frequencies=characteristic_frequencies(geometry, rpm_to_hz(operating.rpm)),
-        hertz_constant=float(stiffness),
+        frequencies=characteristic_frequencies(spec.geometry, rpm_to_hz(spec.operating.rpm)),
+        hertz_constant=float(model.hertz_constant),
         static_state=y0,
     )

@@ -49,10 +49,32 @@ def envelope(x: np.ndarray, fs: float, band: tuple[float, float] | None = None) 
 def envelope_spectrum(
     x: np.ndarray, fs: float, band: tuple[float, float] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Amplitude spectrum of the Hilbert envelope (mean removed) of `x`: the standard
-    bearing-diagnosis spectrum, where a repetitive impact shows its repetition rate.
+    """Amplitude spectrum of the Hilbert envelope of a signal: the standard bearing-diagnosis
+    spectrum, where a repetitive impact shows a line at its repetition rate.
 
-    Returns (frequencies in Hz, amplitudes in the unit of x)."""
+    Parameters
+    ----------
+    x : numpy.ndarray
+        The signal, along the last axis (e.g. m/s^2).
+    fs : float
+        Its sampling rate, Hz.
+    band : tuple of float or None
+        (low, high), Hz: a zero-phase 4th-order Butterworth band-pass before the envelope,
+        around the resonances the impacts excite; None: the whole band.
+
+    Returns
+    -------
+    freqs : numpy.ndarray
+        Frequencies, Hz (resolution fs / N for N points).
+    amplitudes : numpy.ndarray
+        Single-sided peak amplitudes of the envelope (its mean removed), in the unit of x,
+        Hann window, coherent-gain corrected.
+
+    References
+    ----------
+    .. [1] R. B. Randall, J. Antoni, "Rolling element bearing diagnostics - a tutorial",
+       Mech. Syst. Signal Process. 25 (2011) 485-520: envelope analysis.
+    """
     env = envelope(x, fs, band)
     return amplitude_spectrum(env - env.mean(axis=-1, keepdims=True), fs)
 

@@ -15,10 +15,13 @@ Features per channel of a window (`feature_matrix`):
 "Random Forests", Machine Learning 45, 5-32, 2001) or an RBF support-vector machine with Platt
 probabilities (Platt, "Probabilistic Outputs for Support Vector Machines", in Advances in Large
 Margin Classifiers, MIT Press, 1999), as scikit-learn Pipelines (fit(X, y), predict,
-predict_proba). `check_fitted` checks a loaded one (`diagnosis.checkpoint`) before it predicts.
+predict_proba). `window_features` gives the feature matrix of the windows of a dataset file,
+`check_fitted` checks a loaded Pipeline (`diagnosis.checkpoint`) before it predicts.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import stats
@@ -37,7 +40,11 @@ from datagen.geometry import (
     bpfo,
     cage_frequency,
 )
+from datagen.io import read_dataset
 from datagen.signals import envelope_spectrum, harmonic_amplitudes
+
+if TYPE_CHECKING:
+    from .data import WindowDataset
 
 TIME_FEATURES = (
     "mean",
@@ -171,6 +178,52 @@ def feature_matrix(
         [time_features(x), envelope.reshape(*envelope.shape[:2], -1)], axis=-1
     )
     return per_channel.reshape(x.shape[0], -1), feature_names(x.shape[1], orders, n_harmonics)
+
+
+def window_features(dataset: WindowDataset) -> np.ndarray:
+    """The baselines' feature matrix of the windows of `dataset`.
+
+    `feature_matrix` at the dataset's rate, each window's shaft speed and the fault orders of
+    the file's bearing. The windows are z-scored (the ``raw`` representation), so the features
+    do not depend on the sensor gain: mean, std and rms are constant and the shape features
+    carry the time-domain information.
+
+    Parameters
+    ----------
+    dataset
+        Windows of the ``raw`` representation of a file with the condition ``rpm``.
+
+    Returns
+    -------
+    numpy.ndarray
+        [M, F], one row per window.
+
+    Raises
+    ------
+    ValueError
+        When the file lacks the condition ``rpm`` or it is not > 0 (`check_baseline_input`).
+    """
+    check_baseline_input(dataset)
+    windows = np.stack([dataset[i][0].numpy() for i in range(len(dataset))])
+    orders = fault_orders(read_dataset(dataset.path, load_signals=False).bearing)
+    features, _ = feature_matrix(windows, dataset.fs, dataset.conditions["rpm"], orders)
+    return features
+
+
+def check_baseline_input(dataset: WindowDataset) -> None:
+    """Raise ValueError, naming the file, when `dataset` lacks what `window_features` needs:
+    the condition ``rpm``, > 0 for every window."""
+    if "rpm" not in dataset.conditions:
+        raise ValueError(
+            f"{dataset.path}: the baselines' envelope features need the condition 'rpm' "
+            "(shaft speed), which the file lacks"
+        )
+    bad = np.unique(dataset.samples[~(dataset.conditions["rpm"] > 0)])
+    if bad.size:
+        raise ValueError(
+            f"{dataset.path}: condition 'rpm' must be > 0 for the baselines' features, got NaN "
+            f"or <= 0 for samples {bad.tolist()}"
+        )
 
 
 def make_baseline(name: str, seed: int) -> Pipeline:

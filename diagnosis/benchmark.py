@@ -30,13 +30,9 @@ from datagen.sensor import add_noise
 
 from .baselines import BASELINES
 from .checkpoint import load_checkpoint
-from .evaluation import (
-    DEFAULT_BANDS,
-    check_baseline_input,
-    dataset_report,
-    predict_proba,
-    write_json,
-)
+from .estimators import classifier_class
+from .evaluation import DEFAULT_BANDS, dataset_report, write_json
+from .plots import plot_benchmark
 from .training import (
     METHODS,
     NEURAL_INPUT_OPTIONS,
@@ -96,9 +92,7 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
     sized, window_record = resolve_windows(base, train_file)  # as train will
     for method in methods:
         config = replace(_method_config(sized, method), fs=window_record["fs"])
-        dataset = window_dataset(test, config)
-        if method in BASELINES:
-            check_baseline_input(dataset)
+        classifier_class(method).check_input(window_dataset(test, config))
 
 
 def _method_config(base: TrainConfig, method: str) -> TrainConfig:
@@ -147,7 +141,7 @@ def benchmark(
             reports = []
             for level, path in levels:
                 dataset = trained.dataset(path)
-                proba = predict_proba(trained, dataset, device=device)
+                proba = trained.predict_proba(dataset, device=device)
                 report = dataset_report(dataset, proba, trained.label_names, DEFAULT_BANDS)
                 reports.append({"snr_db": level, **report})
                 rows.append(
@@ -166,7 +160,7 @@ def benchmark(
     _write_csv(rows, out / CSV_FILE)
     with atomic_output(out / TABLE_FILE) as temporary:
         temporary.write_text(markdown_table(rows) + "\n")
-    plot_benchmark(rows, out / PLOT_FILE, title=f"trained on {train_file.name}")
+    plot_benchmark(rows, out / PLOT_FILE, CLEAN, title=f"trained on {train_file.name}")
     return rows
 
 
@@ -194,30 +188,3 @@ def _write_csv(rows: list[dict], path: Path) -> None:
         writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-
-
-def plot_benchmark(rows: list[dict], path: Path, title: str = "") -> None:
-    """Accuracy vs added SNR per method (solid), the clean accuracy as a dashed line of the
-    same colour, as a PNG written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for method in dict.fromkeys(row["method"] for row in rows):
-        mine = [row for row in rows if row["method"] == method]
-        noisy = sorted((row["snr_db"], row["accuracy"]) for row in mine if row["snr_db"] != CLEAN)
-        (line,) = ax.plot(*zip(*noisy, strict=True), marker="o", label=method)
-        clean = next(row["accuracy"] for row in mine if row["snr_db"] == CLEAN)
-        ax.axhline(clean, color=line.get_color(), linestyle="--", linewidth=0.8)
-    ax.set_xlabel("added noise, SNR per channel (dB)")
-    ax.set_ylabel("accuracy")
-    ax.set_ylim(0, 1.02)
-    ax.set_title(title + " (dashed: clean test set)" if title else "dashed: clean test set")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    with atomic_output(path) as temporary:
-        fig.savefig(temporary, format="png", dpi=100)
-    plt.close(fig)

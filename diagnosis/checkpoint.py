@@ -25,8 +25,9 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
   window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
 - ``data``: the training file's fingerprint (`data_fingerprint`).
 
-`load_checkpoint` takes a run directory or a model file and rebuilds the model; a file of
-another format or format version raises `CheckpointError`.
+`save_checkpoint` writes a `diagnosis.estimators.Classifier` of either kind;
+`load_checkpoint` takes a run directory or a model file and rebuilds it; a file of another
+format or format version raises `CheckpointError`.
 
 `ensemble_checkpoint` averages trained neural models of the same classes and input into one
 ``model.pt`` of model ``"ensemble"`` (`diagnosis.models.Ensemble`), the same format: its
@@ -39,27 +40,26 @@ from __future__ import annotations
 import hashlib
 import pickle
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
 import torch
-from torch import nn
 
 from datagen import __version__
 from datagen.io import atomic_output, read_dataset
 
-from .baselines import check_fitted
-from .data import WindowDataset
-from .models import ENSEMBLE, Ensemble, build_model
+from .estimators import BaselineClassifier, Classifier, NeuralClassifier
+from .models import ENSEMBLE, Ensemble
 
 FORMAT = "bearingsim-diagnosis-model"
 FORMAT_VERSION = 1
-TORCH_FILE = "model.pt"
-SKLEARN_FILE = "model.skops"
-MODEL_FILES = {TORCH_FILE: "torch", SKLEARN_FILE: "sklearn"}
-"""Model file name in a run directory -> kind of model it holds."""
+MODEL_FILES = {kind.file_name: kind for kind in (NeuralClassifier, BaselineClassifier)}
+"""Model file name in a run directory -> the `Classifier` it holds."""
+TORCH_FILE = NeuralClassifier.file_name
+SKLEARN_FILE = BaselineClassifier.file_name
+_KINDS = {Path(name).suffix: kind for name, kind in MODEL_FILES.items()}
+"""Model file suffix (any model file's) -> the `Classifier` it holds."""
 JOBLIB_FILE = "model.joblib"
 """The baselines' file of earlier bearingsim versions, a joblib pickle (refused, never
 loaded)."""
@@ -111,65 +111,64 @@ def checkpoint_dict(
     }
 
 
-def save_checkpoint(directory: str | Path, meta: dict, model) -> Path:
-    """Write `meta` (`checkpoint_dict`) with `model`, an `nn.Module` (its CPU state_dict, to
-    ``model.pt``) or a fitted scikit-learn estimator (to ``model.skops``), atomically into
-    `directory` (which must exist). Returns the file written."""
-    directory = Path(directory)
-    if isinstance(model, nn.Module):
-        state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
-        path = directory / TORCH_FILE
-        with atomic_output(path) as temporary:
-            torch.save({**meta, "state_dict": state}, temporary)
-    else:
-        import skops.io
+def save_checkpoint(directory: str | Path, trained: Classifier) -> Path:
+    """Write the checkpoint of `trained` atomically into `directory`.
 
-        path = directory / SKLEARN_FILE
-        with atomic_output(path) as temporary:
-            skops.io.dump({**meta, "estimator": model}, temporary)
+    Parameters
+    ----------
+    directory
+        A run directory, which must exist.
+    trained
+        A fitted classifier: its `meta` (`checkpoint_dict`) and its weights, a neural model's
+        CPU state_dict (``model.pt``, `torch.save`) or a baseline's Pipeline (``model.skops``,
+        `skops.io.dump`).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written.
+    """
+    path = Path(directory) / trained.file_name
+    with atomic_output(path) as temporary:
+        _WRITERS[path.suffix]({**trained.meta, trained.weights_key: trained.weights()}, temporary)
     return path
 
 
-@dataclass
-class TrainedModel:
-    """A model loaded from a run directory, with what it needs to read a dataset file.
+def _dump_skops(content: dict, path: Path) -> None:
+    import skops.io
 
-    kind: "torch" or "sklearn"; model: the `nn.Module` (in eval mode, on the CPU) or the
-    fitted Pipeline; meta: the checkpoint dict without the weights; path: the model file."""
-
-    kind: str
-    model: object
-    meta: dict
-    path: Path
-
-    @property
-    def name(self) -> str:
-        return self.meta["model"]["name"]
-
-    @property
-    def label_names(self) -> list[str]:
-        return self.meta["label_names"]
-
-    @property
-    def input_config(self) -> dict:
-        return self.meta["input"]
-
-    def dataset(self, path: str | Path, samples=None) -> WindowDataset:
-        """The windows of dataset file `path` as the model reads them (its channels, window,
-        hop, rate and representation); `samples` as in `WindowDataset`."""
-        return WindowDataset(path, samples=samples, **self.input_config)
+    skops.io.dump(content, path)
 
 
-def ensemble_checkpoint(members: Sequence[TrainedModel]) -> tuple[dict, Ensemble]:
-    """The checkpoint metadata and the `Ensemble` of trained neural `members` (at least two),
-    with their weights, for `save_checkpoint`. Raises CheckpointError naming the member file
-    that is a scikit-learn baseline or an ensemble, or whose label names or input (channels,
-    window, hop, rate, representation) differ from the first member's."""
+_WRITERS = {".pt": torch.save, ".skops": _dump_skops}
+"""Model file suffix -> the writer of its checkpoint dict."""
+
+
+def ensemble_checkpoint(members: Sequence[Classifier]) -> NeuralClassifier:
+    """The `Ensemble` of trained neural models, with their weights, for `save_checkpoint`.
+
+    Parameters
+    ----------
+    members
+        At least two loaded models (`load_checkpoint`) of the same label names and input.
+
+    Returns
+    -------
+    NeuralClassifier
+        The ensemble, in eval mode, with its checkpoint metadata.
+
+    Raises
+    ------
+    CheckpointError
+        Naming the member file that is a scikit-learn baseline or an ensemble, or whose label
+        names or input (channels, window, hop, rate, representation) differ from the first
+        member's.
+    """
     if len(members) < 2:
         raise CheckpointError(f"an ensemble needs at least 2 models, got {len(members)}")
     first = members[0]
     for member in members:
-        if member.kind != "torch":
+        if not isinstance(member, NeuralClassifier):
             raise CheckpointError(
                 f"{member.path}: a scikit-learn baseline; an ensemble averages neural models"
             )
@@ -194,7 +193,7 @@ def ensemble_checkpoint(members: Sequence[TrainedModel]) -> tuple[dict, Ensemble
         training={"members": [member.meta["training"] for member in members]},
         data={"members": [member.meta["data"] for member in members]},
     )
-    return meta, model.eval()
+    return NeuralClassifier(meta, model.eval())
 
 
 def _model_file(path: Path) -> Path:
@@ -209,7 +208,7 @@ def _model_file(path: Path) -> Path:
         raise FileNotFoundError(f"{path}: no such run directory or model file")
     if path.suffix == ".joblib":
         _refuse_joblib(path)
-    if path.name not in MODEL_FILES and path.suffix not in {".pt", ".skops"}:
+    if path.suffix not in _KINDS:
         raise CheckpointError(f"{path}: a model file ends in .pt (torch) or .skops (scikit-learn)")
     return path
 
@@ -241,27 +240,45 @@ def _read_skops(path: Path) -> object:
         ) from None
 
 
-def _read(path: Path) -> tuple[str, dict]:
-    if path.suffix != ".pt":
-        return "sklearn", _read_skops(path)
+def _read_torch(path: Path) -> object:
+    """The content of a torch file, read with ``weights_only=True`` (no pickled code)."""
     try:
-        content = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, KeyError) as error:
         raise CheckpointError(
             f"{path}: not a {FORMAT} file (torch.load(weights_only=True) failed: "
             f"{type(error).__name__})"
         ) from None
-    return "torch", content
 
 
-def load_checkpoint(path: str | Path) -> TrainedModel:
-    """The model of a run directory (its ``model.pt`` or ``model.skops``) or of a model
-    file, rebuilt and in eval mode. Raises CheckpointError for a file of another format or
-    format version (naming both versions and the bearingsim that wrote it), a baseline that
-    holds untrusted types or inconsistent fitted arrays, or a ``model.joblib`` of an older
-    version (never loaded); FileNotFoundError for a missing path."""
+_READERS = {".pt": _read_torch, ".skops": _read_skops}
+"""Model file suffix -> the reader of its content."""
+
+
+def load_checkpoint(path: str | Path) -> Classifier:
+    """The model of a run directory or of a model file, rebuilt.
+
+    Parameters
+    ----------
+    path
+        A run directory (its ``model.pt`` or ``model.skops``) or a model file.
+
+    Returns
+    -------
+    Classifier
+        A `NeuralClassifier` (in eval mode, on the CPU) or a `BaselineClassifier`.
+
+    Raises
+    ------
+    CheckpointError
+        For a file of another format or format version (naming both versions and the
+        bearingsim that wrote it), a baseline that holds untrusted types or inconsistent
+        fitted arrays, or a ``model.joblib`` of an older version (never loaded).
+    FileNotFoundError
+        For a missing path.
+    """
     path = _model_file(Path(path))
-    kind, content = _read(path)
+    content = _READERS[path.suffix](path)
     if not isinstance(content, dict) or content.get("format") != FORMAT:
         found = content.get("format") if isinstance(content, dict) else type(content).__name__
         raise CheckpointError(f"{path}: format {found!r} is not {FORMAT!r}")
@@ -272,20 +289,11 @@ def load_checkpoint(path: str | Path) -> TrainedModel:
             f"written by bearingsim {content.get('bearingsim_version', '?')}, this is "
             f"bearingsim {__version__}"
         )
-    weights = "state_dict" if kind == "torch" else "estimator"
-    if weights not in content:
-        raise CheckpointError(f"{path}: no {weights!r} in the {kind} model file")
-    meta = {key: value for key, value in content.items() if key != weights}
-    if kind == "sklearn":
-        try:
-            check_fitted(content[weights])
-        except ValueError as error:
-            raise CheckpointError(f"{path}: refused: {error}") from None
-        return TrainedModel(kind, content[weights], meta, path)
+    kind = _KINDS[path.suffix]
+    if kind.weights_key not in content:
+        raise CheckpointError(f"{path}: no {kind.weights_key!r} in the {kind.kind} model file")
+    meta = {key: value for key, value in content.items() if key != kind.weights_key}
     try:
-        model = build_model(meta["model"]["name"], meta["model"]["config"])
-        model.load_state_dict(content[weights])
-    except (KeyError, TypeError, ValueError, RuntimeError) as error:
-        message = " ".join(str(error).splitlines()[:1])
-        raise CheckpointError(f"{path}: cannot rebuild the model: {message}") from None
-    return TrainedModel(kind, model.eval(), meta, path)
+        return kind.from_weights(meta, content[kind.weights_key], path)
+    except ValueError as error:
+        raise CheckpointError(f"{path}: {error}") from None

@@ -1,5 +1,5 @@
-"""The ``diagnosis`` command line: train, evaluate, predict, ensemble, benchmark, import,
-transfer (docs/diagnosis.md).
+"""The ``diagnosis`` command line: train, evaluate, predict, ensemble, benchmark, fetch,
+import, transfer (docs/diagnosis.md).
 
 Same conventions as ``datagen``: COMMANDS lists one function per subcommand, each adds its
 subparser and sets ``run``. Input errors (options, missing or malformed dataset and model
@@ -9,7 +9,7 @@ written; an unwritable output gives status 1, Ctrl-C status 130 (one line). Outp
 (import, predict, evaluate --report) are replaced only with --overwrite and never when they are
 one of the command's inputs; a run directory (train, transfer, ensemble, benchmark) may exist,
 and the files the command writes there are replaced, but never an input
-(`datagen.cli.check_outputs`, `check_run_directory`). Progress goes to stderr, results to
+(`datagen.cliutil.check_outputs`, `check_run_directory`). Progress goes to stderr, results to
 stdout.
 """
 
@@ -27,15 +27,15 @@ from pathlib import Path
 import torch
 
 from datagen import __version__
-from datagen.cli import (
+from datagen.cliutil import (
+    Parser,
     UsageError,
-    _compression_option,
     check_outputs,
     check_run_directory,
+    compression_option,
     overwrite_option,
     run_command,
 )
-from datagen.cli import _Parser as _DatagenParser
 from datagen.io import atomic_output
 
 from . import importers
@@ -58,15 +58,15 @@ from .checkpoint import (
 from .data import SPLIT_METHODS
 from .evaluation import (
     DEFAULT_BANDS,
-    dataset_report,
+    evaluate,
     format_report,
-    plot_confusion,
-    predict_proba,
     prediction_rows,
     write_json,
 )
-from .groups import read_groups, recording_groups
+from .fetch import DATASETS, RETRIES, fetch_dataset
+from .groups import read_groups
 from .models import MODELS
+from .plots import plot_confusion
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .threads import set_threads
 from .training import (
@@ -100,12 +100,17 @@ DEFAULTS = {field.name: field.default for field in fields(TrainConfig)}
 DEFAULT_SNR = "-10,-5,0,5,10"
 
 
-class _Parser(_DatagenParser):
-    """datagen's parser (errors raise UsageError), taking values such as ``--snr -10,-5``:
+class _Parser(Parser):
+    """The shared parser (errors raise UsageError), taking values such as ``--snr -10,-5``:
     an argument that starts with '-' and a digit is a value (no option does)."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
+        # argparse reads an argument that starts with '-' as an option unless its private
+        # _negative_number_matcher matches it, and that takes one number (-5, -.5), not a
+        # list (-10,-5). No public setting widens it: the documented way, --snr=-10,-5,
+        # would break the command lines in use (docs/diagnosis.md, bench/), so the pattern
+        # is replaced here (tests/test_diagnosis_cli.py runs --snr -5,10).
         self._negative_number_matcher = re.compile(r"^-\.?\d")
 
 
@@ -345,16 +350,13 @@ def _model_options(parser: argparse.ArgumentParser) -> None:
     _threads_option(parser)
 
 
-def _predictions(args: argparse.Namespace):
-    """(trained model, dataset, probabilities) of --model on --data."""
+def _loaded_model(args: argparse.Namespace):
+    """(trained model, device) of --model and --device."""
     if args.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     with _input_errors():
         device = resolve_device(args.device)
-        trained = load_checkpoint(args.model)
-        dataset = trained.dataset(args.data)
-        proba = predict_proba(trained, dataset, batch_size=args.batch_size, device=device)
-    return trained, dataset, proba
+        return load_checkpoint(args.model), device
 
 
 def _add_evaluate(commands) -> None:
@@ -394,11 +396,17 @@ def _evaluate(args: argparse.Namespace) -> int:
             args.overwrite,
         )
     with _input_errors():
-        table = None if args.groups is None else read_groups(args.groups)
-        groups = None if table is None else recording_groups(table, args.data)
-    trained, dataset, proba = _predictions(args)
+        groups = None if args.groups is None else read_groups(args.groups)
+    trained, device = _loaded_model(args)
     with _input_errors():
-        report = dataset_report(dataset, proba, trained.label_names, args.bands, groups)
+        report = evaluate(
+            trained,
+            args.data,
+            bands=args.bands,
+            groups=groups,
+            batch_size=args.batch_size,
+            device=device,
+        )
     print(format_report(report))
     if args.report is not None:
         image = args.report.with_suffix(".png")
@@ -439,7 +447,10 @@ def _predict(args: argparse.Namespace) -> int:
         [*_model_inputs("--model", args.model), ("--data", args.data)],
         args.overwrite,
     )
-    trained, dataset, proba = _predictions(args)
+    trained, device = _loaded_model(args)
+    with _input_errors():
+        dataset = trained.dataset(args.data)
+        proba = trained.predict_proba(dataset, batch_size=args.batch_size, device=device)
     header, rows = prediction_rows(dataset, proba, trained.label_names)
     if args.out is None:
         cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
@@ -474,10 +485,10 @@ def _ensemble(args: argparse.Namespace) -> int:
     check_run_directory(args.out, [TORCH_FILE], members)
     with _input_errors():
         members = [load_checkpoint(path) for path in args.models]
-        meta, model = ensemble_checkpoint(members)
+        ensemble = ensemble_checkpoint(members)
     args.out.mkdir(parents=True, exist_ok=True)
-    path = save_checkpoint(args.out, meta, model)
-    names = ", ".join(member["name"] for member in meta["model"]["config"]["members"])
+    path = save_checkpoint(args.out, ensemble)
+    names = ", ".join(member["name"] for member in ensemble.meta["model"]["config"]["members"])
     print(f"wrote {path}: the average of {len(args.models)} models ({names})", file=sys.stderr)
     return 0
 
@@ -564,7 +575,7 @@ def _add_import(commands) -> None:
             "--length", type=int, help="points per sample (default: 1 s at the file's rate)"
         )
         overwrite_option(sub)
-        _compression_option(sub)
+        compression_option(sub)
         sub.set_defaults(run=run, threads=None)
     _add_import_manifest(sources)
     sources.metavar = "{" + ",".join(sources.choices) + "}"
@@ -609,6 +620,44 @@ def _import_mfpt(args: argparse.Namespace) -> int:
         ),
         _mat_inputs(args.directory),
     )
+
+
+def _add_fetch(commands) -> None:
+    parser = commands.add_parser(
+        "fetch",
+        help="download a public real data set (CWRU, MFPT, Paderborn) for import",
+        description="Download the files of a public data set into --dir, each checked against "
+        "the sha256 of the registry bundled with bearingsim: a file that differs (downloaded "
+        "or already there) is an error and never used. Rerun after an interruption: verified "
+        "files are kept, a partial download never carries a file's name. pu: the Paderborn "
+        "6203 subset, converted into 12 .npy recordings and a manifest.csv. The last line "
+        "(stdout) is the 'diagnosis import' command that reads the directory.",
+    )
+    parser.add_argument("dataset", choices=DATASETS, help="the data set")
+    parser.add_argument("--dir", type=Path, required=True, help="directory to fill (created)")
+    parser.add_argument(
+        "--base-url",
+        metavar="URL",
+        help="a mirror holding the same files under the same names (default: the source)",
+    )
+    parser.add_argument(
+        "--retries",
+        type=int,
+        default=RETRIES,
+        help=f"further tries of a failed download (default {RETRIES})",
+    )
+    parser.set_defaults(run=_fetch, threads=None)
+
+
+def _fetch(args: argparse.Namespace) -> int:
+    if args.retries < 0:
+        raise UsageError(f"--retries must be >= 0, got {args.retries}")
+    with _input_errors():
+        command = fetch_dataset(
+            args.dataset, args.dir, base_url=args.base_url, retries=args.retries
+        )
+    print(command)
+    return 0
 
 
 def _add_transfer(commands) -> None:
@@ -704,6 +753,7 @@ COMMANDS = (
     _add_predict,
     _add_ensemble,
     _add_benchmark,
+    _add_fetch,
     _add_import,
     _add_transfer,
 )
@@ -764,7 +814,7 @@ def _add_import_manifest(sources) -> None:
     manifest.add_argument(
         "--bearing", metavar="NAME", help="catalogue bearing where no row has a bearing column"
     )
-    _compression_option(manifest)
+    compression_option(manifest)
     manifest.set_defaults(run=_import_manifest, threads=None)
 
 

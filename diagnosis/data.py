@@ -58,7 +58,7 @@ def resample(x: np.ndarray, fs_in: float, fs_out: float) -> np.ndarray:
     return resample_poly(x, up, down, axis=-1)
 
 
-def _read_metadata(path: str | Path) -> Dataset:
+def read_metadata(path: str | Path) -> Dataset:
     """Labels, conditions and layout of a dataset file, without its signals."""
     if not Path(path).is_file():
         raise FileNotFoundError(f"{path}: no such dataset file")
@@ -118,7 +118,7 @@ class WindowDataset(torch.utils.data.Dataset):
         rate, Hz (default: the file's); samples: the file's samples to use, e.g. one side of
         `split` (default: all, in file order)."""
         self.path = Path(path)
-        meta = _read_metadata(path)
+        meta = read_metadata(path)
         n_samples, _, length = meta.shape
         self.channels = list(meta.channels if channels is None else channels)
         missing = [name for name in self.channels if name not in meta.channels]
@@ -319,7 +319,7 @@ def split(
     e.g. a "recording" id of real data). Both are seeded and stratified by class where the
     groups allow (`stratified_group_split`). `samples` restricts the split to those samples
     (e.g. the training side of an earlier split, to carve out a validation set)."""
-    meta = _read_metadata(path)
+    meta = read_metadata(path)
     chosen = _sample_indices(samples, meta.shape[0], path)
     if method not in SPLIT_METHODS:
         raise ValueError(f"unknown split method {method!r}; known: {', '.join(SPLIT_METHODS)}")

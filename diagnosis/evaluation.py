@@ -1,11 +1,10 @@
-"""Running a trained model over a dataset file and scoring its predictions.
+"""Scoring a model's predictions on a dataset file.
 
-`predict_proba` gives class probabilities per window (softmax of a neural model's logits, or
-a baseline's `predict_proba` on `window_features`). `classification_report` scores
-predictions against the file's labels, matching classes by name: the model's classes and the
-file's may differ in order and in membership. Its counts and ratios are scikit-learn's
-(`confusion_matrix`, `precision_recall_fscore_support`, `recall_score`, with ``labels=``). The
-report (`diagnosis evaluate --report`):
+`classification_report` scores predictions (the class probabilities of a model's
+`predict_proba`, `diagnosis.estimators`) against the file's labels, matching classes by name:
+the model's classes and the file's may differ in order and in membership. Its counts and
+ratios are scikit-learn's (`confusion_matrix`, `precision_recall_fscore_support`,
+`recall_score`, with ``labels=``). The report (`diagnosis evaluate --report`):
 
 - ``balanced_accuracy``: mean recall over the classes present in the data (support > 0),
   scikit-learn's `balanced_accuracy_score`: each class counts alike however few its windows;
@@ -37,70 +36,18 @@ import numpy as np
 import torch
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support, recall_score
 
-from datagen.io import atomic_output, read_dataset
+from datagen.io import atomic_output
 
-from .baselines import fault_orders, feature_matrix
-from .checkpoint import TrainedModel
+from .checkpoint import load_checkpoint
 from .data import WindowDataset, condition_groups
-from .groups import RECORDING_CONDITION, UNGROUPED
+from .estimators import Classifier
+from .groups import RECORDING_CONDITION, UNGROUPED, GroupTable, recording_groups
 
 REPORT_CONDITIONS = ("rpm", "load_n", "snr_db")
 """Conditions of `by_condition`: speed, load and SNR."""
 DEFAULT_BANDS = 3
 HEALTHY = "healthy"
 """The class whose windows predicted as another are false alarms (`false_alarm_rate`)."""
-
-
-def window_features(dataset: WindowDataset) -> np.ndarray:
-    """The baselines' feature matrix [M, F] of the windows of `dataset`, a dataset of the
-    ``raw`` representation (`feature_matrix` at the dataset's rate, each window's shaft speed
-    and the fault orders of the file's bearing). The windows are z-scored, so the features do not
-    depend on the sensor gain: mean, std and rms are constant and the shape features carry the
-    time-domain information. Raises ValueError when the file has no ``rpm`` condition."""
-    check_baseline_input(dataset)
-    windows = np.stack([dataset[i][0].numpy() for i in range(len(dataset))])
-    orders = fault_orders(read_dataset(dataset.path, load_signals=False).bearing)
-    features, _ = feature_matrix(windows, dataset.fs, dataset.conditions["rpm"], orders)
-    return features
-
-
-def check_baseline_input(dataset: WindowDataset) -> None:
-    """Raise ValueError, naming the file, when `dataset` lacks what `window_features` needs:
-    the condition ``rpm``, > 0 for every window."""
-    if "rpm" not in dataset.conditions:
-        raise ValueError(
-            f"{dataset.path}: the baselines' envelope features need the condition 'rpm' "
-            "(shaft speed), which the file lacks"
-        )
-    bad = np.unique(dataset.samples[~(dataset.conditions["rpm"] > 0)])
-    if bad.size:
-        raise ValueError(
-            f"{dataset.path}: condition 'rpm' must be > 0 for the baselines' features, got NaN "
-            f"or <= 0 for samples {bad.tolist()}"
-        )
-
-
-@torch.no_grad()
-def predict_proba(
-    trained: TrainedModel,
-    dataset: WindowDataset,
-    *,
-    batch_size: int = 256,
-    device: str | torch.device = "cpu",
-) -> np.ndarray:
-    """Class probabilities [M, K] of the M windows of `dataset` (float64, rows sum to 1; column
-    k is ``trained.label_names[k]``)."""
-    if trained.kind == "sklearn":
-        estimator = trained.model
-        columns = estimator.classes_  # indices into label_names seen in training
-        proba = np.zeros((len(dataset), len(trained.label_names)))
-        proba[:, columns] = estimator.predict_proba(window_features(dataset))
-        return proba
-    model = trained.model.to(device).eval()
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
-    parts = [torch.softmax(model(x.to(device)), dim=1).cpu() for x, _ in loader]
-    trained.model.cpu()
-    return torch.cat(parts).double().numpy()
 
 
 def write_json(path: str | Path, content) -> None:
@@ -157,9 +104,10 @@ def _null(value: float) -> float | None:
 
 
 def _balanced_accuracy(true: np.ndarray, predicted: np.ndarray) -> float | None:
-    """Mean recall over the classes of `true` (scikit-learn's `balanced_accuracy_score`,
-    computed as the macro recall over those labels, which does not warn about predicted
-    classes the data lacks); None without windows."""
+    """Mean recall over the classes of `true`, None without windows: the number of
+    scikit-learn's `balanced_accuracy_score`, computed as the macro recall over those labels
+    because that function takes no ``labels=`` and warns whenever a window is predicted as
+    a class the data lacks (a transfer's source classes the target has not, say)."""
     if true.size == 0:
         return None
     return float(recall_score(true, predicted, labels=np.unique(true), average="macro"))
@@ -273,7 +221,58 @@ def dataset_report(
     )
 
 
-def _share(value: float | None, digits: int = 3) -> str:
+def evaluate(
+    model: Classifier | str | Path,
+    data: str | Path,
+    *,
+    bands: int = DEFAULT_BANDS,
+    groups: GroupTable | None = None,
+    batch_size: int = 256,
+    device: str | torch.device = "cpu",
+) -> dict:
+    """Score a trained model on a labelled dataset file: what ``diagnosis evaluate`` runs.
+
+    Parameters
+    ----------
+    model
+        A trained classifier (`diagnosis.checkpoint.load_checkpoint`), or its run directory
+        or model file.
+    data
+        A dataset file (docs/schema.md), read as the model reads files: its channels, window,
+        hop, sampling rate and input representation.
+    bands
+        Equal-width bands per condition (speed, load, SNR) in ``by_condition``.
+    groups
+        A table of the file's recordings (`diagnosis.groups.read_groups`): the report then
+        has ``by_group``; None: ``by_group`` is null.
+    batch_size
+        Windows per forward pass of a neural model.
+    device
+        Where a neural model runs (``"cpu"``, ``"cuda"``).
+
+    Returns
+    -------
+    dict
+        The report, classes matched by name (module docstring): ``balanced_accuracy``,
+        ``false_alarm_rate``, ``accuracy``, ``macro_f1``, ``per_class``, ``confusion``,
+        ``by_condition``, ``by_group``; `format_report` prints it.
+
+    Raises
+    ------
+    ValueError
+        (`datagen.io.DatasetError`, `diagnosis.checkpoint.CheckpointError`; FileNotFoundError
+        for a missing run) naming the file: not a dataset or a checkpoint, or an input the
+        file cannot provide (a channel, ``rpm`` for the order input, enough points).
+    """
+    target_groups = None if groups is None else recording_groups(groups, data)
+    trained = model if isinstance(model, Classifier) else load_checkpoint(model)
+    dataset = trained.dataset(data)
+    proba = trained.predict_proba(dataset, batch_size=batch_size, device=device)
+    return dataset_report(dataset, proba, trained.label_names, bands, target_groups)
+
+
+def share_text(value: float | None, digits: int = 3) -> str:
+    """A share of a report as text, `digits` decimals; "-" where it is undefined (None)."""
     return "-" if value is None else f"{value:.{digits}f}"
 
 
@@ -288,7 +287,7 @@ def _summary_lines(report: dict) -> list[str]:
         name: entry["recall"] for name, entry in report["per_class"].items() if not entry["absent"]
     }
     lines = [
-        f"balanced accuracy {_share(report['balanced_accuracy'], 4)} (mean recall over the "
+        f"balanced accuracy {share_text(report['balanced_accuracy'], 4)} (mean recall over the "
         f"{len(present)} classes present)",
         f"recall: {_recalls(present)}",
     ]
@@ -310,8 +309,8 @@ def _group_lines(by_group: dict) -> list[str]:
     lines = ["", f"{'group':<{width}}windows  accuracy  balanced  recall"]
     for name, entry in by_group.items():
         lines.append(
-            f"{name:<{width}}{entry['windows']:>7}  {_share(entry['accuracy']):>8}  "
-            f"{_share(entry['balanced_accuracy']):>8}  {_recalls(entry['recall'])}"
+            f"{name:<{width}}{entry['windows']:>7}  {share_text(entry['accuracy']):>8}  "
+            f"{share_text(entry['balanced_accuracy']):>8}  {_recalls(entry['recall'])}"
         )
     if UNGROUPED in by_group:
         recordings = ", ".join(f"{value:g}" for value in by_group[UNGROUPED]["recordings"])
@@ -320,9 +319,20 @@ def _group_lines(by_group: dict) -> list[str]:
 
 
 def format_report(report: dict) -> str:
-    """The report as text: balanced accuracy, per-class recall, healthy false alarms, then
-    accuracy and macro-F1; the per-class table, the confusion matrix, accuracy by condition
-    band and the groups' figures."""
+    """The report as text: what ``diagnosis evaluate`` prints.
+
+    Parameters
+    ----------
+    report : dict
+        A report of `evaluate` or `classification_report`.
+
+    Returns
+    -------
+    str
+        Balanced accuracy, per-class recall, healthy false alarms, then accuracy and
+        macro-F1; the per-class table, the confusion matrix, accuracy by condition band and
+        the groups' figures, one per line.
+    """
     width = max(len(name) for name in report["labels"]) + 2
     lines = [*_summary_lines(report), ""]
     lines.append(f"{'class':<{width}} precision  recall      f1  support")
@@ -350,36 +360,6 @@ def format_report(report: dict) -> str:
     if report["by_group"] is not None:
         lines += _group_lines(report["by_group"])
     return "\n".join(lines)
-
-
-def plot_confusion(report: dict, path: str | Path, title: str = "") -> None:
-    """The confusion matrix as a PNG (counts, colour = share of the true class), atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    confusion = np.asarray(report["confusion"], dtype=float)
-    totals = confusion.sum(axis=1, keepdims=True)
-    shares = np.divide(confusion, totals, out=np.zeros_like(confusion), where=totals > 0)
-    size = 1.5 + 0.6 * len(report["labels"])
-    fig, ax = plt.subplots(figsize=(size + 1, size))
-    image = ax.imshow(shares, cmap="Blues", vmin=0, vmax=1)
-    for (row, column), count in np.ndenumerate(confusion):
-        colour = "white" if shares[row, column] > 0.5 else "black"
-        ax.text(column, row, f"{count:.0f}", ha="center", va="center", color=colour)
-    ticks = range(len(report["labels"]))
-    ax.set_xticks(ticks, report["labels"], rotation=45, ha="right")
-    ax.set_yticks(ticks, report["labels"])
-    ax.set_xlabel("predicted")
-    ax.set_ylabel("true")
-    balanced = _share(report["balanced_accuracy"])
-    ax.set_title(title or f"balanced accuracy {balanced}, accuracy {report['accuracy']:.3f}")
-    fig.colorbar(image, ax=ax, label="share of the true class")
-    fig.tight_layout()
-    with atomic_output(path) as temporary:
-        fig.savefig(temporary, format="png", dpi=100)
-    plt.close(fig)
 
 
 def prediction_rows(

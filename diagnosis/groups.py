@@ -72,10 +72,36 @@ def _check_listed_once(path: Path, rows: list[tuple[object, GroupRow]]) -> None:
 
 
 def read_groups(path: str | Path) -> GroupTable:
-    """The group table of CSV file `path` (module docstring). Raises ValueError naming the
-    file, the row and the problem: no header or no ``recording`` / ``group`` column, no row,
-    an empty cell or group name, the reserved group name ``ungrouped``, a recording listed in
-    two rows (FileNotFoundError when the file is missing)."""
+    """Read a table of groups of recordings, for per-group scores (module docstring).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A CSV file with columns ``recording`` (the id of condition ``recording``, or the
+        source file name) and ``group`` (several separated by ``|``), e.g. the bundled
+        ``data/cwru_smith_randall_2015.csv``: the diagnosability grade of every CWRU
+        drive-end record [1]_.
+
+    Returns
+    -------
+    GroupTable
+        The rows; `diagnosis.evaluation.evaluate` (``groups=``) resolves them against a file.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, the row and the problem: no header or no ``recording`` / ``group``
+        column, no row, an empty cell or group name, the reserved group name ``ungrouped``, a
+        recording listed in two rows.
+    FileNotFoundError
+        When the file is missing.
+
+    References
+    ----------
+    .. [1] W. A. Smith, R. B. Randall, "Rolling element bearing diagnostics using the Case
+       Western Reserve University data: A benchmark study", Mech. Syst. Signal Process.
+       64-65 (2015) 100-131, Table B2.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such group table")

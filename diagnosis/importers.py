@@ -347,8 +347,49 @@ def import_cwru(
     normal_fs: float = CWRU_NORMAL_FS,
     compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
-    """Every ``*.mat`` file of a CWRU 12 kHz drive-end directory as one dataset file at
-    12 kHz; recording id = the file number."""
+    """Convert a directory of CWRU 12 kHz drive-end files into one dataset file at 12 kHz.
+
+    Every ``*.mat`` file of `directory` (``12k_Drive_End_<B|IR|OR><mils>[@<clock>]_<hp>_<no>``,
+    ``normal_<hp>_<no>``, `read_cwru_file`): the drive-end accelerometer converted from g to
+    m/s^2, labels healthy / inner / outer / ball, bearing SKF 6205-2RS, recording id = the
+    file number; conditions also ``load_hp``, ``fault_size_in``, ``clock``, ``fs_original``.
+
+    Parameters
+    ----------
+    directory : str or pathlib.Path
+        The folder of .mat files (`diagnosis.fetch.fetch_dataset` ``"cwru"`` fills one).
+    out : str or pathlib.Path
+        The dataset file to write.
+    normal_fs : float
+        The rate of the ``normal_*`` files, Hz (48 kHz in the public set); they are resampled
+        to 12 kHz.
+    length : int or None
+        Points per sample (None: 1 s at the recordings' rate); each recording is cut into
+        consecutive samples, the remainder dropped.
+    compression : str
+        ``"gzip"`` or ``"lzf"`` (`datagen.io.COMPRESSIONS`).
+
+    Returns
+    -------
+    pathlib.Path
+        `out`: a dataset file (docs/schema.md) of one channel ``y`` in m/s^2, written
+        atomically, with the conditions ``rpm`` and ``recording`` (keep recordings whole with
+        a by-condition split on ``recording``, ``split_bins`` 0).
+
+    Raises
+    ------
+    ImportFileError
+        (a ValueError) naming the bad file and what is wrong; nothing is written.
+
+    References
+    ----------
+    .. [1] Case Western Reserve University Bearing Data Center,
+       https://engineering.case.edu/bearingdatacenter (the data).
+    .. [2] W. A. Smith, R. B. Randall, "Rolling element bearing diagnostics using the Case
+       Western Reserve University data: A benchmark study", Mech. Syst. Signal Process.
+       64-65 (2015) 100-131: which records show their labelled fault
+       (`diagnosis.groups.read_groups`).
+    """
     recordings = [
         read_cwru_file(file, normal_fs=normal_fs) for file in _mat_files(Path(directory), False)
     ]
@@ -370,9 +411,43 @@ def import_mfpt(
     length: int | None = None,
     compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
-    """Every ``*.mat`` file under an MFPT directory (subfolders included, e.g. train_data/ and
-    test_data/) as one dataset file; recording ids 1, 2, ... in sorted path order (the
-    ``recordings`` attribute maps them to files)."""
+    """Convert a directory of MFPT Society bearing-fault files into one dataset file.
+
+    Every ``*.mat`` file under `directory`, subfolders included (e.g. train_data/ and
+    test_data/; ``<InnerRaceFault|OuterRaceFault>_vload_<k>.mat``, `read_mfpt_file`):
+    ``bearing.gs`` at ``bearing.sr``, labels inner / outer, the MFPT NICE bearing; recording
+    ids 1, 2, ... in sorted path order (the ``recordings`` attribute maps them to files);
+    conditions also ``load_lbs``.
+
+    Parameters
+    ----------
+    directory : str or pathlib.Path
+        The folder (`diagnosis.fetch.fetch_dataset` ``"mfpt"`` fills one).
+    out : str or pathlib.Path
+        The dataset file to write.
+    length : int or None
+        Points per sample (None: 1 s at the recordings' rate); each recording is cut into
+        consecutive samples, the remainder dropped.
+    compression : str
+        ``"gzip"`` or ``"lzf"`` (`datagen.io.COMPRESSIONS`).
+
+    Returns
+    -------
+    pathlib.Path
+        `out`: a dataset file (docs/schema.md) of one channel ``y`` in m/s^2, written
+        atomically, with the conditions ``rpm`` and ``recording`` (keep recordings whole with
+        a by-condition split on ``recording``, ``split_bins`` 0).
+
+    Raises
+    ------
+    ImportFileError
+        (a ValueError) naming the bad file and what is wrong; nothing is written.
+
+    References
+    ----------
+    .. [1] Society for Machinery Failure Prevention Technology, condition based maintenance
+       fault database (data by Eric Bechhoefer), CC BY-NC-SA 4.0.
+    """
     directory = Path(directory)
     recordings = [
         read_mfpt_file(file, index, source=str(file.relative_to(directory)))
@@ -871,7 +946,36 @@ def import_manifest(
     bearing_name: str | None = None,
     compression: str = DEFAULT_COMPRESSION,
 ) -> Path:
-    """The recordings a manifest lists (`read_manifest`) as one dataset file."""
+    """Convert your own recordings, listed in a CSV manifest, into one dataset file.
+
+    Parameters
+    ----------
+    manifest : str or pathlib.Path
+        The CSV file: one row per recording file, columns ``path``, ``label``, ``fs`` (Hz),
+        ``rpm`` and optional ``variable``, ``column``, ``channel``, ``recording``, ``units``
+        (m/s^2 or g), ``bearing`` (`read_manifest`, docs/diagnosis.md).
+    out : str or pathlib.Path
+        The dataset file to write.
+    bearing_name : str or None
+        The catalogue bearing (`datagen.geometry.bearing`) where no row has a ``bearing``.
+    length : int or None
+        Points per sample (None: 1 s at the recordings' rate); each recording is cut into
+        consecutive samples, the remainder dropped.
+    compression : str
+        ``"gzip"`` or ``"lzf"`` (`datagen.io.COMPRESSIONS`).
+
+    Returns
+    -------
+    pathlib.Path
+        `out`: a dataset file (docs/schema.md) of one channel ``y`` in m/s^2, written
+        atomically, with the conditions ``rpm`` and ``recording`` (keep recordings whole with
+        a by-condition split on ``recording``, ``split_bins`` 0).
+
+    Raises
+    ------
+    ImportFileError
+        (a ValueError) naming the bad file and what is wrong; nothing is written.
+    """
     recordings, geometry = read_manifest(manifest, bearing_name=bearing_name, length=length)
     return write_recordings(
         out,

@@ -1,14 +1,14 @@
-"""Training a classifier on a dataset file: split, fit, early stopping, run directory.
+"""Training a classifier on a dataset file: hyper-parameters, windows, split, run directory.
 
 `train(data, out, config)` splits the file's samples into training and validation
-(`diagnosis.data.split`, seeded), then
+(`diagnosis.data.split`, seeded), then fits the model (`diagnosis.estimators`):
 
-- for a neural model (`diagnosis.models`): Adam on the cross-entropy, one pass over the
-  shuffled training windows per epoch, the validation loss and accuracy after each epoch;
-  training stops when the validation loss has not improved for `patience` epochs and the
-  weights of the best epoch are kept;
-- for a baseline (`diagnosis.baselines`, "rf" / "svm"): one fit on the features of the
-  training windows (`diagnosis.evaluation.window_features`).
+- a neural model (`diagnosis.models`): Adam on the cross-entropy, one pass over the shuffled
+  training windows per epoch, the validation loss and accuracy after each epoch; training
+  stops when the validation loss has not improved for `patience` epochs and the weights of
+  the best epoch are kept (`diagnosis.fitting`);
+- a baseline (`diagnosis.baselines`, "rf" / "svm"): one fit on the features of the training
+  windows (`diagnosis.baselines.window_features`).
 
 It writes into the run directory `out`, each file atomically and only once training is done:
 the model (``model.pt`` or ``model.skops``, `diagnosis.checkpoint`), ``metrics.json`` (the
@@ -16,54 +16,33 @@ history per epoch, the windows in points (`resolve_windows`), the split and the 
 best model on the validation windows, `diagnosis.evaluation.classification_report`) and, for
 neural models, ``training_curve.png``.
 
-Distributed data parallel: started by ``torchrun`` (which sets RANK, LOCAL_RANK and
-WORLD_SIZE), every process joins the process group (NCCL on CUDA, Gloo on the CPU), trains a
-DistributedDataParallel copy of the model on its shard of each epoch's shuffled windows
-(DistributedSampler) and validates on its share of the validation windows; losses and counts
-are summed over the processes, so every process takes the same early-stopping decision. Only
-rank 0 logs and writes. Without torchrun the same code runs as a world of one.
+Distributed data parallel (`diagnosis.distributed`): started by ``torchrun``, every process
+trains a copy of the neural model on its shard of the windows and takes the same
+early-stopping decision; only rank 0 logs and writes. Without torchrun the same code runs as
+a world of one.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import re
 import sys
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from numbers import Integral
 from pathlib import Path
 
 import numpy as np
 import torch
-import torch.distributed as dist
-from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler, Subset
 
-from datagen.io import atomic_output
-
-from .baselines import BASELINES, make_baseline
-from .checkpoint import (
-    SKLEARN_FILE,
-    TORCH_FILE,
-    TrainedModel,
-    checkpoint_dict,
-    data_fingerprint,
-    save_checkpoint,
-)
-from .data import SPLIT_METHODS, WindowDataset, _read_metadata, split
-from .evaluation import (
-    DEFAULT_BANDS,
-    check_baseline_input,
-    dataset_report,
-    predict_proba,
-    window_features,
-    write_json,
-)
-from .models import MODELS, build_model
+from .baselines import BASELINES
+from .checkpoint import checkpoint_dict, data_fingerprint, save_checkpoint
+from .data import SPLIT_METHODS, WindowDataset, read_metadata, split
+from .distributed import World, process_group
+from .estimators import Classifier, classifier_class
+from .evaluation import DEFAULT_BANDS, dataset_report, write_json
+from .fitting import Log
+from .models import MODELS
+from .plots import plot_training_curve
 from .representations import REPRESENTATIONS, make_representation
 
 ENVELOPE_INPUTS = ("envelope", "order")
@@ -88,7 +67,6 @@ DEVICES = ("cpu", "cuda")
 LR_SCHEDULES = ("constant", "cosine")
 METRICS_FILE = "metrics.json"
 CURVE_FILE = "training_curve.png"
-Log = Callable[[str], None]
 
 
 def log_to_stderr(message: str) -> None:
@@ -123,7 +101,7 @@ def reference_rpm(data: str | Path, name: str = "window") -> float:
     serves every sample (a model's input has one length), and the median is the typical speed
     of a randomized range or the speed of a file at one speed, whatever its extremes. Raises
     ValueError naming the file if it has no rpm."""
-    conditions = _read_metadata(data).conditions
+    conditions = read_metadata(data).conditions
     rpm = conditions["rpm"][0] if "rpm" in conditions else np.array([])
     rpm = rpm[np.isfinite(rpm) & (rpm > 0)]
     if rpm.size == 0:
@@ -136,35 +114,83 @@ def reference_rpm(data: str | Path, name: str = "window") -> float:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyper-parameters of `train`, stored in the checkpoint (``training``) as given.
+    """The hyper-parameters of `train` (and of `diagnosis.transfer`'s source training),
+    stored in the checkpoint (``training``) as given; checked when made.
 
     The defaults are the sim-to-real recipe that measures best (docs/diagnosis.md): a ResNet
     on the order spectrum of 10-revolution windows, 8 epochs, constant lr 1e-3, patience 5.
 
-    model: a name of METHODS; input: a representation name (neural models; the baselines
-    read ``raw`` windows; None: the model's DEFAULT_INPUTS entry, filled in); channels: channel
-    names (None: all of the file's); fs: the model's sampling rate, Hz, the file's signals
-    resampled to it (None: the training file's rate); window, hop: an int or a string of
-    digits, points at the model's rate; "0.34s", seconds; "10rev", shaft revolutions at the
-    median rpm of the training file (`reference_rpm`); resolved to points once, against the
-    training file (`resolve_windows`: round(seconds x fs), round(revolutions x 60 / rpm x fs));
-    hop None: the window; epochs: at most this many passes;
-    batch_size: windows per step (per process under torchrun); lr: Adam's learning rate;
-    lr_schedule: "constant" (Adam at lr throughout) or "cosine" (lr annealed to 0 over the
-    `epochs`, step by step: Loshchilov & Hutter 2017, SGDR without restarts); patience: epochs
-    without a lower validation loss before stopping; split: "random" or
-    "by-condition", holding out whole bands of `split_condition` (`split_bins` equal-width
-    bands; 0: one group per distinct value) for validation; val_fraction: the share held
-    out; seed: the split, the initial weights, the shuffling and the augmentation noise;
-    device: "cpu" or "cuda"; workers: DataLoader worker processes (0: load in the training
-    process); augment_snr: [low, high] dB, or None: every training window (raw input) gets
-    white Gaussian noise at an SNR drawn uniformly from that range, anew every epoch
-    (`with_noise`); the validation windows are left as they are; band: [low, high] Hz, or
-    None: the band-pass before the Hilbert envelope of the envelope and order inputs (around
-    the structural resonances the impacts excite; None: the whole band); max_order,
-    order_bins: the order input's highest order and number of bins (None: the
-    representation's defaults, `diagnosis.representations.OrderSpectrum`; a bearing whose
-    fault orders or their harmonics lie above order 10 needs a higher max_order)."""
+    Parameters
+    ----------
+    model : str
+        A name of `METHODS`: the neural models ``resnet1d``, ``wdcnn``; the baselines ``rf``,
+        ``svm`` (which read raw windows).
+    input : str or None
+        A representation name (``raw``, ``fft``, ``envelope``, ``order``; neural models);
+        None: the model's `DEFAULT_INPUTS` entry, filled in.
+    channels : list of str or None
+        Channel names (None: all of the file's).
+    fs : float or None
+        The model's sampling rate, Hz, every file's signals resampled to it (None: the
+        training file's rate).
+    window, hop : int or str
+        An int or a string of digits: points at the model's rate; ``"0.34s"``: seconds;
+        ``"10rev"``: shaft revolutions at the median rpm of the training file
+        (`reference_rpm`). Resolved to points once, against the training file
+        (`resolve_windows`: round(seconds x fs), round(revolutions x 60 / rpm x fs)); hop
+        None: the window.
+    epochs : int
+        At most this many passes over the training windows.
+    batch_size : int
+        Windows per step (per process under torchrun).
+    lr : float
+        Adam's learning rate.
+    lr_schedule : str
+        ``"constant"`` (lr throughout) or ``"cosine"`` (lr annealed to 0 over the `epochs`,
+        step by step).
+    patience : int
+        Epochs without a lower validation loss before stopping.
+    split : str
+        ``"random"`` (by sample) or ``"by-condition"``: whole bands of `split_condition` held
+        out for validation.
+    split_condition : str
+        The condition of the by-condition split (``rpm``, ``load_n``, ``recording``, ...).
+    split_bins : int
+        Its equal-width bands (0: one group per distinct value).
+    val_fraction : float
+        The share of samples held out for validation.
+    seed : int
+        Seeds the split, the initial weights, the shuffling and the augmentation noise.
+    device : str
+        ``"cpu"`` or ``"cuda"``.
+    workers : int
+        DataLoader worker processes (0: load in the training process).
+    augment_snr : list of float or None
+        [low, high], dB: every training window (raw input) gets white Gaussian noise at an
+        SNR drawn uniformly from that range, anew every epoch (`with_noise`); the validation
+        windows are left as they are. None: no augmentation.
+    band : list of float or None
+        [low, high], Hz: the band-pass before the Hilbert envelope of the envelope and order
+        inputs (around the structural resonances the impacts excite); None: the whole band.
+    max_order, order_bins : float, int or None
+        The order input's highest order (multiples of the shaft speed) and number of bins
+        (None: the representation's defaults, order 10 in 201 bins,
+        `diagnosis.representations.OrderSpectrum`; a bearing whose fault orders or their
+        harmonics lie above order 10 needs a higher max_order).
+
+    Raises
+    ------
+    ValueError
+        Naming the field: an unknown name, a value out of range, an option the model or input
+        does not take.
+
+    References
+    ----------
+    .. [1] I. Loshchilov, F. Hutter, "SGDR: Stochastic Gradient Descent with Warm Restarts",
+       ICLR 2017: the cosine schedule (without restarts).
+    .. [2] The models and their papers: `diagnosis.models` (WDCNN: Zhang et al., Sensors 17
+       (2017) 425; the ResNet: He et al., CVPR 2016, in 1-D as Wang et al., IJCNN 2017).
+    """
 
     model: str = "resnet1d"
     input: str | None = None
@@ -268,23 +294,6 @@ class TrainConfig:
         return asdict(self)
 
 
-@dataclass(frozen=True)
-class World:
-    """This process's place among the torchrun processes (rank 0 of 1 without torchrun)."""
-
-    rank: int = 0
-    local_rank: int = 0
-    size: int = 1
-
-    @classmethod
-    def from_env(cls) -> World:
-        """From torchrun's environment variables RANK, LOCAL_RANK and WORLD_SIZE."""
-        env = os.environ
-        return cls(
-            int(env.get("RANK", 0)), int(env.get("LOCAL_RANK", 0)), int(env.get("WORLD_SIZE", 1))
-        )
-
-
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
     """The torch device of `name` ("cpu" or "cuda"; a CUDA process uses GPU `local_rank`).
     Raises ValueError when CUDA is asked for and not available."""
@@ -302,27 +311,6 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
             f"device 'cuda': local rank {local_rank} but only {torch.cuda.device_count()} GPU(s)"
         )
     return torch.device("cuda", local_rank)
-
-
-@contextmanager
-def _process_group(world: World, device: torch.device) -> Iterator[None]:
-    """Join torchrun's process group for the block (nothing to do in a world of one)."""
-    if world.size == 1:
-        yield
-        return
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
-    dist.init_process_group("nccl" if device.type == "cuda" else "gloo", init_method="env://")
-    try:
-        yield
-    finally:
-        dist.destroy_process_group()
-
-
-def _sum_over_world(values: torch.Tensor, world: World) -> torch.Tensor:
-    if world.size > 1:
-        dist.all_reduce(values, op=dist.ReduceOp.SUM)
-    return values
 
 
 def split_samples(data: Path, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -346,7 +334,7 @@ def resolve_windows(config: TrainConfig, data: str | Path) -> tuple[TrainConfig,
     ``window``, ``hop`` as given; ``window_points``, ``hop_points``; ``fs`` (Hz); ``rpm``
     (the reference speed, rpm; None when neither is in revolutions). Raises ValueError naming
     the file where revolutions meet a file without rpm, or a window below MIN_WINDOW points."""
-    fs = config.fs or _read_metadata(data).fs
+    fs = config.fs or read_metadata(data).fs
     specs = {"window": config.window, "hop": config.hop}
     units = {name: window_spec(spec, name) for name, spec in specs.items() if spec is not None}
     revolving = [name for name, (_, unit) in units.items() if unit == "rev"]
@@ -403,18 +391,54 @@ def window_dataset(data: Path, config: TrainConfig, samples=None) -> WindowDatas
     )
 
 
+def training_meta(
+    classifier: type[Classifier], config: TrainConfig, spec: TrainConfig, train_set, data: Path
+) -> dict:
+    """The checkpoint dict (no weights) of a `classifier` trained on `train_set` of file
+    `data` with `config` (windows resolved to points); `spec` is the config as given (window
+    and hop in the user's units), the run's training record."""
+    return checkpoint_dict(
+        model_name=config.model,
+        model_config=classifier.model_config(config, train_set),
+        label_names=train_set.label_names,
+        input_config=train_set.input_config,
+        training=spec.to_dict(),
+        data=data_fingerprint(data),
+    )
+
+
 def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log_to_stderr):
     """Train `config.model` on dataset file `data` and write the run directory `out` (module
-    docstring). Returns the metrics written to ``metrics.json`` (None in the processes other
-    than rank 0). Raises ValueError for bad inputs (naming the file or field) before anything
-    is written."""
+    docstring).
+
+    Parameters
+    ----------
+    data
+        The training file: its samples are split into training and validation.
+    out
+        The run directory (it may exist; the files train writes there are replaced).
+    config
+        The model and hyper-parameters.
+    log
+        Where the progress lines go (rank 0 only).
+
+    Returns
+    -------
+    dict or None
+        The metrics written to ``metrics.json`` (None in the processes other than rank 0).
+
+    Raises
+    ------
+    ValueError
+        For bad inputs, naming the file or field, before anything is written.
+    """
     data, out = Path(data), Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"out {str(out)!r} is a file, not a run directory")
     world = World.from_env()
     device = resolve_device(config.device, world.local_rank)
-    baseline = config.model in BASELINES
-    if baseline and world.size > 1:
+    classifier = classifier_class(config.model)
+    if world.size > 1 and not classifier.distributed:
         raise ValueError(f"the baseline {config.model!r} trains in one process, not under torchrun")
     train_samples, val_samples = split_samples(data, config)
     check_split_classes(data, train_samples, val_samples, log if world.rank == 0 else None)
@@ -422,48 +446,31 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     config, window_record = resolve_windows(spec, data)
     train_set = window_dataset(data, config, train_samples)
     val_set = window_dataset(data, config, val_samples)
-    if baseline:
-        for dataset in (train_set, val_set):
-            check_baseline_input(dataset)
-    meta = checkpoint_dict(
-        model_name=config.model,
-        model_config={} if baseline else network_config(config, train_set),
-        label_names=train_set.label_names,
-        input_config=train_set.input_config,
-        training=spec.to_dict(),
-        data=data_fingerprint(data),
-    )
+    for dataset in (train_set, val_set):
+        classifier.check_input(dataset)
+    trained = classifier(training_meta(classifier, config, spec, train_set, data))
     if world.rank == 0:
         log(
             f"training {config.model} on {data}: {len(train_set)} windows of "
             f"{train_samples.size} samples, validation {len(val_set)} windows of "
             f"{val_samples.size} samples ({config.split} split), {window_text(window_record)}, "
             f"input {config.input} {list(train_set.item_shape)}, device {device}, "
-            f"{world.size} process(es){'' if baseline else thread_text()}"
+            f"{world.size} process(es){'' if trained.torch_threads is None else thread_text()}"
         )
-    if baseline:
-        model = make_baseline(config.model, config.seed)
-        model.fit(window_features(train_set), train_set.labels)
-        history, best_epoch = [], None
-    else:
-        with _process_group(world, device):
-            model, history, best_epoch = fit_network(
-                meta, train_set, val_set, config, world, device, log
-            )
+    with process_group(world, device):
+        trained.fit(train_set, val_set, config, world, device, log)
     if world.rank != 0:
         return None
 
-    model_file = out / (SKLEARN_FILE if baseline else TORCH_FILE)
-    trained = TrainedModel("sklearn" if baseline else "torch", model, meta, model_file)
-    proba = predict_proba(trained, val_set, device=device)
-    report = dataset_report(val_set, proba, train_set.label_names, DEFAULT_BANDS)
+    proba = trained.predict_proba(val_set, device=device)
+    report = dataset_report(val_set, proba, trained.label_names, DEFAULT_BANDS)
     metrics = {
         "model": config.model,
-        "history": history,
-        "best_epoch": best_epoch,
-        "epochs_run": len(history),
+        "history": trained.history_,
+        "best_epoch": trained.best_epoch_,
+        "epochs_run": len(trained.history_),
         "world_size": world.size,
-        "torch_threads": None if baseline else torch.get_num_threads(),
+        "torch_threads": trained.torch_threads,
         "windows": window_record,
         "split": {
             "method": config.split,
@@ -477,10 +484,10 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     }
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / METRICS_FILE, metrics)
-    if history:
+    if trained.history_:
         title = f"{config.model} on {data.name}"
-        plot_training_curve(history, best_epoch, out / CURVE_FILE, title=title)
-    save_checkpoint(out, meta, model)
+        plot_training_curve(trained.history_, trained.best_epoch_, out / CURVE_FILE, title=title)
+    model_file = save_checkpoint(out, trained)
     log(
         f"validation accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}; "
         f"wrote {model_file}"
@@ -499,7 +506,7 @@ def check_split_classes(data: Path, train_samples, val_samples, log: Log | None)
     only a warning (to `log`, unless None): real data with one recording of a class, split by
     recording, cannot have both, and the model still learns what training holds; the warning
     says which classes the validation figures and early stopping leave out."""
-    meta = _read_metadata(data)
+    meta = read_metadata(data)
 
     def classes(samples) -> list[str]:
         return [meta.label_names[label] for label in np.unique(meta.labels[samples])]
@@ -531,208 +538,3 @@ def check_split_classes(data: Path, train_samples, val_samples, log: Log | None)
             f"warning: {data}: no training windows of class(es) {', '.join(untrained)}: the "
             "model cannot learn them"
         )
-
-
-def network_config(config: TrainConfig, dataset: WindowDataset) -> dict:
-    """The neural model's constructor arguments for `dataset`'s items, defaults filled in."""
-    channels, length = dataset.item_shape
-    model_config = {
-        "in_channels": channels,
-        "n_classes": len(dataset.label_names),
-        "input_length": length,
-    }
-    try:
-        return build_model(config.model, model_config).config
-    except ValueError as error:
-        raise ValueError(
-            f"model {config.model!r} with input {config.input!r} (window {config.window} -> "
-            f"{length} points): {error}"
-        ) from None
-
-
-def fit_network(
-    meta, train_set, val_set, config, world, device, log, objective=None, initial_state=None
-):
-    """The training loop (module docstring): (model with the best weights, history, best
-    epoch).
-
-    objective: optional `nn.Module` called as ``objective(model, x, y, progress)`` -> (logits,
-    loss) for each training batch in place of the cross-entropy of ``model(x)`` (progress: the
-    share of the epochs done, in [0, 1)); its parameters are trained with the model's.
-    initial_state: a state_dict to start from (default: fresh weights from config.seed)."""
-    model = build_model(meta["model"]["name"], meta["model"]["config"], seed=config.seed)
-    if initial_state is not None:
-        model.load_state_dict(initial_state)
-    model.to(device)
-    wrapped = (
-        DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-        if world.size > 1
-        else model
-    )
-    sampler = DistributedSampler(
-        train_set, num_replicas=world.size, rank=world.rank, shuffle=True, seed=config.seed
-    )
-    if len(sampler) < 2:
-        raise ValueError(
-            f"{len(train_set)} training window(s) for {world.size} process(es): batch "
-            "normalisation needs at least 2 per process"
-        )
-    # drop the last short batch (it may hold a single window, which batch norm refuses); the
-    # sampler reshuffles every epoch, so no window is left out for good
-    loader = DataLoader(
-        train_set,
-        batch_size=config.batch_size,
-        sampler=sampler,
-        drop_last=len(sampler) > config.batch_size,
-        num_workers=config.workers,
-        persistent_workers=config.workers > 0,
-    )
-    val_share = Subset(val_set, range(world.rank, len(val_set), world.size))
-    val_loader = DataLoader(val_share, batch_size=config.batch_size, num_workers=config.workers)
-    parameters = list(model.parameters())
-    if objective is not None:
-        parameters += list(objective.to(device).parameters())
-    optimizer = torch.optim.Adam(parameters, lr=config.lr)
-    schedule = (
-        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * len(loader))
-        if config.lr_schedule == "cosine"
-        else None
-    )
-    noise = torch.Generator(device=device).manual_seed(config.seed + world.rank)
-    history, best_loss, best_epoch, best_state = [], float("inf"), 0, None
-    for epoch in range(1, config.epochs + 1):
-        started = time.perf_counter()
-        sampler.set_epoch(epoch)
-        wrapped.train()
-        sums = torch.zeros(3, dtype=torch.float64, device=device)  # loss x n, correct, n
-        for step, (x, y) in enumerate(loader):
-            x, y = x.to(device), y.to(device)
-            if config.augment_snr is not None:
-                x = with_noise(x, config.augment_snr, noise)
-            optimizer.zero_grad(set_to_none=True)
-            if objective is None:
-                logits = wrapped(x)
-                loss = torch.nn.functional.cross_entropy(logits, y)
-            else:
-                progress = (epoch - 1 + step / len(loader)) / config.epochs
-                logits, loss = objective(wrapped, x, y, progress)
-            loss.backward()
-            optimizer.step()
-            if schedule is not None:
-                schedule.step()
-            sums += _batch_sums(logits.detach(), y, loss.detach() * len(y))
-        train_loss, train_accuracy = _means(_sum_over_world(sums, world))
-        _share_rank0_buffers(model, world)
-        val_loss, val_accuracy = _means(
-            _sum_over_world(_validation_sums(model, val_loader, device), world)
-        )
-        entry = {
-            "epoch": epoch,
-            "train_loss": train_loss,
-            "train_accuracy": train_accuracy,
-            "val_loss": val_loss,
-            "val_accuracy": val_accuracy,
-            "lr": optimizer.param_groups[0]["lr"],  # after the epoch's last step
-            "seconds": round(time.perf_counter() - started, 3),
-        }
-        history.append(entry)
-        improved = val_loss < best_loss
-        if improved:
-            best_loss, best_epoch = val_loss, epoch
-            best_state = {key: value.detach().clone() for key, value in model.state_dict().items()}
-        if world.rank == 0:
-            log(
-                f"epoch {epoch}/{config.epochs}: train loss {train_loss:.4f} acc "
-                f"{train_accuracy:.3f}, val loss {val_loss:.4f} acc {val_accuracy:.3f}"
-                f"{' (best)' if improved else ''}, {entry['seconds']:.1f} s"
-            )
-        if epoch - best_epoch >= config.patience:
-            if world.rank == 0:
-                log(f"early stop: no lower validation loss for {config.patience} epochs")
-            break
-    if best_state is None:
-        raise ValueError(
-            f"the validation loss was NaN in every epoch: lower the lr ({config.lr:g})"
-        )
-    model.load_state_dict(best_state)
-    if world.rank == 0:
-        log(f"best epoch {best_epoch}: val loss {best_loss:.4f}")
-    return model.cpu().eval(), history, best_epoch
-
-
-def with_noise(x: torch.Tensor, snr_range, generator: torch.Generator) -> torch.Tensor:
-    """Raw windows x [N, C, L], z-scored (unit power per channel), plus white Gaussian noise
-    at an SNR drawn uniformly from snr_range = (low, high) dB per window, z-scored again."""
-    low, high = snr_range
-    draw = torch.rand(x.shape[0], 1, 1, generator=generator, device=x.device, dtype=x.dtype)
-    scale = 10 ** (-(low + (high - low) * draw) / 20)
-    noisy = x + scale * torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-    centred = noisy - noisy.mean(dim=-1, keepdim=True)
-    return centred / centred.std(dim=-1, correction=0, keepdim=True)
-
-
-def _batch_sums(logits: torch.Tensor, y: torch.Tensor, loss_sum: torch.Tensor) -> torch.Tensor:
-    """(loss x n, correct, n) of one batch, float64 [3] on the batch's device."""
-    correct = (logits.argmax(1) == y).sum()
-    count = torch.tensor(len(y), device=y.device)
-    return torch.stack([loss_sum.double(), correct.double(), count.double()])
-
-
-def _means(sums: torch.Tensor) -> tuple[float, float]:
-    """(mean loss, accuracy) from the sums (loss x n, correct, n)."""
-    loss, correct, count = sums.tolist()
-    return loss / count, correct / count
-
-
-def _share_rank0_buffers(model: torch.nn.Module, world: World) -> None:
-    """Give every process rank 0's batch-norm statistics, the ones rank 0 saves (each process
-    updated its own with its last batch)."""
-    if world.size > 1:
-        for buffer in model.buffers():
-            dist.broadcast(buffer, src=0)
-
-
-@torch.no_grad()
-def _validation_sums(model, loader, device) -> torch.Tensor:
-    """(loss x n, correct, n) of `model` in eval mode over `loader`."""
-    model.eval()
-    sums = torch.zeros(3, dtype=torch.float64, device=device)
-    for x, y in loader:
-        x, y = x.to(device), y.to(device)
-        logits = model(x)
-        sums += _batch_sums(
-            logits, y, torch.nn.functional.cross_entropy(logits, y, reduction="sum")
-        )
-    return sums
-
-
-def plot_training_curve(history: list[dict], best_epoch: int, path: Path, title: str = "") -> None:
-    """Loss and accuracy per epoch (training and validation), the best epoch marked, as a
-    PNG written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
-    epochs = [entry["epoch"] for entry in history]
-    fig, (loss_ax, accuracy_ax) = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, key, label in (
-        (loss_ax, "loss", "cross-entropy"),
-        (accuracy_ax, "accuracy", "accuracy"),
-    ):
-        for side, style in (("train", "-"), ("val", "--")):
-            ax.plot(
-                epochs, [entry[f"{side}_{key}"] for entry in history], style, marker="o", label=side
-            )
-        ax.axvline(best_epoch, color="grey", linestyle=":", label=f"best epoch {best_epoch}")
-        ax.set_xlabel("epoch")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel(label)
-        ax.legend()
-    accuracy_ax.set_ylim(0, 1.02)
-    fig.suptitle(title)
-    fig.tight_layout()
-    with atomic_output(path) as temporary:
-        fig.savefig(temporary, format="png", dpi=100)
-    plt.close(fig)

@@ -30,58 +30,59 @@ adapt to are the target windows they are scored on; their labels are never read.
 directory gets ``model.pt`` (a `diagnosis train` checkpoint plus a ``transfer`` record),
 ``metrics.json``, ``confusion.png`` and ``embedding.png``, each written atomically once the
 run succeeded, the model last.
+
+This module runs a transfer and writes its report; the methods are `diagnosis.adaptation`
+(adabn; coral, mmd and dann, with the losses of `diagnosis.losses`) and `diagnosis.finetune`.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch import nn
-from torch.utils.data import ConcatDataset, DataLoader, RandomSampler, Subset, WeightedRandomSampler
 
 from datagen.baseline import baseline_samples
-from datagen.io import atomic_output, read_dataset
+from datagen.io import read_dataset
 from datagen.match import file_sha256
 
-from .checkpoint import TORCH_FILE, TrainedModel, checkpoint_dict, data_fingerprint, save_checkpoint
+from .adaptation import FEATURE_ALIGNMENT_METHODS, adapt_batch_norm, alignment_objective
+from .checkpoint import data_fingerprint, save_checkpoint
 from .data import WindowDataset
-from .evaluation import DEFAULT_BANDS, dataset_report, plot_confusion, predict_proba, write_json
-from .groups import GroupTable, recording_groups, recording_ids
+from .distributed import World
+from .estimators import NeuralClassifier
+from .evaluation import DEFAULT_BANDS, dataset_report, write_json
+from .finetune import (
+    FINETUNE_OFFSETS,
+    finetune_network,
+    finetune_split,
+    offset_windows,
+    target_recordings,
+)
+from .fitting import Log
+from .groups import GroupTable, recording_groups
+from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .models import MODELS
+from .plots import plot_confusion, plot_embedding
 from .training import (
     METRICS_FILE,
-    Log,
     TrainConfig,
-    World,
-    fit_network,
     log_to_stderr,
-    network_config,
     resolve_device,
     resolve_windows,
     split_samples,
     thread_text,
+    training_meta,
     window_dataset,
     window_text,
 )
 
-FEATURE_ALIGNMENT_METHODS = ("coral", "mmd", "dann")
-"""The methods that train with a loss on source and target features."""
 UNSUPERVISED_METHODS = ("adabn", *FEATURE_ALIGNMENT_METHODS)
 TRANSFER_METHODS = ("none", *UNSUPERVISED_METHODS, "finetune")
 CONFUSION_FILE = "confusion.png"
 EMBEDDING_FILE = "embedding.png"
-EMBEDDING_WINDOWS = 500
-"""Windows per domain drawn (seeded) for the embedding plot."""
-MMD_BANDWIDTHS = (0.25, 0.5, 1.0, 2.0, 4.0)
-"""Gaussian kernel bandwidths of `multi_kernel_mmd`, in units of the batch's mean squared
-pairwise feature distance."""
-DOMAIN_HIDDEN = 100
-"""Hidden units of DANN's domain classifier."""
 FINETUNE_LR_FACTOR = 1.0
 """Default fine-tuning learning rate, as a share of the source training's."""
 FINETUNE_STEPS = 200
@@ -93,9 +94,6 @@ the two disagree, and overfit the labelled recordings sooner; on CWRU no weight 
 better at every K and label protocol (docs/diagnosis.md)."""
 LABEL_RECORDINGS = ("fewest", "spread")
 """How `finetune_split` picks the recordings that give a class's labelled windows."""
-FINETUNE_OFFSETS = 16
-"""Fine-tuning augmentation: the labelled windows' samples are cut into windows every
-window // FINETUNE_OFFSETS points, each a labelled window of its sample's class."""
 TRANSDUCTIVE = (
     "transductive: the unlabelled target windows used for adaptation are the target windows "
     "evaluated (their labels are not read)"
@@ -104,18 +102,54 @@ TRANSDUCTIVE = (
 
 @dataclass(frozen=True)
 class TransferConfig:
-    """The settings of `transfer`: method (`TRANSFER_METHODS`); training: the source training
-    (`TrainConfig`, a neural model; `channels` None: the channels both files have, in the
-    source's order); target_labels: labelled target windows per class, finetune only;
-    adapt_weight: weight of the coral / mmd / dann loss next to the cross-entropy;
-    finetune_lr: Adam learning rate of the fine-tuning (default: FINETUNE_LR_FACTOR x
-    training.lr); finetune_steps: its number of steps; finetune_source_weight: the weight of
-    the source batches' cross-entropy (`finetune_network`; 0: the labelled target windows
-    only); label_recordings: where a class's labelled windows come from (`finetune_split`):
-    "fewest" recordings that hold them, or "spread" over as many recordings as there are
-    labels; label_seed: the seed of that draw (default: training.seed), so that runs at
-    several training seeds can share their labelled windows and test windows (and be averaged
-    with `diagnosis ensemble`)."""
+    """The settings of `transfer`; checked when made.
+
+    Parameters
+    ----------
+    method : str
+        One of `TRANSFER_METHODS`: ``none`` (the source-only model), ``adabn``, ``coral``,
+        ``mmd``, ``dann`` (unsupervised, on the unlabelled target windows) or ``finetune``
+        (on `target_labels` labelled target windows per class); module docstring.
+    training : TrainConfig
+        The source training, of a neural model (`channels` None: the channels both files
+        have, in the source's order).
+    target_labels : int or None
+        Labelled target windows per class, ``finetune`` only.
+    adapt_weight : float
+        Weight of the coral / mmd / dann loss next to the cross-entropy.
+    finetune_lr : float or None
+        Adam learning rate of the fine-tuning (None: `FINETUNE_LR_FACTOR` x training.lr).
+    finetune_steps : int
+        Its number of Adam steps.
+    finetune_source_weight : float
+        The weight of the source batches' cross-entropy (`finetune_network`; 0: the labelled
+        target windows only).
+    label_recordings : str
+        Where a class's labelled windows come from (`finetune_split`): ``"fewest"``
+        recordings that hold them, or ``"spread"`` over as many recordings as there are
+        labels.
+    label_seed : int or None
+        The seed of that draw (None: training.seed), so that runs at several training seeds
+        can share their labelled windows and test windows (and be averaged with
+        ``diagnosis ensemble``).
+
+    Raises
+    ------
+    ValueError
+        Naming the field: an unknown method, a baseline model, an option the method does not
+        take or a value out of range.
+
+    References
+    ----------
+    .. [1] Y. Li, N. Wang, J. Shi, J. Liu, X. Hou, "Revisiting Batch Normalization For
+       Practical Domain Adaptation", arXiv:1603.04779, 2016: ``adabn``.
+    .. [2] B. Sun, K. Saenko, "Deep CORAL: Correlation Alignment for Deep Domain
+       Adaptation", ECCV 2016 workshops: ``coral``.
+    .. [3] M. Long, Y. Cao, J. Wang, M. I. Jordan, "Learning Transferable Features with Deep
+       Adaptation Networks", ICML 2015: ``mmd``.
+    .. [4] Y. Ganin et al., "Domain-Adversarial Training of Neural Networks", JMLR 17(59),
+       2016: ``dann``.
+    """
 
     method: str
     training: TrainConfig = field(default_factory=TrainConfig)
@@ -194,156 +228,6 @@ class TransferConfig:
         return {}
 
 
-# ---- discrepancies between source and target features ---------------------------------------
-
-
-def coral_loss(source: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Deep CORAL loss (Sun & Saenko 2016, eq. 1) of features [Ns, d] and [Nt, d]:
-    ||C_s - C_t||_F^2 / (4 d^2), C the unbiased feature covariances (N >= 2 each)."""
-    d = source.shape[1]
-    return (torch.cov(source.T) - torch.cov(target.T)).pow(2).sum() / (4 * d * d)
-
-
-def multi_kernel_mmd(
-    source: torch.Tensor, target: torch.Tensor, bandwidths=MMD_BANDWIDTHS
-) -> torch.Tensor:
-    """Squared MMD (biased estimate) of features [Ns, d] and [Nt, d] under the equally
-    weighted sum of Gaussian kernels exp(-||a - b||^2 / (m s)), m in `bandwidths` and s the mean
-    squared distance between distinct points of both batches (not back-propagated). Long et al.
-    2015 use such a family of 2^k-spaced bandwidths (their kernel weights are learnt; here
-    fixed and equal)."""
-    joint = torch.cat([source, target])
-    squared = joint.pow(2).sum(1)
-    distances = (squared[:, None] + squared[None, :] - 2 * joint @ joint.T).clamp_min(0)
-    n = len(joint)
-    scale = (distances.detach().sum() / (n * n - n)).clamp_min(1e-12)
-    kernel = sum(torch.exp(-distances / (m * scale)) for m in bandwidths)
-    ns = len(source)
-    return kernel[:ns, :ns].mean() + kernel[ns:, ns:].mean() - 2 * kernel[:ns, ns:].mean()
-
-
-class _ReverseGradient(torch.autograd.Function):
-    """Identity forward, gradient times -coefficient backward (Ganin et al. 2016)."""
-
-    @staticmethod
-    def forward(ctx, x, coefficient):
-        ctx.coefficient = coefficient
-        return x.view_as(x)
-
-    @staticmethod
-    def backward(ctx, grad):
-        return -ctx.coefficient * grad, None
-
-
-def dann_coefficient(progress: float) -> float:
-    """Gradient reversal coefficient 2 / (1 + exp(-10 p)) - 1 at training progress p in [0, 1]
-    (Ganin et al. 2016, section 5.2.2): 0 at the start, towards 1 at the end."""
-    return 2 / (1 + math.exp(-10 * progress)) - 1
-
-
-class _Coral(nn.Module):
-    def forward(self, source, target, progress):
-        return coral_loss(source, target)
-
-
-class _MMD(nn.Module):
-    def forward(self, source, target, progress):
-        return multi_kernel_mmd(source, target)
-
-
-class _DomainAdversary(nn.Module):
-    """DANN's domain classifier (feature_dim -> DOMAIN_HIDDEN -> ReLU -> 1 logit) behind a
-    gradient reversal layer: its binary cross-entropy (source 0, target 1) trains it to tell
-    the domains apart and, reversed, the features to confuse it."""
-
-    def __init__(self, feature_dim: int):
-        super().__init__()
-        self.classifier = nn.Sequential(
-            nn.Linear(feature_dim, DOMAIN_HIDDEN), nn.ReLU(), nn.Linear(DOMAIN_HIDDEN, 1)
-        )
-
-    def forward(self, source, target, progress):
-        features = _ReverseGradient.apply(torch.cat([source, target]), dann_coefficient(progress))
-        domain = torch.cat([torch.zeros(len(source)), torch.ones(len(target))]).to(source.device)
-        logits = self.classifier(features).squeeze(1)
-        return nn.functional.binary_cross_entropy_with_logits(logits, domain)
-
-
-class _AdaptationObjective(nn.Module):
-    """The `fit_network` objective of coral, mmd and dann: cross-entropy of the source batch +
-    weight x discrepancy(source features, target features, progress), the features of both
-    batches computed in one forward pass (so batch norm sees both domains, in training as in
-    its running statistics). Target batches are drawn from a seeded, endlessly reshuffled
-    loader of the target windows."""
-
-    def __init__(self, discrepancy: nn.Module, target: WindowDataset, weight: float, config):
-        super().__init__()
-        self.discrepancy, self.weight = discrepancy, weight
-        generator = torch.Generator().manual_seed(config.seed)
-        loader = DataLoader(
-            target,
-            batch_size=config.batch_size,
-            shuffle=True,
-            generator=generator,
-            drop_last=len(target) > config.batch_size,  # each batch >= 2 for the covariance
-        )
-        self._batches = _endless(loader)
-
-    def forward(self, model, x, y, progress):
-        target_x = next(self._batches)[0].to(x.device)
-        features = model.features(torch.cat([x, target_x]))
-        source, target = features[: len(x)], features[len(x) :]
-        logits = model.head(source)
-        loss = nn.functional.cross_entropy(logits, y)
-        return logits, loss + self.weight * self.discrepancy(source, target, progress)
-
-
-def _endless(loader):
-    while True:
-        yield from loader
-
-
-@torch.no_grad()
-def adapt_batch_norm(model: nn.Module, dataset, batch_size: int, device) -> nn.Module:
-    """AdaBN (Li et al. 2016): `model` with every batch-norm layer's running mean and variance
-    replaced by their averages over the batches of `dataset` (forward passes in training mode,
-    cumulative average, no gradient; a last batch of one window is dropped). Modifies and
-    returns `model`, in eval mode."""
-    norms = [m for m in model.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
-    momenta = [m.momentum for m in norms]
-    for norm in norms:
-        norm.reset_running_stats()
-        norm.momentum = None  # cumulative moving average
-    model.to(device).train()
-    for x, _ in DataLoader(dataset, batch_size=batch_size, drop_last=len(dataset) > batch_size):
-        model(x.to(device))
-    for norm, momentum in zip(norms, momenta, strict=True):
-        norm.momentum = momentum
-    return model.cpu().eval()
-
-
-# ---- target windows and labels ---------------------------------------------------------------
-
-
-class _Relabelled(torch.utils.data.Dataset):
-    """Windows `positions` of `dataset` with labels mapped to the model's class indices."""
-
-    def __init__(self, dataset: WindowDataset, positions: np.ndarray, to_model: np.ndarray):
-        self.dataset, self.positions, self.to_model = dataset, positions, to_model
-
-    def __len__(self) -> int:
-        return self.positions.size
-
-    @property
-    def labels(self) -> np.ndarray:
-        """The model's class index of each window (no signal read)."""
-        return self.to_model[self.dataset.labels[self.positions]]
-
-    def __getitem__(self, index):
-        x, label = self.dataset[int(self.positions[index])]
-        return x, torch.tensor(self.to_model[int(label)])
-
-
 def label_mapping(source_labels, target_labels, target: Path) -> np.ndarray:
     """int64 [len(target_labels)]: each target class's index among the source classes (-1 when
     the source lacks it). Raises ValueError, naming the files' classes, when none is shared."""
@@ -357,141 +241,6 @@ def label_mapping(source_labels, target_labels, target: Path) -> np.ndarray:
             f"target: {', '.join(target_labels)})"
         )
     return mapping
-
-
-def target_recordings(target: Path) -> np.ndarray:
-    """The recording id of each sample of `target` (condition RECORDING_CONDITION, which
-    keeps finetune's labelled recordings out of the test set); raises ValueError, naming the
-    file, when it has none."""
-    return recording_ids(target, "method 'finetune' needs")[1]
-
-
-def finetune_split(
-    target_set: WindowDataset,
-    recordings: np.ndarray,
-    to_model: np.ndarray,
-    per_class: int,
-    seed: int,
-    spread: bool = False,
-) -> tuple[np.ndarray, np.ndarray, dict[str, list[int]]]:
-    """(labelled window positions into `target_set`, held-out sample indices, class -> held
-    recording ids): for each target class the model knows (`to_model` >= 0), its recordings
-    (`recordings`: id per sample of the file) in a seeded random order until they hold
-    `per_class` windows, or with `spread` the first min(per_class, number of recordings) of
-    them (one labelled window from each in turn, so the labels span as many recordings, i.e.
-    fault sizes and loads, as they can); `per_class` of their windows, drawn at random, are
-    labelled, and every sample of those recordings leaves the test set. Raises ValueError when
-    a class has fewer than `per_class` windows."""
-    rng = np.random.default_rng(seed)
-    window_recordings = recordings[target_set.samples]
-    labelled, held_recordings = [], {}
-    for label, name in enumerate(target_set.label_names):
-        if to_model[label] < 0 or not (target_set.labels == label).any():
-            continue
-        of_class = target_set.labels == label
-        ids = rng.permutation(np.unique(window_recordings[of_class]))
-        counts = np.array([np.count_nonzero(of_class & (window_recordings == i)) for i in ids])
-        if counts.sum() < per_class:
-            raise ValueError(
-                f"{target_set.path}: --target-labels {per_class}: class {name!r} has only "
-                f"{counts.sum()} windows (in {ids.size} recording(s))"
-            )
-        if spread:
-            chosen = ids[:per_class]
-            pools = [
-                rng.permutation(np.flatnonzero(of_class & (window_recordings == i))) for i in chosen
-            ]
-            # round robin over the chosen recordings, a recording's windows in random order
-            turns = [
-                pool[n] for n in range(max(map(len, pools))) for pool in pools if n < len(pool)
-            ]
-            labelled.append(np.sort(np.array(turns[:per_class])))
-        else:
-            chosen = ids[: np.searchsorted(np.cumsum(counts), per_class) + 1]
-            pool = np.flatnonzero(of_class & np.isin(window_recordings, chosen))
-            labelled.append(np.sort(rng.choice(pool, per_class, replace=False)))
-        held_recordings[name] = sorted(int(i) for i in chosen)
-    held = np.isin(recordings, [i for ids in held_recordings.values() for i in ids])
-    return np.concatenate(labelled), np.flatnonzero(held), held_recordings
-
-
-def offset_windows(
-    target_set: WindowDataset, labelled: np.ndarray, to_model: np.ndarray
-) -> torch.utils.data.Dataset:
-    """The fine-tuning windows: the labelled windows `labelled` of `target_set` and every window
-    of their samples at a hop of window // FINETUNE_OFFSETS, labels mapped by `to_model` (each
-    window is of its sample's class). Only the labelled windows' samples are read."""
-    input_config = {**target_set.input_config, "hop": max(1, target_set.window // FINETUNE_OFFSETS)}
-    samples = np.unique(target_set.samples[labelled])
-    shifted = WindowDataset(target_set.path, samples=samples, **input_config)
-    return ConcatDataset(
-        [
-            _Relabelled(target_set, labelled, to_model),
-            _Relabelled(shifted, np.arange(len(shifted)), to_model),
-        ]
-    )
-
-
-def finetune_network(
-    model: nn.Module,
-    labelled: ConcatDataset,
-    source_set,
-    config: TrainConfig,
-    lr: float,
-    steps: int,
-    device,
-    log: Log = log_to_stderr,
-    source_weight: float = FINETUNE_SOURCE_WEIGHT,
-) -> tuple[nn.Module, list[dict]]:
-    """(`model` fine-tuned, history): `steps` Adam steps at `lr` on the whole network, each on
-    the cross-entropy of `config.batch_size` windows of `labelled` (the `_Relabelled` parts of
-    `offset_windows`; drawn with replacement, each class equally often) plus `source_weight` x
-    that of `config.batch_size` windows of `source_set` (drawn with replacement: the simulation
-    keeps the features general, where the few labelled recordings alone would be memorized; a
-    weight below 1 lets the real labels win where the two disagree), batch norm in eval mode (the
-    source statistics: a few labelled windows are too few to estimate them). No early
-    stopping: no labelled target window is left to validate on. Seeded by `config.seed`;
-    history: the mean losses of every tenth of the steps. Modifies and returns `model`, on the
-    CPU, in eval mode."""
-    labels = torch.from_numpy(np.concatenate([part.labels for part in labelled.datasets]))
-    counts = torch.bincount(labels)
-    generator = torch.Generator().manual_seed(config.seed)
-    draws = steps * config.batch_size
-    target_batches = DataLoader(
-        labelled,
-        batch_size=config.batch_size,
-        sampler=WeightedRandomSampler(1.0 / counts[labels], draws, generator=generator),
-        num_workers=config.workers,
-    )
-    source_batches = DataLoader(
-        source_set,
-        batch_size=config.batch_size,
-        sampler=RandomSampler(source_set, replacement=True, num_samples=draws, generator=generator),
-        num_workers=config.workers,
-    )
-    model.to(device).eval()
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    history, sums, every = [], torch.zeros(2, dtype=torch.float64), max(1, steps // 10)
-    for step, ((x, y), (xs, ys)) in enumerate(zip(target_batches, source_batches, strict=True), 1):
-        target_loss = nn.functional.cross_entropy(model(x.to(device)), y.to(device))
-        source_loss = nn.functional.cross_entropy(model(xs.to(device)), ys.to(device))
-        optimizer.zero_grad(set_to_none=True)
-        (target_loss + source_weight * source_loss).backward()
-        optimizer.step()
-        sums += torch.tensor([target_loss.item(), source_loss.item()], dtype=torch.float64)
-        if step % every == 0 or step == steps:
-            n = (step - 1) % every + 1
-            target_mean, source_mean = (sums / n).tolist()
-            history.append({"step": step, "target_loss": target_mean, "source_loss": source_mean})
-            log(
-                f"fine-tune step {step}/{steps}: target loss {target_mean:.4f}, source loss "
-                f"{source_mean:.4f}"
-            )
-            sums.zero_()
-    return model.cpu().eval(), history
-
-
-# ---- the run ---------------------------------------------------------------------------------
 
 
 def _common_channels(source: Path, target: Path, config: TrainConfig) -> list[str]:
@@ -546,10 +295,42 @@ def transfer(
     groups: GroupTable | None = None,
 ) -> dict:
     """Train on `source`, adapt by `config.method`, score on `target` and write the run
-    directory `out` (module docstring). With `groups` (a table of the target's recordings,
-    `diagnosis.groups.read_groups`) the report has ``by_group``. Returns the metrics written
-    to ``metrics.json``. Raises ValueError (FileNotFoundError for a missing file) naming the
-    file or option before anything is written."""
+    directory `out` (module docstring): what ``diagnosis transfer`` runs.
+
+    Parameters
+    ----------
+    source, target
+        The labelled source file (simulated) and the target file (real), classes matched by
+        name.
+    out
+        The run directory: ``model.pt``, ``metrics.json``, ``confusion.png``,
+        ``embedding.png``.
+    config
+        The method and the source training (`TransferConfig`).
+    log
+        Where the progress lines go.
+    groups
+        A table of the target's recordings (`diagnosis.groups.read_groups`): the report then
+        has ``by_group``.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``: ``report``, the evaluation report on the
+        target's test windows (`diagnosis.evaluation.evaluate`'s keys), and
+        ``source_only_balanced_accuracy`` (and ``_accuracy``, ``_macro_f1``), the model
+        before adaptation, beside the method, split and window records.
+
+    Raises
+    ------
+    ValueError
+        (FileNotFoundError for a missing file) naming the file or option, before anything is
+        written.
+
+    References
+    ----------
+    The methods' papers: those of `TransferConfig`.
+    """
     source, target, out = Path(source), Path(target), Path(out)
     _check_inputs(source, target, out)
     target_groups = None if groups is None else recording_groups(groups, target)
@@ -592,14 +373,7 @@ def transfer(
     ]
     if untested:
         log(f"warning: no test windows of {', '.join(untested)} (all its recordings are held)")
-    meta = checkpoint_dict(
-        model_name=training.model,
-        model_config=network_config(training, train_set),
-        label_names=train_set.label_names,
-        input_config=train_set.input_config,
-        training=spec.to_dict(),
-        data=data_fingerprint(source),
-    )
+    meta = training_meta(NeuralClassifier, training, spec, train_set, source)
     log(
         f"transfer {config.method}: {training.model} on {source.name} ({len(train_set)} "
         f"training, {len(val_set)} validation windows) -> {target.name} ({len(test_set)} test "
@@ -608,26 +382,22 @@ def transfer(
     )
 
     fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
-    source_only, history, best_epoch = fit_network(meta, train_set, **fit)
+    source_only = NeuralClassifier(meta).fit(train_set, **fit)
     adapted, adaptation = source_only, {}
     if config.method == "adabn":
-        adapted = adapt_batch_norm(
-            copy.deepcopy(source_only), target_set, training.batch_size, device
+        adapted = NeuralClassifier(
+            meta,
+            adapt_batch_norm(
+                copy.deepcopy(source_only.model), target_set, training.batch_size, device
+            ),
         )
     elif config.method in FEATURE_ALIGNMENT_METHODS:
-        discrepancy = {
-            "coral": _Coral,
-            "mmd": _MMD,
-            "dann": lambda: _DomainAdversary(source_only.feature_dim),
-        }[config.method]
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(training.seed)
-            objective = _AdaptationObjective(
-                discrepancy(), target_set, config.adapt_weight, training
-            )
+        objective = alignment_objective(
+            config.method, source_only.model.feature_dim, target_set, config.adapt_weight, training
+        )
         log(f"adaptation: {config.method}, weight {config.adapt_weight:g}")
-        adapted, *run = fit_network(meta, train_set, **fit, objective=objective)
-        adaptation = dict(zip(("history", "best_epoch"), run, strict=True))
+        adapted = NeuralClassifier(meta).fit(train_set, **fit, objective=objective)
+        adaptation = {"history": adapted.history_, "best_epoch": adapted.best_epoch_}
     elif config.method == "finetune":
         parameters = config.parameters()
         windows = offset_windows(target_set, labelled, to_model)
@@ -635,8 +405,8 @@ def transfer(
             f"fine-tuning on {labelled.size} labelled target windows ({len(windows)} with "
             f"offsets), {parameters['steps']} steps, lr {parameters['lr']:g}"
         )
-        adapted, finetune_history = finetune_network(
-            copy.deepcopy(source_only),
+        finetuned, finetune_history = finetune_network(
+            copy.deepcopy(source_only.model),
             windows,
             train_set,
             training,
@@ -646,6 +416,7 @@ def transfer(
             log,
             source_weight=config.finetune_source_weight,
         )
+        adapted = NeuralClassifier(meta, finetuned)
         adaptation = {
             "history": finetune_history,
             "training_windows": len(windows),
@@ -657,12 +428,9 @@ def transfer(
             "held_samples": held_out.tolist(),
         }
 
-    model_file = out / TORCH_FILE
-    report = _report(adapted, meta, model_file, test_set, device, target_groups)
+    report = _report(adapted, test_set, device, target_groups)
     baseline = (
-        report
-        if adapted is source_only
-        else _report(source_only, meta, model_file, test_set, device, target_groups)
+        report if adapted is source_only else _report(source_only, test_set, device, target_groups)
     )
     record = {
         "method": config.method,
@@ -677,8 +445,8 @@ def transfer(
         "windows": window_record,
         "torch_threads": torch.get_num_threads(),
         "source": {
-            "history": history,
-            "best_epoch": best_epoch,
+            "history": source_only.history_,
+            "best_epoch": source_only.best_epoch_,
             "train_samples": train_samples.tolist(),
             "validation_samples": val_samples.tolist(),
             "train_windows": len(train_set),
@@ -708,13 +476,13 @@ def transfer(
     write_json(out / METRICS_FILE, metrics)
     title = f"{training.model} {config.method}: {source.name} -> {target.name}"
     plot_confusion(report, out / CONFUSION_FILE, title=title)
-    panels = [("source only (none)", source_only, source_only)]
+    panels = [("source only (none)", source_only.model, source_only.model)]
     if config.method != "none":
         # AdaBN keeps the source statistics for source windows (domain-specific batch norm)
         source_view = source_only if config.method == "adabn" else adapted
-        panels.append((f"after {config.method}", source_view, adapted))
-    _plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
-    save_checkpoint(out, {**meta, "transfer": record}, adapted)
+        panels.append((f"after {config.method}", source_view.model, adapted.model))
+    plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
+    model_file = save_checkpoint(out, NeuralClassifier({**meta, "transfer": record}, adapted.model))
     log(
         f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
         f"{report['accuracy']:.4f} (source only: {baseline['balanced_accuracy']:.4f}, "
@@ -734,84 +502,8 @@ def _protocol(method: str) -> str:
     return TRANSDUCTIVE
 
 
-def _report(
-    model: nn.Module, meta: dict, model_file: Path, test_set: WindowDataset, device, groups
-):
-    """The evaluation report of `model` on the target's test windows (groups: group name ->
+def _report(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
+    """The evaluation report of `trained` on the target's test windows (groups: group name ->
     recording ids, or None)."""
-    trained = TrainedModel("torch", model, meta, model_file)
-    proba = predict_proba(trained, test_set, device=device)
-    return dataset_report(test_set, proba, meta["label_names"], DEFAULT_BANDS, groups)
-
-
-@torch.no_grad()
-def embedding_features(model: nn.Module, dataset, positions: np.ndarray, device) -> np.ndarray:
-    """`model.features` [len(positions), feature_dim] (float64) of windows `positions` of
-    `dataset`, in eval mode."""
-    model.to(device).eval()
-    loader = DataLoader(Subset(dataset, positions.tolist()), batch_size=256)
-    features = torch.cat([model.features(x.to(device)).cpu() for x, _ in loader])
-    model.cpu()
-    return features.double().numpy()
-
-
-def _plot_embedding(
-    panels: list[tuple[str, nn.Module, nn.Module]],
-    source_set: WindowDataset,
-    target_set: WindowDataset,
-    seed: int,
-    device,
-    path: Path,
-) -> None:
-    """PCA to 2-D of the features of up to EMBEDDING_WINDOWS seeded windows per domain, one
-    panel per (title, model for the source windows, model for the target windows), colour =
-    class, marker = domain; PNG written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-    from sklearn.decomposition import PCA
-
-    rng = np.random.default_rng(seed)
-    domains = []
-    for name, marker, dataset in (("source", "o", source_set), ("target", "x", target_set)):
-        size = min(EMBEDDING_WINDOWS, len(dataset))
-        positions = np.sort(rng.choice(len(dataset), size, replace=False))
-        names = np.array(dataset.label_names)[dataset.labels[positions]]
-        domains.append((name, marker, dataset, positions, names))
-    classes = list(dict.fromkeys([*source_set.label_names, *target_set.label_names]))
-    colours = {name: plt.cm.tab10(k % 10) for k, name in enumerate(classes)}
-    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 5), squeeze=False)
-    for ax, (title, source_model, target_model) in zip(axes[0], panels, strict=True):
-        features = [
-            embedding_features(model, dataset, positions, device)
-            for model, (_, _, dataset, positions, _) in zip(
-                (source_model, target_model), domains, strict=True
-            )
-        ]
-        points = PCA(n_components=2, svd_solver="full").fit_transform(np.vstack(features))
-        parts = np.split(points, [len(features[0])])
-        for part, (_, marker, _, _, names) in zip(parts, domains, strict=True):
-            ax.scatter(
-                part[:, 0],
-                part[:, 1],
-                c=[colours[n] for n in names],
-                marker=marker,
-                s=14,
-                alpha=0.6,
-                linewidths=1,
-            )
-        ax.set_title(title)
-        ax.set_xlabel("PC 1")
-        ax.set_ylabel("PC 2")
-    handles = [Line2D([], [], color=colours[n], marker="s", linestyle="", label=n) for n in classes]
-    handles += [
-        Line2D([], [], color="black", marker=marker, linestyle="", label=name)
-        for name, marker, *_ in domains
-    ]
-    axes[0][-1].legend(handles=handles, loc="best", fontsize="small")
-    fig.tight_layout()
-    with atomic_output(path) as temporary:
-        fig.savefig(temporary, format="png", dpi=100)
-    plt.close(fig)
+    proba = trained.predict_proba(test_set, device=device)
+    return dataset_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)

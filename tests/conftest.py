@@ -11,7 +11,7 @@ from datagen.dataset import write_range
 from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
-from datagen.integrator import OperatingPoint
+from datagen.spec import OperatingPoint
 
 PAPER_OUTER = OuterRaceDefect(width=1.2e-3, depth=0.25e-3)
 PAPER_INNER = InnerRaceDefect(width=1.2e-3, depth=0.25e-3)

@@ -14,7 +14,8 @@ import pytest
 
 import datagen
 from datagen.cli import main
-from datagen.config import FAULTS, SCHEMA, ConfigError, load_config
+from datagen.config import SCHEMA, ConfigError, load_config
+from datagen.faults import FAULTS
 from datagen.geometry import bearing, bpfo, rpm_to_hz
 from datagen.io import read_dataset
 from datagen.signals import amplitude_at, envelope_spectrum

@@ -1,10 +1,22 @@
 """Config loading: defaults, overrides, user-defined bearings, and clear errors."""
 
 import math
+import subprocess
+import sys
 
 import pytest
 
-from datagen.config import ConfigError, build_setup, load_config, parse_override, to_toml
+from datagen.config import (
+    ConfigError,
+    build_defects,
+    build_spec,
+    load_config,
+    output_channels,
+    parse_override,
+    to_toml,
+)
+from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect
+from datagen.integrator import simulate
 
 
 def _write(tmp_path, text):
@@ -14,12 +26,12 @@ def _write(tmp_path, text):
 
 
 def test_paper_config_builds_the_reference_case():
-    setup = build_setup(load_config("configs/paper_er16k.toml"), "compound")
-    assert setup.geometry.name == "ER-16K"
-    assert (setup.operating.rpm, setup.operating.load) == (1750.0, 50.0)
-    kinds = sorted(type(d).__name__ for d in setup.defects)
+    spec = build_spec(load_config("configs/paper_er16k.toml"), "compound")
+    assert spec.geometry.name == "ER-16K"
+    assert (spec.operating.rpm, spec.operating.load) == (1750.0, 50.0)
+    kinds = sorted(type(d).__name__ for d in spec.defects)
     assert kinds == ["BallDefect", "OuterRaceDefect"]
-    outer = next(d for d in setup.defects if type(d).__name__ == "OuterRaceDefect")
+    outer = next(d for d in spec.defects if type(d).__name__ == "OuterRaceDefect")
     assert outer.angle == pytest.approx(-math.pi / 2)  # 6 o'clock
 
 
@@ -33,7 +45,7 @@ def test_overrides_use_toml_syntax_and_bare_words():
     assert parse_override("bearing.name=6204") == ("bearing", "name", "6204")  # a text key
     config = load_config(None, ["operating.rpm=1800", "simulation.channels=['y']"])
     assert config["operating"]["rpm"] == 1800.0 and isinstance(config["operating"]["rpm"], float)
-    assert build_setup(config, "healthy").channels == ("y",)
+    assert output_channels(config) == ("y",)
 
 
 def test_user_defined_bearing_and_hertz_override(tmp_path):
@@ -42,9 +54,9 @@ def test_user_defined_bearing_and_hertz_override(tmp_path):
         "[bearing]\nname = 'mine'\nn_balls = 10\nball_diameter = 9e-3\npitch_diameter = 46e-3\n"
         "hertz_constant = 1.2e10\n",
     )
-    setup = build_setup(load_config(path), "healthy")
-    assert setup.geometry.n_balls == 10 and setup.geometry.name == "mine"
-    assert setup.options["hertz_constant"] == 1.2e10
+    spec = build_spec(load_config(path), "healthy")
+    assert spec.geometry.n_balls == 10 and spec.geometry.name == "mine"
+    assert spec.hertz_constant == spec.contact_constant == 1.2e10
 
 
 def test_resolved_config_round_trips_through_toml(tmp_path):
@@ -70,14 +82,34 @@ def test_resolved_config_round_trips_through_toml(tmp_path):
 def test_bad_configs_name_the_field(tmp_path, text, fault, message):
     path = _write(tmp_path, text)
     with pytest.raises(ConfigError, match=message) as error:
-        build_setup(load_config(path), fault, source=str(path))
+        build_spec(load_config(path), fault, source=str(path))
     assert str(path) in str(error.value) or fault == "broken"
 
 
 def test_a_length_in_samples_sets_the_duration():
-    setup = build_setup(
-        load_config(None, ["simulation.length=4096", "simulation.fs=12000"]), "ball"
-    )
-    assert setup.run().acceleration.shape == (2, 4096)
+    spec = build_spec(load_config(None, ["simulation.length=4096", "simulation.fs=12000"]), "ball")
+    assert simulate(spec).acceleration.shape == (2, 4096)
     with pytest.raises(ConfigError, match="simulation.length must be > 0"):
-        build_setup(load_config(None, ["simulation.length=0"]), "healthy")
+        build_spec(load_config(None, ["simulation.length=0"]), "healthy")
+
+
+def test_a_config_gives_a_spec_without_loading_the_integrator():
+    # running a spec is the caller's job (datagen.integrator.simulate)
+    code = (
+        "import sys; from datagen.config import build_spec, load_config; "
+        "build_spec(load_config(None), 'compound'); sys.exit('datagen.integrator' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_bad_channels_are_named():
+    with pytest.raises(ConfigError, match="defaults: simulation.channels must be .* x, y"):
+        output_channels(load_config(None, ["simulation.channels=['y', 'y']"]), "defaults")
+
+
+def test_defects_come_in_one_order_whatever_the_order_of_the_kinds():
+    tables = load_config(None)
+    tables = {kind: tables[f"defects.{kind}"] for kind in ("inner", "outer", "ball")}
+    kinds = [type(d) for d in build_defects(("ball", "inner", "outer"), tables)]
+    assert kinds == [OuterRaceDefect, InnerRaceDefect, BallDefect]
+    assert build_defects(("outer", "ball"), tables) == build_defects(("ball", "outer"), tables)

@@ -4,8 +4,9 @@ quarter of it, for the rms and the fault-line amplitudes of every fault type."""
 import numpy as np
 import pytest
 
-from datagen.integrator import DEFAULT_MAX_STEP, simulate
+from datagen.integrator import simulate
 from datagen.signals import envelope_spectrum, harmonic_amplitudes
+from datagen.spec import DEFAULT_MAX_STEP, SimulationSpec
 
 from .conftest import FAULT_CASES
 
@@ -20,7 +21,8 @@ LINES = {
 
 
 def _measure(er16k, paper_point, defects, lines, max_step):
-    run = simulate(er16k, paper_point, defects, duration=1.0, fs=FS, max_step=max_step)
+    spec = SimulationSpec(er16k, paper_point, defects, duration=1.0, fs=FS, max_step=max_step)
+    run = simulate(spec)
     signal = run.acceleration[1]
     freqs, amps = envelope_spectrum(signal, FS)
     amplitudes = [harmonic_amplitudes(freqs, amps, run.frequencies[n], 3) for n in lines]

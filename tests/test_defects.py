@@ -5,9 +5,21 @@ import math
 import numpy as np
 import pytest
 
-from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect, pack_defects
+from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect
 from datagen.integrator import SimulationError, simulate
-from datagen.model import A_CAGE, A_SHAFT, A_SPIN, excitation, place_elements
+from datagen.model import (
+    A_CAGE,
+    A_SHAFT,
+    A_SPIN,
+    BALL_INDEX,
+    KIND,
+    KIND_CODES,
+    POSITION,
+    excitation,
+    pack,
+    place_elements,
+)
+from datagen.spec import SimulationSpec
 
 
 def test_outer_race_drop_follows_the_issue_formula(er16k):
@@ -39,21 +51,42 @@ def test_angular_extent_is_the_chord_on_the_raceway(er16k):
     "defect",
     [OuterRaceDefect(8e-3, 1e-4), InnerRaceDefect(8e-3, 1e-4), BallDefect(8e-3)],
 )
-def test_defect_wider_than_the_ball_is_rejected(er16k, defect):
-    with pytest.raises(ValueError, match="smaller than the ball diameter"):
-        pack_defects([defect], er16k)
+def test_defect_wider_than_the_ball_is_rejected(er16k, paper_point, defect):
+    with pytest.raises(ValueError, match=f"defects.{defect.kind}.* smaller than the ball diameter"):
+        SimulationSpec(er16k, paper_point, [defect])
 
 
-def test_unknown_profile_and_ball_index_are_rejected(er16k):
-    with pytest.raises(ValueError, match="rectangular, smoothed"):
-        pack_defects([OuterRaceDefect(1e-3, 1e-4, profile="sine")], er16k)
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda: OuterRaceDefect(1e-3, 1e-4, profile="sine"), "rectangular, smoothed"),
+        (lambda: InnerRaceDefect(0.0, 1e-4), "defects.inner.width must be > 0 m"),
+        (lambda: BallDefect(1e-3, depth=-1e-4), "defects.ball.depth must be > 0 m"),
+        (lambda: BallDefect(1e-3, ball=-1), "defects.ball.ball must be an index >= 0"),
+        (lambda: OuterRaceDefect(1e-3, 1e-4, angle=math.nan), "angle must be finite"),
+    ],
+)
+def test_a_defect_checks_itself_when_made(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+def test_a_pit_on_a_ball_the_bearing_lacks_is_rejected(er16k, paper_point):
     with pytest.raises(ValueError, match="0..8"):
-        pack_defects([BallDefect(1e-3, ball=9)], er16k)
+        SimulationSpec(er16k, paper_point, [BallDefect(1e-3, ball=9)])
 
 
-def _race_drop_along(er16k, defect, offsets):
+def test_the_packed_table_holds_each_defect_in_the_specs_order(er16k, paper_point):
+    defects = (BallDefect(1e-3, ball=4), OuterRaceDefect(1e-3, 1e-4), InnerRaceDefect(1e-3, 1e-4))
+    _, table = pack(SimulationSpec(er16k, paper_point, defects))
+    assert table[:, KIND].tolist() == [KIND_CODES[kind] for kind in ("ball", "outer", "inner")]
+    assert table[:, BALL_INDEX].tolist() == [4, -1, -1]  # race spalls sit on no ball
+    assert table[:, POSITION].tolist() == [d.angle for d in defects]
+
+
+def _race_drop_along(er16k, paper_point, defect, offsets):
     """H of ball 0 as it sits at the given angular offsets (rad) from the defect centre."""
-    table = pack_defects([defect], er16k)
+    _, table = pack(SimulationSpec(er16k, paper_point, [defect]))
     angles = np.zeros((3, 2))
     angles[A_SHAFT] = angles[A_SPIN] = (1.0, 0.0)
     n = er16k.n_balls
@@ -71,20 +104,20 @@ def _race_drop_along(er16k, defect, offsets):
     return np.array(drops)
 
 
-def test_rectangular_profile_is_a_step_over_the_defect(er16k):
+def test_rectangular_profile_is_a_step_over_the_defect(er16k, paper_point):
     defect = OuterRaceDefect(1.2e-3, 0.25e-3)
     half = defect.half_angle(er16k)
     offsets = np.array([-1.01, -0.99, -0.5, 0.0, 0.5, 0.99, 1.01]) * half
-    drops = _race_drop_along(er16k, defect, offsets)
+    drops = _race_drop_along(er16k, paper_point, defect, offsets)
     expected = defect.max_drop(er16k) * np.array([0, 1, 1, 1, 1, 1, 0])
     np.testing.assert_allclose(drops, expected, rtol=1e-9, atol=1e-15)
 
 
-def test_smoothed_profile_rises_from_the_edges_to_the_full_drop(er16k):
+def test_smoothed_profile_rises_from_the_edges_to_the_full_drop(er16k, paper_point):
     defect = OuterRaceDefect(1.2e-3, 0.25e-3, profile="smoothed")
     half = defect.half_angle(er16k)
     offsets = np.linspace(-0.999, 0.999, 41) * half
-    drops = _race_drop_along(er16k, defect, offsets)
+    drops = _race_drop_along(er16k, paper_point, defect, offsets)
     assert drops[20] == pytest.approx(defect.max_drop(er16k), rel=1e-6)
     assert drops[0] < 0.01 * drops[20] and drops[-1] < 0.01 * drops[20]
     assert np.all(np.diff(drops[:21]) > 0) and np.all(np.diff(drops[20:]) < 0)
@@ -94,7 +127,7 @@ def test_a_ball_pit_strikes_twice_per_ball_revolution(er16k, paper_point):
     # One pit, two impact sites: the fault line is at 2 x BSF, not at BSF.
     from datagen.signals import amplitude_at, envelope_spectrum
 
-    run = simulate(er16k, paper_point, [BallDefect(1.2e-3)], duration=1.0, fs=25600.0)
+    run = simulate(SimulationSpec(er16k, paper_point, [BallDefect(1.2e-3)], fs=25600.0))
     freqs, amps = envelope_spectrum(run.acceleration[1], run.fs)
     at_bsf = amplitude_at(freqs, amps, run.frequencies["bsf"])
     at_twice = amplitude_at(freqs, amps, run.frequencies["ball"])
@@ -103,4 +136,8 @@ def test_a_ball_pit_strikes_twice_per_ball_revolution(er16k, paper_point):
 
 def test_divergence_raises_a_simulation_error_naming_the_parameters(er16k, paper_point):
     with pytest.raises(SimulationError, match="non-finite state.*ER-16K.*1750"):
-        simulate(er16k, paper_point, duration=0.05, fs=2000.0, max_step=1e-3, hertz_constant=1e13)
+        simulate(
+            SimulationSpec(
+                er16k, paper_point, duration=0.05, fs=2000.0, max_step=1e-3, hertz_constant=1e13
+            )
+        )

@@ -2,8 +2,9 @@
 
 import pytest
 
-from datagen.integrator import OperatingPoint, simulate
+from datagen.integrator import simulate
 from datagen.signals import amplitude_at, envelope_spectrum, harmonic_amplitudes, line_prominence
+from datagen.spec import OperatingPoint, SimulationSpec
 
 from .conftest import FAULT_CASES
 
@@ -11,7 +12,8 @@ FS = 25600.0
 
 
 def _envelope(er16k, defects, rpm=1750.0, duration=2.0):
-    run = simulate(er16k, OperatingPoint(rpm, 50.0), defects, duration=duration, fs=FS)
+    spec = SimulationSpec(er16k, OperatingPoint(rpm, 50.0), defects, duration=duration, fs=FS)
+    run = simulate(spec)
     freqs, amps = envelope_spectrum(run.acceleration[1], FS)
     return run.frequencies, freqs, amps
 

@@ -28,7 +28,8 @@ from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from datagen.cli import main as datagen
-from datagen.config import DEFAULTS, FAULTS, SCHEMA, ConfigError, load_config, to_toml
+from datagen.config import DEFAULTS, SCHEMA, ConfigError, load_config, to_toml
+from datagen.faults import FAULTS
 from datagen.generator import MAX_RESONANCES, dataset_spec
 from datagen.io import read_dataset
 from diagnosis.cli import main as diagnosis

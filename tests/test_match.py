@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from datagen.cli import main
-from datagen.config import build_setup, load_config
+from datagen.config import build_spec, load_config, output_channels
 from datagen.dataset import write_range
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
@@ -83,8 +83,9 @@ def test_values_of_a_cwru_like_file(real):
     assert low <= min(SPEEDS.values()) * (1 - RPM_MARGIN)
     assert high >= max(SPEEDS.values()) * (1 + RPM_MARGIN)
     assert values["randomize.resonance_frequency"][1] == RESONANCE_BAND * FS
-    setup = build_setup(load_config(None, as_overrides(values)), "healthy")
-    assert setup.geometry == bearing("6205") and setup.channels == ("y",)
+    resolved = load_config(None, as_overrides(values))
+    assert build_spec(resolved, "healthy").geometry == bearing("6205")
+    assert output_channels(resolved) == ("y",)
 
 
 def test_classes_follow_the_simulator_order_and_skip_unknown_labels(tmp_path):
@@ -105,7 +106,7 @@ def test_class_weights_of_the_config_are_kept_by_name(real):
 def test_a_non_catalogue_bearing_is_given_by_its_geometry(tmp_path):
     values = matched(real_like(tmp_path / "mfpt.h5", geometry=MFPT_BEARING))
     assert values["bearing.n_balls"] == 8 and values["bearing.name"] == "MFPT NICE"
-    assert build_setup(load_config(None, as_overrides(values)), "healthy").geometry == MFPT_BEARING
+    assert build_spec(load_config(None, as_overrides(values)), "healthy").geometry == MFPT_BEARING
 
 
 def test_geometry_keys_and_hertz_constant_of_the_config_do_not_leak(real):
@@ -113,9 +114,9 @@ def test_geometry_keys_and_hertz_constant_of_the_config_do_not_leak(real):
     assert sections["bearing"]["radial_clearance"] == 5e-6  # a geometry key of ER-16K
     values = matched(real, sections)
     resolved = load_config(ROOT / "configs" / "paper_er16k.toml", as_overrides(values))
-    setup = build_setup(resolved, "healthy")
-    assert setup.geometry == bearing("6205")
-    assert setup.options["hertz_constant"] == pytest.approx(values["bearing.hertz_constant"])
+    spec = build_spec(resolved, "healthy")
+    assert spec.geometry == bearing("6205")
+    assert spec.hertz_constant == pytest.approx(values["bearing.hertz_constant"])
     assert values["bearing.hertz_constant"] > 1e9
 
 

@@ -2,6 +2,7 @@
 slip, speed fluctuation, intermittent ball-pit contact, and unbalance / misalignment modulating
 the contact forces, each seen where a diagnostician sees it: in the envelope spectrum."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,18 +10,9 @@ import pytest
 from scipy.signal import find_peaks
 from scipy.special import jv
 
-from datagen.defects import pack_defects
-from datagen.geometry import bsf, cage_frequency, rpm_to_hz
-from datagen.integrator import build_parameters, simulate
-from datagen.model import (
-    A_CAGE,
-    A_SHAFT,
-    A_SPIN,
-    P_W_CAGE,
-    P_W_SHAFT,
-    P_W_SPIN,
-    SystemParameters,
-)
+from datagen.geometry import bsf, cage_frequency, kinematic_rates, rpm_to_hz
+from datagen.integrator import simulate
+from datagen.model import A_CAGE, A_SHAFT, A_SPIN, pack
 from datagen.motion import Motion, angle_track, ornstein_uhlenbeck, strike_table
 from datagen.signals import (
     amplitude_at,
@@ -29,6 +21,7 @@ from datagen.signals import (
     envelope_spectrum,
     line_prominence,
 )
+from datagen.spec import SimulationSpec
 
 from .conftest import FAULT_CASES, PAPER_BALL
 
@@ -38,8 +31,10 @@ SPAN = 2.5  # s of motion series: settle + duration + the filter tail, with marg
 HARMONICS = (1, 2, 3, 4, 5)
 
 
-def _simulate(er16k, paper_point, defects, **options):
-    return simulate(er16k, paper_point, defects, **RUN, **options)
+def _simulate(er16k, paper_point, defects, motion=None, **forces):
+    """A run of RUN, with `forces` (unbalance, misalignment, N) added to the operating point."""
+    operating = dataclasses.replace(paper_point, **forces)
+    return simulate(SimulationSpec(er16k, operating, defects, **RUN), motion)
 
 
 def _spectrum(run):
@@ -76,18 +71,23 @@ TIMES = np.arange(2 * N_STEPS + 1) * DT / 2
 
 @pytest.fixture(scope="module")
 def params(er16k, paper_point):
-    return build_parameters(er16k, SystemParameters(), paper_point, cage_angle0=0.7)
+    return pack(SimulationSpec(er16k, paper_point, cage_angle0=0.7))[0]
 
 
-def _analytic(params, shaft):
+@pytest.fixture(scope="module")
+def rates(er16k, paper_point):
+    return kinematic_rates(er16k, paper_point.rpm)
+
+
+def _analytic(rates, shaft):
     """Cage, shaft and spin angles for the shaft angle `shaft` under pure rolling."""
-    ratio = shaft / params[P_W_SHAFT]
-    return np.stack([0.7 + params[P_W_CAGE] * ratio, shaft, params[P_W_SPIN] * ratio], axis=1)
+    ratio = shaft / rates["shaft"]
+    return np.stack([0.7 + rates["cage"] * ratio, shaft, rates["spin"] * ratio], axis=1)
 
 
-def test_steady_track_is_the_analytic_angles(params):
+def test_steady_track_is_the_analytic_angles(params, rates):
     track = angle_track(params, DT, N_STEPS)
-    expected = _analytic(params, params[P_W_SHAFT] * TIMES)
+    expected = _analytic(rates, rates["shaft"] * TIMES)
     # measured: 4e-12 of the final angles (rounding of the running sum)
     np.testing.assert_allclose(track, expected, rtol=0, atol=1e-10 * expected.max())
 
@@ -101,18 +101,18 @@ def test_constant_speed_ratio_scales_every_angle(params):
     np.testing.assert_allclose(track, scaled, rtol=0, atol=1e-10 * scaled.max())
 
 
-def test_sinusoidal_speed_integrates_to_the_analytic_phase(params):
+def test_sinusoidal_speed_integrates_to_the_analytic_phase(params, rates):
     amplitude, rate, phase = 0.003, 2 * math.pi * 3.0, 0.4
     ratio = 1 + amplitude * np.sin(rate * GRID + phase)
     track = angle_track(params, DT, N_STEPS, Motion(STEP, ratio))
-    w = params[P_W_SHAFT]
+    w = rates["shaft"]
     shaft = w * (TIMES - amplitude / rate * (np.cos(rate * TIMES + phase) - math.cos(phase)))
     # The speed is linear between grid points: the shaft-angle error of the interpolant is
     # bounded by step^2 / 6 * max|d(speed)/dt| = 1.73e-6 rad (measured 1.66e-6); cage and spin
     # follow the shaft through the pure-rolling ratios.
     bound = STEP**2 / 6 * w * amplitude * rate
     assert np.abs(track[:, A_SHAFT] - shaft).max() < 1.1 * bound
-    np.testing.assert_allclose(track, _analytic(params, track[:, A_SHAFT]), rtol=1e-13, atol=0)
+    np.testing.assert_allclose(track, _analytic(rates, track[:, A_SHAFT]), rtol=1e-13, atol=0)
 
 
 def test_cage_offset_moves_only_the_cage(params):
@@ -141,13 +141,12 @@ def test_unusable_series_are_rejected(params, motion, message):
         angle_track(params, DT, N_STEPS, motion)
 
 
-def test_short_strike_pattern_is_rejected(er16k, params):
-    table = pack_defects([PAPER_BALL], er16k)
+def test_short_strike_pattern_is_rejected(params):
     track = angle_track(params, DT, N_STEPS)
     needed = math.floor((track[-1, A_SPIN] + math.pi / 2) / (2 * math.pi)) + 1
-    assert strike_table(table, track, np.ones(needed)).shape == (1, needed)
+    assert strike_table([PAPER_BALL], track, np.ones(needed)).shape == (1, needed)
     with pytest.raises(ValueError, match=f"needs {needed} revolutions"):
-        strike_table(table, track, np.ones(needed - 1))
+        strike_table([PAPER_BALL], track, np.ones(needed - 1))
 
 
 # --- 2. Cage slip stays bounded -------------------------------------------------------------

@@ -11,10 +11,10 @@ import pytest
 
 from datagen.defects import BallDefect
 from datagen.geometry import bearing
-from datagen.integrator import DEFAULT_MAX_STEP, OperatingPoint, simulate
-from datagen.model import SystemParameters
+from datagen.integrator import simulate
 from datagen.reference import ReferenceModel, simulate_reference
 from datagen.signals import envelope_spectrum, harmonic_amplitudes
+from datagen.spec import DEFAULT_MAX_STEP, OperatingPoint, SimulationSpec, SystemParameters
 
 from .conftest import FAULT_CASES, PAPER_BALL, PAPER_OUTER
 
@@ -38,19 +38,19 @@ COARSE_STEP = 1 / RUN["fs"]
 
 
 def _paper_case(defects, **options):
-    """(geometry, operating point, defects, options) of the reference paper's case."""
-    return bearing("ER-16K"), OperatingPoint(rpm=1750, load=50), defects, {**RUN, **options}
+    """The spec of the reference paper's case with `defects`, RUN and the spec fields
+    `options`."""
+    operating = OperatingPoint(rpm=1750, load=50)
+    return SimulationSpec(bearing("ER-16K"), operating, defects, **{**RUN, **options})
 
 
 @cache
 def _reference(fault):
-    geometry, operating, defects, options = _paper_case(FAULT_CASES[fault])
-    return simulate_reference(geometry, operating, defects, **options)
+    return simulate_reference(_paper_case(FAULT_CASES[fault]))
 
 
 def _numba(defects, **options):
-    geometry, operating, defects, options = _paper_case(defects, **options)
-    return simulate(geometry, operating, defects, **options)
+    return simulate(_paper_case(defects, **options))
 
 
 def _rms(x):
@@ -112,46 +112,30 @@ def test_smoothed_profiles_and_the_optional_terms_match_too():
         dataclasses.replace(PAPER_BALL, profile="smoothed"),
     )
     # the pitted ball (ball 0) starts at the bottom of the load zone
-    options = {"duration": 0.03, "cage_angle0": -math.pi / 2}
-    extras = {
-        "system": SystemParameters(shaft_stiffness=1e6, contact_damping=100.0),
-        "unbalance": 2.0,
-        "unbalance_phase": 0.3,
-        "misalignment": 1.0,
-        "misalignment_phase": -1.0,
-    }
-    geometry, operating, defects, options = _paper_case(defects, **options, **extras)
-    reference = simulate_reference(geometry, operating, defects, **options)
-    error = _discrepancy(simulate(geometry, operating, defects, **options), reference, ())
+    without = _paper_case(defects, duration=0.03, cage_angle0=-math.pi / 2)
+    forces = {"unbalance": 2.0, "unbalance_phase": 0.3, "misalignment": 1.0}
+    spec = dataclasses.replace(
+        without,
+        system=SystemParameters(shaft_stiffness=1e6, contact_damping=100.0),
+        operating=dataclasses.replace(without.operating, **forces, misalignment_phase=-1.0),
+    )
+    reference = simulate_reference(spec)
+    error = _discrepancy(simulate(spec), reference, ())
     assert error["rms"].max() < RMS_TOLERANCE, error
     assert error["waveform"].max() < WAVEFORM_TOLERANCE, error
-    without = {key: value for key, value in options.items() if key not in extras}
-    plain = simulate(geometry, operating, defects, **without)
+    plain = simulate(without)
     assert _discrepancy(plain, reference, ())["waveform"].max() > 10 * WAVEFORM_TOLERANCE
 
 
 def test_reference_is_converged_in_its_tolerance():
-    geometry, operating, defects, options = _paper_case(FAULT_CASES["compound"], duration=0.02)
-    tight = simulate_reference(geometry, operating, defects, **options, rtol=1e-12, atol=1e-17)
-    default = simulate_reference(geometry, operating, defects, **options)
+    spec = _paper_case(FAULT_CASES["compound"], duration=0.02)
+    tight = simulate_reference(spec, rtol=1e-12, atol=1e-17)
+    default = simulate_reference(spec)
     assert _discrepancy(default, tight, ())["waveform"].max() < 1e-6
 
 
 def _model(defects):
-    geometry, operating, _, _ = _paper_case(defects)
-    return ReferenceModel(
-        geometry,
-        SystemParameters(),
-        operating,
-        defects,
-        np.zeros(8),
-        hertz_constant=1e10,
-        cage_angle0=0.0,
-        unbalance=0.0,
-        unbalance_phase=0.0,
-        misalignment=0.0,
-        misalignment_phase=0.0,
-    )
+    return ReferenceModel(_paper_case(defects, hertz_constant=1e10), np.zeros(8))
 
 
 def test_drops_are_the_dataclasses_max_drop():

@@ -46,6 +46,7 @@ from diagnosis.checkpoint import (
 )
 from diagnosis.cli import main as diagnosis
 from diagnosis.data import WindowDataset
+from diagnosis.estimators import BaselineClassifier
 
 from .test_dataset import content
 
@@ -372,7 +373,7 @@ def test_baselines_round_trip_through_skops(name, tmp_path):
         training={"seed": 0},
         data={"file": "x.h5"},
     )
-    assert save_checkpoint(tmp_path, meta, model).name == "model.skops"
+    assert save_checkpoint(tmp_path, BaselineClassifier(meta, model)).name == "model.skops"
     loaded = load_checkpoint(tmp_path)
     assert loaded.kind == "sklearn" and loaded.meta == meta
     np.testing.assert_array_equal(loaded.model.predict_proba(x), model.predict_proba(x))

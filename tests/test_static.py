@@ -6,15 +6,19 @@ import numpy as np
 import pytest
 
 from datagen.geometry import BearingGeometry, bearing
-from datagen.integrator import OperatingPoint, build_parameters, static_equilibrium
-from datagen.model import SystemParameters
+from datagen.integrator import static_equilibrium
+from datagen.model import pack
+from datagen.spec import OperatingPoint, SimulationSpec, SystemParameters
 
 
 def _static(geometry, load=50.0, system=None, cage_angle0=-math.pi / 2):
-    p = build_parameters(
-        geometry, system or SystemParameters(), OperatingPoint(1750, load), cage_angle0=cage_angle0
+    spec = SimulationSpec(
+        geometry,
+        OperatingPoint(1750, load),
+        system=system or SystemParameters(),
+        cage_angle0=cage_angle0,
     )
-    state, loads = static_equilibrium(p)
+    state, loads = static_equilibrium(pack(spec)[0])
     angles = cage_angle0 + 2 * np.pi * np.arange(geometry.n_balls) / geometry.n_balls
     return state, loads, angles
 

@@ -26,7 +26,9 @@ from diagnosis.checkpoint import (
 )
 from diagnosis.cli import main
 from diagnosis.data import WindowDataset
-from diagnosis.evaluation import classification_report, dataset_report, predict_proba
+from diagnosis.estimators import NeuralClassifier
+from diagnosis.evaluation import classification_report, dataset_report
+from diagnosis.fitting import with_noise
 from diagnosis.models import build_model
 from diagnosis.representations import zscore
 from diagnosis.training import (
@@ -36,7 +38,6 @@ from diagnosis.training import (
     resolve_windows,
     train,
     window_dataset,
-    with_noise,
 )
 
 from .conftest import CLASSES, REPORT_KEYS, WINDOW
@@ -72,7 +73,7 @@ def order_run(train_file, tmp_path_factory):
 
 def report_on(trained, path, samples=None) -> dict:
     dataset = trained.dataset(path, samples)
-    return dataset_report(dataset, predict_proba(trained, dataset), trained.label_names, 3)
+    return dataset_report(dataset, trained.predict_proba(dataset), trained.label_names, 3)
 
 
 # ---- learning --------------------------------------------------------------------------------
@@ -101,7 +102,7 @@ def test_order_input_learns_fault_classes_that_hold_at_unseen_speeds(
     assert metrics["validation"]["accuracy"] == pytest.approx(best["val_accuracy"], abs=1e-12)
     trained = load_checkpoint(out)
     validation = trained.dataset(train_file, split["validation_samples"])
-    proba = predict_proba(trained, validation)
+    proba = trained.predict_proba(validation)
     loss = -np.mean(np.log(proba[np.arange(len(validation)), validation.labels]))
     assert loss == pytest.approx(best["val_loss"], rel=1e-4)
     # another seed's file at 1850-2100 rpm, above all training speeds: orders do not move
@@ -117,6 +118,7 @@ def test_baselines_beat_chance_on_generated_data(name, train_file, test_file, tm
     assert metrics["history"] == [] and metrics["validation"]["accuracy"] >= 0.8
     trained = load_checkpoint(tmp_path / name)
     assert trained.kind == "sklearn" and trained.label_names == CLASSES
+    assert trained.classes_.tolist() == CLASSES  # the columns of predict_proba
     assert report_on(trained, test_file)["accuracy"] >= 0.8  # chance: 1/3
 
 
@@ -189,9 +191,9 @@ def test_checkpoint_round_trip_gives_identical_predictions(order_run, train_file
     x = torch.stack([dataset[i][0] for i in range(len(dataset))])
     with torch.no_grad():
         expected = torch.softmax(model.eval()(x), dim=1).double().numpy()
-    proba = predict_proba(trained, dataset, batch_size=len(dataset))  # one batch, as above
+    proba = trained.predict_proba(dataset, batch_size=len(dataset))  # one batch, as above
     np.testing.assert_array_equal(proba, expected)
-    np.testing.assert_allclose(predict_proba(trained, dataset, batch_size=7), expected, atol=1e-6)
+    np.testing.assert_allclose(trained.predict_proba(dataset, batch_size=7), expected, atol=1e-6)
 
 
 def test_a_model_file_of_another_format_or_version_is_refused(order_run, tmp_path):
@@ -224,7 +226,7 @@ def test_save_checkpoint_writes_plain_metadata_with_the_weights(tmp_path, train_
         training={"seed": 1},
         data=data_fingerprint(train_file),
     )
-    path = save_checkpoint(tmp_path, meta, model)
+    path = save_checkpoint(tmp_path, NeuralClassifier(meta, model))
     loaded = load_checkpoint(tmp_path)
     assert path.name == "model.pt" and loaded.meta == meta and loaded.name == "wdcnn"
     x = torch.randn(4, 2, 2048, generator=torch.Generator().manual_seed(0))
@@ -547,7 +549,7 @@ def test_a_10rev_order_model_reads_files_at_other_rates_with_its_stored_window(t
     assert all(run.meta["model"]["config"] == network for run in runs.values())
     trained = runs[12e3]
     reference = trained.dataset(files[12e3])
-    expected = predict_proba(trained, reference)
+    expected = trained.predict_proba(reference)
     for fs in (48.8e3, 64e3):
         dataset = trained.dataset(files[fs])
         assert (dataset.fs, dataset.window, len(dataset)) == (12e3, 4056, 12)
@@ -556,7 +558,7 @@ def test_a_10rev_order_model_reads_files_at_other_rates_with_its_stored_window(t
             np.testing.assert_allclose(
                 10 ** dataset[index][0].numpy(), 10 ** reference[index][0].numpy(), atol=2e-3
             )
-        np.testing.assert_allclose(predict_proba(trained, dataset), expected, atol=1e-3)
+        np.testing.assert_allclose(trained.predict_proba(dataset), expected, atol=1e-3)
     # and the 64 kHz model reads the 12 kHz file, upsampled
     assert runs[64e3].dataset(files[12e3]).item_shape == (1, 201)
 

@@ -1,0 +1,232 @@
+"""What the ``datagen`` and ``diagnosis`` command lines share: their parser, their checks of
+output paths and the way a command's errors end it.
+
+- `Parser`: an `argparse.ArgumentParser` whose errors raise `UsageError`, so that every input
+  error gets the same one-line report;
+- `check_outputs`, `check_run_directory`: refuse, before any work, outputs that would lose a
+  file (an existing output file is replaced only with --overwrite, an output that is one of
+  the command's inputs, same path or the same file through a link, never, and an output path
+  that is a directory is refused);
+- `overwrite_option`, `compression_option`: the options of the commands that write files;
+- `run_command`: runs a command and turns its errors into one line on stderr and the exit
+  status: input errors 2, the command's failures 1, Ctrl-C 130, a closed stdout pipe a quiet
+  141.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from .io import COMPRESSIONS, DEFAULT_COMPRESSION
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported on one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An `argparse.ArgumentParser` that raises `UsageError` instead of printing the usage and
+    exiting, so that every input error gets the same one-line report from `run_command`."""
+
+    def error(self, message):
+        raise UsageError(message)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, with what was kept (its message): reported on one line, exit status 130."""
+
+
+def _check_directory_exists(path: Path, option: str) -> None:
+    if not path.resolve().parent.is_dir():
+        raise UsageError(f"{option} {str(path)!r}: directory {str(path.parent)!r} does not exist")
+
+
+Paths = Iterable[tuple[str, Path | None]]
+"""(option, path) pairs; a None path (an option not given) is skipped."""
+
+
+def overwrite_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--overwrite`` (replace an existing output file) to `parser`."""
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing output file (never one of the command's inputs)",
+    )
+
+
+def compression_option(parser: argparse.ArgumentParser) -> None:
+    """Add ``--compression`` (of the signals of a dataset file written) to `parser`."""
+    parser.add_argument(
+        "--compression",
+        choices=COMPRESSIONS,
+        default=DEFAULT_COMPRESSION,
+        help=f"signal compression (default {DEFAULT_COMPRESSION}, read by every HDF5 tool); "
+        "lzf writes faster but only h5py reads it (docs/schema.md)",
+    )
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether `a` and `b` name one file: the same path after resolving symbolic links, or
+    one inode (a hard link)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist
+        return a.resolve() == b.resolve()
+
+
+def check_outputs(outputs: Paths, inputs: Paths, overwrite: bool) -> None:
+    """Refuse, before any work, output files that would lose a file: one whose directory does
+    not exist or that is a directory, one that is one of `inputs` (even with `overwrite`),
+    two outputs naming one file, and an existing one unless `overwrite`.
+
+    Parameters
+    ----------
+    outputs, inputs
+        (option, path) pairs of the command's output files and input files.
+    overwrite
+        Whether an existing output file may be replaced (--overwrite).
+
+    Raises
+    ------
+    UsageError
+        Naming the option and the path refused.
+    """
+    outputs = [(option, path) for option, path in outputs if path is not None]
+    inputs = [(option, path) for option, path in inputs if path is not None]
+    for number, (option, path) in enumerate(outputs):
+        _check_directory_exists(path, option)
+        if path.is_dir():
+            raise UsageError(f"{option} {str(path)!r} is a directory; expected a file name")
+        for other, source in inputs:
+            if _same_file(path, source):
+                raise UsageError(
+                    f"{option} {str(path)!r} is the input {other} {str(source)!r}: name another "
+                    "file (--overwrite never replaces an input)"
+                )
+        for other, earlier in outputs[:number]:
+            if _same_file(path, earlier):
+                raise UsageError(f"{option} and {other} name the same file {str(path)!r}")
+        if os.path.lexists(path) and not overwrite:
+            raise UsageError(f"{option} {str(path)!r} exists; pass --overwrite to replace it")
+
+
+def check_run_directory(out: Path, written: Iterable[str], inputs: Paths) -> None:
+    """Refuse a run directory `out` that is a file, or whose files the command writes include
+    one of `inputs`. An existing run directory is fine: the command replaces the files it
+    writes there.
+
+    Parameters
+    ----------
+    out
+        The run directory (--out).
+    written
+        The names, relative to `out`, of the files or directories the command writes.
+    inputs
+        (option, path) pairs of the command's inputs.
+
+    Raises
+    ------
+    UsageError
+        Naming the input the command would replace.
+    """
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} is a file, not a run directory")
+    for name in written:
+        target = out / name
+        for option, source in inputs:
+            if source is not None and (
+                _same_file(source, target) or target.resolve() in source.resolve().parents
+            ):
+                raise UsageError(
+                    f"--out {str(out)!r}: writing {str(target)!r} would replace the input "
+                    f"{option} {str(source)!r}; choose another run directory"
+                )
+
+
+def report_error(prog: str, error: Exception, status: int) -> int:
+    """Print `error` as one line `<prog>: error: ...` on stderr; return the exit `status`."""
+    message = " ".join(str(error).splitlines())
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    return status
+
+
+INTERRUPT = threading.Event()
+"""Set by Ctrl-C while a command runs (`_interrupts`); long loops check it between steps."""
+
+
+@contextmanager
+def _interrupts() -> Iterator[None]:
+    """Ctrl-C raises KeyboardInterrupt as usual and also sets INTERRUPT: Python drops a
+    KeyboardInterrupt raised while a weakref callback or __del__ runs (printing "Exception
+    ignored in ..." and carrying on), and the flag lets the next checkpoint stop instead.
+    Those dropped reports are silenced: the command's own line says it was interrupted."""
+    INTERRUPT.clear()
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):  # signals are the main thread's; an ignored SIGINT stays ignored
+        yield
+        return
+
+    def on_sigint(signum, frame):
+        INTERRUPT.set()
+        signal.default_int_handler(signum, frame)
+
+    def unraisable(report):
+        if not issubclass(report.exc_type, KeyboardInterrupt):
+            hook(report)
+
+    hook = sys.unraisablehook
+    signal.signal(signal.SIGINT, on_sigint)
+    sys.unraisablehook = unraisable
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        sys.unraisablehook = hook
+
+
+def run_command(prog: str, command: Callable[[], int], failures: tuple[type, ...]) -> int:
+    """The exit status of `command`, each error reported on one line.
+
+    Parameters
+    ----------
+    prog
+        The command line's name, the prefix of its error lines.
+    command
+        The command line's parse-and-run, returning the exit status.
+    failures
+        The exception types that are the command's failures (status 1).
+
+    Returns
+    -------
+    int
+        The command's status, or UsageError 2, `failures` 1, Ctrl-C 130 (an `Interrupted`
+        says what was kept); a reader that closed stdout (``| head``) ends the command
+        quietly with 141 (128 + SIGPIPE).
+    """
+    try:
+        with _interrupts():
+            status = command()
+        sys.stdout.flush()  # a closed pipe shows here, not at exit
+        return status
+    except UsageError as error:
+        return report_error(prog, error, 2)
+    except BrokenPipeError:
+        # nothing more can be shown; the interpreter's own flush at exit must not complain
+        with contextlib.suppress(OSError, ValueError):  # (a stdout without a descriptor)
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except KeyboardInterrupt as interrupt:
+        print(f"{prog}: {str(interrupt) or 'interrupted'}", file=sys.stderr)
+        return 130
+    except failures as error:
+        return report_error(prog, error, 1)

@@ -1,0 +1,35 @@
+"""The fault vocabulary: the class names, the defect kinds each class has, and the defect sizes.
+
+A class is 'healthy', a defect kind ('inner', 'outer', 'ball': a spall on the inner or outer
+race, a pit on a ball), 'compound' (= ball + outer race, the reference paper's case) or distinct
+kinds joined by '+' ('inner+outer'). The configs, the generator, the command line and the
+dataset files all use these names.
+"""
+
+from __future__ import annotations
+
+DEFECT_KINDS = ("inner", "outer", "ball")
+"""The defect kinds: the names of the [defects.KIND] config sections and of the defects'
+conditions (`outer_width`, ...)."""
+FAULTS = ("healthy", "inner", "outer", "ball", "compound")
+"""The named classes in label order: the classes of `datagen simulate` and the default classes
+of `datagen generate`."""
+CLASS_ALIASES = {"healthy": (), "compound": ("ball", "outer")}
+"""Classes that are not a '+'-joined list of their defect kinds."""
+SIZE_KEYS = {"outer": "width", "inner": "width", "ball": "diameter"}
+"""The size (m) of each defect kind: a race spall's chord `width`, a ball pit's `diameter`; the
+key of its [defects.KIND] section and the field of its defect dataclass."""
+
+
+def class_defects(name: str) -> tuple[str, ...]:
+    """Defect kinds of a class name (see the module docstring), in the name's order. Raises
+    ValueError naming the allowed classes."""
+    if name in CLASS_ALIASES:
+        return CLASS_ALIASES[name]
+    kinds = tuple(name.split("+"))
+    if not kinds or any(k not in DEFECT_KINDS for k in kinds) or len(set(kinds)) != len(kinds):
+        raise ValueError(
+            f"dataset.classes: unknown class {name!r}; allowed: healthy, compound, "
+            f"{', '.join(DEFECT_KINDS)} or distinct kinds joined by '+' (e.g. 'inner+outer')"
+        )
+    return kinds

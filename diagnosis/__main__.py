@@ -1,0 +1,32 @@
+"""``diagnosis`` and ``python -m diagnosis``: diagnosis.cli's command line, which needs the
+diagnosis extra (torch, scikit-learn, ...). diagnosis.cli imports torch as it loads, so the
+check for the extra lives here, outside it: without the extra every command says so in one
+line, exit status 2."""
+
+from __future__ import annotations
+
+import sys
+
+EXTRA_MODULES = frozenset({"torch", "sklearn", "skops", "pooch", "requests"})
+"""Top-level modules of the packages of pyproject.toml's diagnosis extra."""
+INSTALL_EXTRA = 'pip install "bearingsim[diagnosis]"'
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``diagnosis.cli.main(argv)``; a missing module of the diagnosis extra, at import or
+    while the command runs, gives one line naming the extra and exit status 2."""
+    try:
+        from .cli import main as run_cli
+
+        return run_cli(argv)
+    except ModuleNotFoundError as error:
+        if (error.name or "").partition(".")[0] not in EXTRA_MODULES:
+            raise
+        arguments = sys.argv[1:] if argv is None else argv
+        command = next((text for text in arguments if not text.startswith("-")), "this command")
+        print(f"diagnosis: {command} needs the diagnosis extra: {INSTALL_EXTRA}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,295 @@
+"""Classifiers of windows, neural or baseline, behind one interface.
+
+train, evaluate, predict, benchmark and transfer use a model through `Classifier` whatever its
+kind: `fit` on the windows of a training file, `predict_proba` of the windows of any file (as
+`dataset` prepares them for the model), `classes_` (the class names of the probability
+columns) and `meta`, the checkpoint dict without the weights (`diagnosis.checkpoint` saves and
+loads either kind).
+
+- `NeuralClassifier`: a neural model (`diagnosis.models`) trained by
+  `diagnosis.fitting.fit_network`; its probabilities are the softmax of its logits.
+- `BaselineClassifier`: a scikit-learn baseline (`diagnosis.baselines`) fitted on the features
+  of the training windows (`diagnosis.baselines.window_features`).
+
+`classifier_class` gives the class of a model name.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+import torch
+
+from .baselines import BASELINES, check_baseline_input, check_fitted, make_baseline, window_features
+from .data import WindowDataset
+from .distributed import World
+from .fitting import Log, fit_network
+from .models import build_model
+
+if TYPE_CHECKING:
+    from .training import TrainConfig
+
+
+class Classifier(ABC):
+    """A classifier of windows with what it needs to read a dataset file.
+
+    Parameters
+    ----------
+    meta
+        The checkpoint dict without the weights (`diagnosis.checkpoint.checkpoint_dict`): the
+        model's name and config, class names, input, training record.
+    model
+        The fitted `nn.Module` (on the CPU, in eval mode) or scikit-learn Pipeline; None
+        until `fit`.
+    path
+        The model file it was loaded from; None for a model not loaded from a file.
+    """
+
+    kind: ClassVar[str]
+    """The kind of model it is, as its checkpoint names it: "torch" or "sklearn"."""
+    file_name: ClassVar[str]
+    """Its model file in a run directory."""
+    weights_key: ClassVar[str]
+    """The key of its weights (`weights`) in its checkpoint dict."""
+    distributed: ClassVar[bool]
+    """Whether it trains under torchrun (distributed data parallel)."""
+
+    def __init__(self, meta: dict, model: object = None, path: Path | None = None):
+        self.meta = meta
+        self.model = model
+        self.path = path
+
+    @property
+    def name(self) -> str:
+        return self.meta["model"]["name"]
+
+    @property
+    def label_names(self) -> list[str]:
+        """The class names, index = probability column (the checkpoint's ``label_names``)."""
+        return self.meta["label_names"]
+
+    @property
+    def classes_(self) -> np.ndarray:
+        """The class name of each column of `predict_proba` (scikit-learn's convention)."""
+        return np.array(self.label_names)
+
+    @property
+    def input_config(self) -> dict:
+        return self.meta["input"]
+
+    def dataset(self, path: str | Path, samples=None) -> WindowDataset:
+        """The windows of dataset file `path` as the model reads them.
+
+        Parameters
+        ----------
+        path
+            A dataset file.
+        samples
+            Its samples to read, as in `WindowDataset` (None: all).
+
+        Returns
+        -------
+        WindowDataset
+            With the model's channels, window, hop, rate and representation.
+        """
+        return WindowDataset(path, samples=samples, **self.input_config)
+
+    @classmethod
+    @abstractmethod
+    def model_config(cls, config: TrainConfig, dataset: WindowDataset) -> dict:
+        """The checkpoint's ``model.config`` of a model trained by `config` on the windows of
+        `dataset`. Raises ValueError when the model cannot read them."""
+
+    @staticmethod  # noqa: B027 (a no-op: a neural model reads any windows)
+    def check_input(dataset: WindowDataset) -> None:
+        """Raise ValueError, naming the file, when `dataset` cannot feed this kind of model."""
+
+    @property
+    @abstractmethod
+    def torch_threads(self) -> int | None:
+        """The torch intra-op threads the fitted weights depend on (`diagnosis.threads`);
+        None where the fit does not use torch."""
+
+    @abstractmethod
+    def fit(
+        self,
+        train_set: WindowDataset,
+        val_set: WindowDataset,
+        config: TrainConfig,
+        world: World,
+        device: torch.device,
+        log: Log,
+    ) -> Classifier:
+        """Fit the model of `meta` on `train_set` and set `model`, ``history_`` (one dict per
+        epoch, empty without epochs) and ``best_epoch_`` (None without epochs).
+
+        Parameters
+        ----------
+        train_set, val_set
+            The training and validation windows.
+        config
+            The hyper-parameters.
+        world
+            This process's place among the torchrun processes.
+        device
+            Where the model trains.
+        log
+            Where the progress lines go.
+
+        Returns
+        -------
+        Classifier
+            self.
+        """
+
+    @abstractmethod
+    def predict_proba(
+        self, dataset: WindowDataset, *, batch_size: int = 256, device: str | torch.device = "cpu"
+    ) -> np.ndarray:
+        """Class probabilities of the windows of `dataset`.
+
+        Parameters
+        ----------
+        dataset
+            M windows as the model reads them (`dataset`).
+        batch_size
+            Windows per forward pass of a neural model.
+        device
+            Where a neural model runs (it is back on the CPU afterwards).
+
+        Returns
+        -------
+        numpy.ndarray
+            [M, K] float64, rows summing to 1; column k is ``classes_[k]``.
+        """
+
+    @abstractmethod
+    def weights(self) -> object:
+        """What the checkpoint stores under `weights_key`."""
+
+    @classmethod
+    @abstractmethod
+    def from_weights(cls, meta: dict, weights: object, path: Path) -> Classifier:
+        """The classifier of checkpoint dict `meta` and its stored `weights`, read from
+        `path`. Raises ValueError saying what is wrong with them."""
+
+
+class NeuralClassifier(Classifier):
+    """A neural model (`diagnosis.models`): `model` is the `nn.Module`."""
+
+    kind = "torch"
+    file_name = "model.pt"
+    weights_key = "state_dict"
+    distributed = True
+
+    @classmethod
+    def model_config(cls, config, dataset):
+        """The neural model's constructor arguments for `dataset`'s items, defaults filled
+        in."""
+        channels, length = dataset.item_shape
+        model_config = {
+            "in_channels": channels,
+            "n_classes": len(dataset.label_names),
+            "input_length": length,
+        }
+        try:
+            return build_model(config.model, model_config).config
+        except ValueError as error:
+            raise ValueError(
+                f"model {config.model!r} with input {config.input!r} (window {config.window} -> "
+                f"{length} points): {error}"
+            ) from None
+
+    @property
+    def torch_threads(self):
+        return torch.get_num_threads()
+
+    def fit(self, train_set, val_set, config, world, device, log, objective=None):
+        """`Classifier.fit` by `diagnosis.fitting.fit_network`, which `objective` is passed
+        to (a loss in place of the cross-entropy, for domain adaptation)."""
+        self.model, self.history_, self.best_epoch_ = fit_network(
+            self.meta, train_set, val_set, config, world, device, log, objective
+        )
+        return self
+
+    @torch.no_grad()
+    def predict_proba(self, dataset, *, batch_size=256, device="cpu"):
+        model = self.model.to(device).eval()
+        loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False)
+        parts = [torch.softmax(model(x.to(device)), dim=1).cpu() for x, _ in loader]
+        self.model.cpu()
+        return torch.cat(parts).double().numpy()
+
+    def weights(self) -> dict[str, torch.Tensor]:
+        """The model's state_dict, on the CPU."""
+        return {key: value.detach().cpu() for key, value in self.model.state_dict().items()}
+
+    @classmethod
+    def from_weights(cls, meta, weights, path):
+        """The model rebuilt (`build_model`) with the state_dict `weights`, in eval mode."""
+        try:
+            model = build_model(meta["model"]["name"], meta["model"]["config"])
+            model.load_state_dict(weights)
+        except (KeyError, TypeError, ValueError, RuntimeError) as error:
+            message = " ".join(str(error).splitlines()[:1])
+            raise ValueError(f"cannot rebuild the model: {message}") from None
+        return cls(meta, model.eval(), path)
+
+
+class BaselineClassifier(Classifier):
+    """A scikit-learn baseline (`diagnosis.baselines`): `model` is the fitted Pipeline, which
+    reads the `window_features` of ``raw`` windows."""
+
+    kind = "sklearn"
+    file_name = "model.skops"
+    weights_key = "estimator"
+    distributed = False
+
+    @classmethod
+    def model_config(cls, config, dataset):
+        """{}: a baseline is rebuilt from its fitted Pipeline, not from a config."""
+        return {}
+
+    @staticmethod
+    def check_input(dataset):
+        check_baseline_input(dataset)
+
+    @property
+    def torch_threads(self):
+        return None
+
+    def fit(self, train_set, val_set, config, world, device, log):
+        """One fit of ``make_baseline(name, config.seed)`` on the features of `train_set`
+        (the validation windows only score it; no epochs)."""
+        self.model = make_baseline(self.name, config.seed)
+        self.model.fit(window_features(train_set), train_set.labels)
+        self.history_, self.best_epoch_ = [], None
+        return self
+
+    def predict_proba(self, dataset, *, batch_size=256, device="cpu"):
+        # batch_size and device are a neural model's: the Pipeline reads all features at once
+        columns = self.model.classes_  # indices into label_names seen in training
+        proba = np.zeros((len(dataset), len(self.label_names)))
+        proba[:, columns] = self.model.predict_proba(window_features(dataset))
+        return proba
+
+    def weights(self):
+        """The fitted Pipeline."""
+        return self.model
+
+    @classmethod
+    def from_weights(cls, meta, weights, path):
+        """The Pipeline `weights`, once `check_fitted` found its arrays consistent."""
+        try:
+            check_fitted(weights)
+        except ValueError as error:
+            raise ValueError(f"refused: {error}") from None
+        return cls(meta, weights, path)
+
+
+def classifier_class(name: str) -> type[Classifier]:
+    """The `Classifier` subclass of model `name` (a baseline's or a neural model's)."""
+    return BaselineClassifier if name in BASELINES else NeuralClassifier

@@ -1,0 +1,205 @@
+"""Fine-tuning on a few labelled target windows (`diagnosis.transfer`'s finetune).
+
+`finetune_split` draws the labelled windows, per class, from whole recordings that it holds
+out of the test set; `offset_windows` adds the windows of their samples at other offsets;
+`finetune_network` fine-tunes the whole network on them next to source windows.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import ConcatDataset, DataLoader, RandomSampler, WeightedRandomSampler
+
+from .data import WindowDataset
+from .fitting import Log
+from .groups import recording_ids
+
+if TYPE_CHECKING:
+    from .training import TrainConfig
+
+FINETUNE_OFFSETS = 16
+"""Fine-tuning augmentation: the labelled windows' samples are cut into windows every
+window // FINETUNE_OFFSETS points, each a labelled window of its sample's class."""
+
+
+class _Relabelled(torch.utils.data.Dataset):
+    """Windows `positions` of `dataset` with labels mapped to the model's class indices."""
+
+    def __init__(self, dataset: WindowDataset, positions: np.ndarray, to_model: np.ndarray):
+        self.dataset, self.positions, self.to_model = dataset, positions, to_model
+
+    def __len__(self) -> int:
+        return self.positions.size
+
+    @property
+    def labels(self) -> np.ndarray:
+        """The model's class index of each window (no signal read)."""
+        return self.to_model[self.dataset.labels[self.positions]]
+
+    def __getitem__(self, index):
+        x, label = self.dataset[int(self.positions[index])]
+        return x, torch.tensor(self.to_model[int(label)])
+
+
+def target_recordings(target: Path) -> np.ndarray:
+    """The recording id of each sample of `target` (condition RECORDING_CONDITION, which
+    keeps finetune's labelled recordings out of the test set); raises ValueError, naming the
+    file, when it has none."""
+    return recording_ids(target, "method 'finetune' needs")[1]
+
+
+def finetune_split(
+    target_set: WindowDataset,
+    recordings: np.ndarray,
+    to_model: np.ndarray,
+    per_class: int,
+    seed: int,
+    spread: bool = False,
+) -> tuple[np.ndarray, np.ndarray, dict[str, list[int]]]:
+    """(labelled window positions into `target_set`, held-out sample indices, class -> held
+    recording ids): for each target class the model knows (`to_model` >= 0), its recordings
+    (`recordings`: id per sample of the file) in a seeded random order until they hold
+    `per_class` windows, or with `spread` the first min(per_class, number of recordings) of
+    them (one labelled window from each in turn, so the labels span as many recordings, i.e.
+    fault sizes and loads, as they can); `per_class` of their windows, drawn at random, are
+    labelled, and every sample of those recordings leaves the test set. Raises ValueError when
+    a class has fewer than `per_class` windows."""
+    rng = np.random.default_rng(seed)
+    window_recordings = recordings[target_set.samples]
+    labelled, held_recordings = [], {}
+    for label, name in enumerate(target_set.label_names):
+        if to_model[label] < 0 or not (target_set.labels == label).any():
+            continue
+        of_class = target_set.labels == label
+        ids = rng.permutation(np.unique(window_recordings[of_class]))
+        counts = np.array([np.count_nonzero(of_class & (window_recordings == i)) for i in ids])
+        if counts.sum() < per_class:
+            raise ValueError(
+                f"{target_set.path}: --target-labels {per_class}: class {name!r} has only "
+                f"{counts.sum()} windows (in {ids.size} recording(s))"
+            )
+        if spread:
+            chosen = ids[:per_class]
+            pools = [
+                rng.permutation(np.flatnonzero(of_class & (window_recordings == i))) for i in chosen
+            ]
+            # round robin over the chosen recordings, a recording's windows in random order
+            turns = [
+                pool[n] for n in range(max(map(len, pools))) for pool in pools if n < len(pool)
+            ]
+            labelled.append(np.sort(np.array(turns[:per_class])))
+        else:
+            chosen = ids[: np.searchsorted(np.cumsum(counts), per_class) + 1]
+            pool = np.flatnonzero(of_class & np.isin(window_recordings, chosen))
+            labelled.append(np.sort(rng.choice(pool, per_class, replace=False)))
+        held_recordings[name] = sorted(int(i) for i in chosen)
+    held = np.isin(recordings, [i for ids in held_recordings.values() for i in ids])
+    return np.concatenate(labelled), np.flatnonzero(held), held_recordings
+
+
+def offset_windows(
+    target_set: WindowDataset, labelled: np.ndarray, to_model: np.ndarray
+) -> torch.utils.data.Dataset:
+    """The fine-tuning windows: the labelled windows `labelled` of `target_set` and every window
+    of their samples at a hop of window // FINETUNE_OFFSETS, labels mapped by `to_model` (each
+    window is of its sample's class). Only the labelled windows' samples are read."""
+    input_config = {**target_set.input_config, "hop": max(1, target_set.window // FINETUNE_OFFSETS)}
+    samples = np.unique(target_set.samples[labelled])
+    shifted = WindowDataset(target_set.path, samples=samples, **input_config)
+    return ConcatDataset(
+        [
+            _Relabelled(target_set, labelled, to_model),
+            _Relabelled(shifted, np.arange(len(shifted)), to_model),
+        ]
+    )
+
+
+def finetune_network(
+    model: nn.Module,
+    labelled: ConcatDataset,
+    source_set,
+    config: TrainConfig,
+    lr: float,
+    steps: int,
+    device,
+    log: Log,
+    *,
+    source_weight: float,
+) -> tuple[nn.Module, list[dict]]:
+    """Fine-tune the whole network on labelled target windows next to source windows.
+
+    `steps` Adam steps at `lr`, each on the cross-entropy of `config.batch_size` windows of
+    `labelled` (drawn with replacement, each class equally often) plus `source_weight` x that
+    of `config.batch_size` windows of `source_set` (drawn with replacement: the simulation
+    keeps the features general, where the few labelled recordings alone would be memorized; a
+    weight below 1 lets the real labels win where the two disagree), batch norm in eval mode
+    (the source statistics: a few labelled windows are too few to estimate them). No early
+    stopping: no labelled target window is left to validate on. Seeded by `config.seed`.
+
+    Parameters
+    ----------
+    model
+        The source-only model, modified.
+    labelled
+        The labelled target windows as `offset_windows` gives them (its parts' labels are
+        read without reading a signal).
+    source_set
+        The source's training windows.
+    config
+        The source training's batch size, seed and workers.
+    lr, steps
+        Adam's learning rate and number of steps.
+    device
+        Where the model trains.
+    log
+        Where the progress lines go.
+    source_weight
+        The weight of the source batches' cross-entropy (0: the labelled windows only).
+
+    Returns
+    -------
+    tuple
+        (`model`, on the CPU, in eval mode; the history: the mean losses of every tenth of
+        the steps).
+    """
+    labels = torch.from_numpy(np.concatenate([part.labels for part in labelled.datasets]))
+    counts = torch.bincount(labels)
+    generator = torch.Generator().manual_seed(config.seed)
+    draws = steps * config.batch_size
+    target_batches = DataLoader(
+        labelled,
+        batch_size=config.batch_size,
+        sampler=WeightedRandomSampler(1.0 / counts[labels], draws, generator=generator),
+        num_workers=config.workers,
+    )
+    source_batches = DataLoader(
+        source_set,
+        batch_size=config.batch_size,
+        sampler=RandomSampler(source_set, replacement=True, num_samples=draws, generator=generator),
+        num_workers=config.workers,
+    )
+    model.to(device).eval()
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    history, sums, every = [], torch.zeros(2, dtype=torch.float64), max(1, steps // 10)
+    for step, ((x, y), (xs, ys)) in enumerate(zip(target_batches, source_batches, strict=True), 1):
+        target_loss = nn.functional.cross_entropy(model(x.to(device)), y.to(device))
+        source_loss = nn.functional.cross_entropy(model(xs.to(device)), ys.to(device))
+        optimizer.zero_grad(set_to_none=True)
+        (target_loss + source_weight * source_loss).backward()
+        optimizer.step()
+        sums += torch.tensor([target_loss.item(), source_loss.item()], dtype=torch.float64)
+        if step % every == 0 or step == steps:
+            n = (step - 1) % every + 1
+            target_mean, source_mean = (sums / n).tolist()
+            history.append({"step": step, "target_loss": target_mean, "source_loss": source_mean})
+            log(
+                f"fine-tune step {step}/{steps}: target loss {target_mean:.4f}, source loss "
+                f"{source_mean:.4f}"
+            )
+            sums.zero_()
+    return model.cpu().eval(), history
