@@ -28,7 +28,7 @@ class ConfigError(ValueError):
     source and the key)."""
 
 
-_GEOMETRY_KEYS = {
+GEOMETRY_KEYS = {
     "n_balls": int,
     "ball_diameter": float,
     "pitch_diameter": float,
@@ -41,7 +41,7 @@ _GEOMETRY_KEYS = {
 }
 
 SCHEMA: dict[str, dict[str, type]] = {
-    "bearing": {"name": str, "hertz_constant": float, **_GEOMETRY_KEYS},
+    "bearing": {"name": str, "hertz_constant": float, **GEOMETRY_KEYS},
     "system": {
         "shaft_mass": float,
         "pedestal_mass": float,
@@ -374,10 +374,10 @@ def to_toml(sections: dict[str, dict]) -> str:
     return tomli_w.dumps(document)
 
 
-def _geometry(table: dict) -> BearingGeometry:
+def geometry_from_table(table: dict) -> BearingGeometry:
     """A catalogue bearing (bearing.name) with any geometry key overriding it, or a fully
     user-defined bearing when n_balls, ball_diameter and pitch_diameter are all given."""
-    fields = {k: v for k, v in table.items() if k in _GEOMETRY_KEYS}
+    fields = {k: v for k, v in table.items() if k in GEOMETRY_KEYS}
     if "contact_angle_deg" in fields:
         fields["contact_angle"] = math.radians(fields.pop("contact_angle_deg"))
     if all(k in fields for k in ("n_balls", "ball_diameter", "pitch_diameter")):
@@ -420,7 +420,7 @@ def build_spec(sections: dict[str, dict], fault: str, source: str = "config") ->
     if fault not in FAULTS:
         raise ConfigError(f"unknown fault {fault!r}; allowed: {', '.join(FAULTS)}")
     try:
-        geometry = _geometry(sections["bearing"])
+        geometry = geometry_from_table(sections["bearing"])
         op = sections["operating"]
         sim = sections["simulation"]
         if "length" in sim and not sim["length"] > 0:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import _GEOMETRY_KEYS, CHANNELS, ConfigError, _geometry, load_config
+from .config import CHANNELS, GEOMETRY_KEYS, ConfigError, geometry_from_table, load_config
 from .contact import combined_contact_constant
 from .faults import FAULTS, class_defects
 from .geometry import BearingGeometry, bearing
@@ -50,13 +50,13 @@ def _bearing_values(geometry: BearingGeometry, table: dict) -> dict[str, object]
         catalogue = bearing(geometry.name) == geometry
     except KeyError:
         catalogue = False
-    if not catalogue or any(key in table for key in _GEOMETRY_KEYS):
+    if not catalogue or any(key in table for key in GEOMETRY_KEYS):
         fields = geometry.to_dict()
         fields["contact_angle_deg"] = math.degrees(fields.pop("contact_angle"))
-        values.update({f"bearing.{key}": fields[key] for key in _GEOMETRY_KEYS})
+        values.update({f"bearing.{key}": fields[key] for key in GEOMETRY_KEYS})
     if "hertz_constant" in table:  # the config's K belongs to its own bearing
         try:
-            same = _geometry(table) == geometry
+            same = geometry_from_table(table) == geometry
         except ValueError:
             same = False
         if not same:

@@ -42,8 +42,8 @@ from .importers import (
     CWRU_CITATION,
     MFPT_CITATION,
     ImportFileError,
-    _read_mat_any,
     manifest_table,
+    read_mat_variable,
 )
 
 RETRIES = 2
@@ -153,8 +153,8 @@ def kat_recordings(path: str | Path) -> dict[int, np.ndarray]:
     ImportFileError
         The file, or either variable, is missing, unreadable or of another shape.
     """
-    data, _ = _read_mat_any(Path(path), "data")
-    labels, _ = _read_mat_any(Path(path), "label")
+    data, _ = read_mat_variable(Path(path), "data")
+    labels, _ = read_mat_variable(Path(path), "label")
     labels = labels.reshape(-1)
     if data.ndim != 2 or labels.size != data.shape[0] or np.any(labels != np.round(labels)):
         raise ImportFileError(

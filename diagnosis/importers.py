@@ -563,8 +563,26 @@ def _read_mat73(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
         raise ImportFileError(f"{path}: not a readable MATLAB v7.3 file: {error}") from None
 
 
-def _read_mat_any(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
-    """A numeric variable of a MATLAB v5 or v7.3 file."""
+def read_mat_variable(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
+    """A numeric variable of a MATLAB v5 or v7.3 file.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The .mat file.
+    variable : str or None
+        The variable's name (None: the file's one numeric variable).
+
+    Returns
+    -------
+    tuple
+        (values, what): the array as stored and the variable's name as found.
+
+    Raises
+    ------
+    ImportFileError
+        Naming the file: unreadable, no such variable, or not one numeric variable.
+    """
     import h5py
 
     _check_readable(path)
@@ -735,7 +753,7 @@ def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
     if not path.is_file():
         raise ImportFileError(f"{path}: no such file")
     if suffix == ".mat":
-        data, what = _read_mat_any(path, _cell(row, "variable"))
+        data, what = read_mat_variable(path, _cell(row, "variable"))
         signal = _pick_channel(path, np.squeeze(data) if data.ndim > 2 else data, channel, what)
     elif suffix == ".npy":
         signal, what = _read_npy(path, channel), "the array"
