@@ -325,7 +325,12 @@ def generate_dataset(
             compression=compression,
         )
         return spec
-    from dask.distributed import Client  # the dask extra, only when asked for
+    try:
+        from dask.distributed import Client  # the dask extra, only when asked for
+    except ModuleNotFoundError:
+        raise ValueError(
+            'Dask scheduling needs the dask extra: pip install "bearingsim[dask]"'
+        ) from None
 
     if dask == "local":  # a local cluster of the client's own, closed with it
         client = Client(n_workers=workers, threads_per_worker=1, dashboard_address=":0")

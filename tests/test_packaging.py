@@ -133,3 +133,19 @@ def test_diagnosis_reports_another_missing_module_as_it_is(tmp_path):
     result = run_without({"h5py"}, code, tmp_path)
     assert result.returncode == 1
     assert "ModuleNotFoundError: No module named 'h5py'" in result.stderr
+
+
+def test_dask_scheduling_without_the_dask_extra_names_it_and_writes_nothing(tmp_path):
+    result = run_without(
+        {"dask", "distributed"},
+        """
+        from datagen.cli import main
+        raise SystemExit(main(["generate", "--samples", "2", "--dask", "local", "--out", "d.h5"]))
+        """,
+        tmp_path,
+    )
+    assert result.returncode == 2, result.stderr
+    assert result.stderr == (
+        'datagen: error: Dask scheduling needs the dask extra: pip install "bearingsim[dask]"\n'
+    )
+    assert list(tmp_path.iterdir()) == []
