@@ -84,7 +84,9 @@ def electrical_frequency(shaft_hz: float, pole_pairs: int, slip: float) -> float
     return pole_pairs * shaft_hz / (1 - slip)
 
 
-def _uniform(rng: np.random.Generator, bounds) -> float:
+def uniform_draw(rng: np.random.Generator, bounds) -> float:
+    """A value drawn uniformly from `bounds` (low, high); low when the range is empty (a fixed
+    value given as [x, x])."""
     low, high = bounds
     return float(rng.uniform(low, high)) if high > low else float(low)
 
@@ -122,7 +124,7 @@ def draw_background(
     the background power (summing to 1; 0 for a component not listed)."""
     nyquist = BAND_LIMIT * fs
     rates = bearing_rates(geometry, shaft_hz)
-    levels = {name: _uniform(rng, ranges[f"{name}_db"]) for name in COMPONENTS}
+    levels = {name: uniform_draw(rng, ranges[f"{name}_db"]) for name in COMPONENTS}
     weights = {
         name: 10 ** (level / 10) if name in ranges["components"] else 0.0
         for name, level in levels.items()
@@ -131,18 +133,20 @@ def draw_background(
     shares = {name: weight / total for name, weight in weights.items()}
     n_harmonics = max(1, min(_integer(rng, ranges["shaft_harmonics"]), int(nyquist // shaft_hz)))
     pole_pairs = _integer(rng, ranges["pole_pairs"])
-    slip = _uniform(rng, ranges["motor_slip"])
+    slip = uniform_draw(rng, ranges["motor_slip"])
     f_e = electrical_frequency(shaft_hz, pole_pairs, slip)
     teeth = _integer(rng, ranges["mesh_teeth"])
     while teeth > 1 and teeth * shaft_hz >= nyquist:
         teeth //= 2
     n_resonances = _integer(rng, resonance_ranges["resonances"])
     path = {
-        name: [_uniform(rng, resonance_ranges[f"resonance_{name}"]) for _ in range(n_resonances)]
+        name: [
+            uniform_draw(rng, resonance_ranges[f"resonance_{name}"]) for _ in range(n_resonances)
+        ]
         for name in ("frequency", "damping", "gain")
     }
     impulse_path = {  # the impacts ring at least one resonance
-        name: values if n_resonances else [_uniform(rng, resonance_ranges[f"resonance_{name}"])]
+        name: values if n_resonances else [uniform_draw(rng, resonance_ranges[f"resonance_{name}"])]
         for name, values in path.items()
     }
     # The modulation and impulse rates: electrical (f_e or 2 f_e) or shaft-locked, clear of the
@@ -156,21 +160,21 @@ def draw_background(
     for _ in range(REDRAWS):
         if impulse_rate is not None and clear_of_bearing(impulse_rate, rates):
             break
-        impulse_rate = _uniform(rng, ranges["impulse_orders"]) * shaft_hz
+        impulse_rate = uniform_draw(rng, ranges["impulse_orders"]) * shaft_hz
     return {
         "shares": shares,
         "shaft_harmonics": n_harmonics,
-        "shaft_decay": _uniform(rng, SHAFT_DECAY),
+        "shaft_decay": uniform_draw(rng, SHAFT_DECAY),
         "pole_pairs": pole_pairs,
         "motor_slip": slip,
         "electrical_frequency": f_e,
-        "electrical_amplitudes": {k: _uniform(rng, b) for k, b in ELECTRICAL_SHARES.items()},
+        "electrical_amplitudes": {k: uniform_draw(rng, b) for k, b in ELECTRICAL_SHARES.items()},
         "mesh_teeth": teeth,
         "mesh_frequency": teeth * shaft_hz,
-        "mesh_sidebands": _uniform(rng, ranges["mesh_sidebands"]),
-        "mesh_harmonic": _uniform(rng, MESH_HARMONIC),
-        "noise_colour": _uniform(rng, (0.0, 1.0)),
-        "modulation_depth": _uniform(rng, ranges["modulation"]),
+        "mesh_sidebands": uniform_draw(rng, ranges["mesh_sidebands"]),
+        "mesh_harmonic": uniform_draw(rng, MESH_HARMONIC),
+        "noise_colour": uniform_draw(rng, (0.0, 1.0)),
+        "modulation_depth": uniform_draw(rng, ranges["modulation"]),
         "modulation_frequency": modulation_rate,
         "impulse_rate": impulse_rate,
         "impulse_periodic": impulse_kind < 3,

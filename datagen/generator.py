@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .background import COMPONENTS as BACKGROUND_COMPONENTS
-from .background import background_conditions, draw_background, machine_background
+from .background import background_conditions, draw_background, machine_background, uniform_draw
 from .baseline import HealthyBaseline, apply_path
 from .config import CHANNELS, SCHEMA, ConfigError, build_defects, build_spec, output_channels
 from .defects import check_profile, clock_to_angle
@@ -443,7 +443,7 @@ def _on_baseline(
     baseline = spec.baseline
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 2)))
     segment, which, start = baseline.segment(rng, spec.length)
-    ratio_db = _uniform(rng, spec.sections["background"]["ratio_db"])
+    ratio_db = uniform_draw(rng, spec.sections["background"]["ratio_db"])
     draw["rpm"] = baseline.run_rpm[which]
     if not kinds:  # nothing simulated: no drawn quantity describes the sample
         conditions = {name: np.nan for name in CONDITION_UNITS} | {"rpm": draw["rpm"]}
@@ -507,7 +507,7 @@ def _machine_background(
         return np.zeros(bearing.shape)
     ranges = spec.background
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 1)))
-    ratio_db = _uniform(rng, ranges["healthy_ratio_db" if healthy else "ratio_db"])
+    ratio_db = uniform_draw(rng, ranges["healthy_ratio_db" if healthy else "ratio_db"])
     shaft_hz = rpm_to_hz(conditions["rpm"])
     draw = draw_background(rng, ranges, spec.randomize, shaft_hz, spec.nominal.geometry, spec.fs)
     components = machine_background(draw, shaft_hz, spec.fs, *bearing.shape)
@@ -531,62 +531,57 @@ def generate_samples(spec: DatasetSpec, seed: int, indices, workers: int = 1) ->
         return list(pool.map(lambda i: generate_sample(spec, seed, i), indices))
 
 
-def _uniform(rng: np.random.Generator, bounds) -> float:
-    low, high = bounds
-    return float(rng.uniform(low, high)) if high > low else float(low)
-
-
 def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
     """Every randomized quantity, drawn in a fixed order whatever the class."""
     r = spec.randomize
     tolerance = r["system_tolerance"]
 
     def scaled(nominal: float) -> float:
-        return nominal * (1 + _uniform(rng, (-tolerance, tolerance)))
+        return nominal * (1 + uniform_draw(rng, (-tolerance, tolerance)))
 
     nominal_system = spec.nominal.system
     draw = {
-        "rpm": _uniform(rng, r["rpm"]),
-        "load_n": _uniform(rng, r["load"]),
-        "speed_fluctuation": _uniform(rng, r["speed_fluctuation"]),
-        "speed_fluctuation_frequency": _uniform(rng, r["speed_fluctuation_frequency"]),
-        "speed_fluctuation_phase": _uniform(rng, (0, 2 * math.pi)),
-        "outer_width": _uniform(rng, r["outer_width"]),
-        "outer_depth": _uniform(rng, r["outer_depth"]),
-        "outer_clock": 6.0 + _uniform(rng, (-r["outer_clock_spread"], r["outer_clock_spread"])),
-        "inner_width": _uniform(rng, r["inner_width"]),
-        "inner_depth": _uniform(rng, r["inner_depth"]),
-        "inner_angle_deg": _uniform(rng, (0, 360)),
-        "ball_diameter": _uniform(rng, r["ball_diameter"]),
-        "ball_depth": _uniform(rng, r["ball_depth"]),
-        "ball_angle_deg": _uniform(rng, (0, 360)),
-        "ball_strike_probability": _uniform(rng, r["ball_strike_probability"]),
+        "rpm": uniform_draw(rng, r["rpm"]),
+        "load_n": uniform_draw(rng, r["load"]),
+        "speed_fluctuation": uniform_draw(rng, r["speed_fluctuation"]),
+        "speed_fluctuation_frequency": uniform_draw(rng, r["speed_fluctuation_frequency"]),
+        "speed_fluctuation_phase": uniform_draw(rng, (0, 2 * math.pi)),
+        "outer_width": uniform_draw(rng, r["outer_width"]),
+        "outer_depth": uniform_draw(rng, r["outer_depth"]),
+        "outer_clock": 6.0 + uniform_draw(rng, (-r["outer_clock_spread"], r["outer_clock_spread"])),
+        "inner_width": uniform_draw(rng, r["inner_width"]),
+        "inner_depth": uniform_draw(rng, r["inner_depth"]),
+        "inner_angle_deg": uniform_draw(rng, (0, 360)),
+        "ball_diameter": uniform_draw(rng, r["ball_diameter"]),
+        "ball_depth": uniform_draw(rng, r["ball_depth"]),
+        "ball_angle_deg": uniform_draw(rng, (0, 360)),
+        "ball_strike_probability": uniform_draw(rng, r["ball_strike_probability"]),
         "ball_strike_share": r["ball_strike_share"],
-        "cage_angle_deg": _uniform(rng, (0, 360)),
-        "clearance": _uniform(rng, r["clearance"]),
+        "cage_angle_deg": uniform_draw(rng, (0, 360)),
+        "clearance": uniform_draw(rng, r["clearance"]),
         "hertz_constant": scaled(spec.nominal.contact_constant),
         "shaft_mass": scaled(nominal_system.shaft_mass),
         "pedestal_mass": scaled(nominal_system.pedestal_mass),
         "pedestal_stiffness": scaled(nominal_system.pedestal_stiffness),
         "shaft_damping": scaled(nominal_system.shaft_damping),
         "pedestal_damping": scaled(nominal_system.pedestal_damping),
-        "slip": _uniform(rng, r["slip"]),
+        "slip": uniform_draw(rng, r["slip"]),
         "slip_correlation": r["slip_correlation"],
-        "unbalance_fraction": _uniform(rng, r["unbalance"]),
-        "unbalance_phase": _uniform(rng, (0, 2 * math.pi)),
-        "misalignment_fraction": _uniform(rng, r["misalignment"]),
-        "misalignment_phase": _uniform(rng, (0, 2 * math.pi)),
+        "unbalance_fraction": uniform_draw(rng, r["unbalance"]),
+        "unbalance_phase": uniform_draw(rng, (0, 2 * math.pi)),
+        "misalignment_fraction": uniform_draw(rng, r["misalignment"]),
+        "misalignment_phase": uniform_draw(rng, (0, 2 * math.pi)),
         "n_resonances": float(rng.integers(r["resonances"][0], r["resonances"][1] + 1)),
-        "snr_db": _uniform(rng, r["snr_db"]),
-        "noise_colour": _uniform(rng, r["noise_colour"]),
-        "sensor_gain": _uniform(rng, r["sensor_gain"]),
+        "snr_db": uniform_draw(rng, r["snr_db"]),
+        "noise_colour": uniform_draw(rng, r["noise_colour"]),
+        "sensor_gain": uniform_draw(rng, r["sensor_gain"]),
         "motion_seed": int(rng.integers(2**63)),
     }
     for k in range(1, MAX_RESONANCES + 1):
-        draw[f"resonance_frequency_{k}"] = _uniform(rng, r["resonance_frequency"])
-        draw[f"resonance_damping_{k}"] = _uniform(rng, r["resonance_damping"])
-        draw[f"resonance_gain_{k}"] = _uniform(rng, r["resonance_gain"])
-    draw["compound_size_ratio"] = _uniform(rng, r["compound_size_ratio"])
+        draw[f"resonance_frequency_{k}"] = uniform_draw(rng, r["resonance_frequency"])
+        draw[f"resonance_damping_{k}"] = uniform_draw(rng, r["resonance_damping"])
+        draw[f"resonance_gain_{k}"] = uniform_draw(rng, r["resonance_gain"])
+    draw["compound_size_ratio"] = uniform_draw(rng, r["compound_size_ratio"])
     for force in ("unbalance", "misalignment"):  # drawn as fractions of the load
         draw[f"{force}_n"] = draw["load_n"] * draw.pop(f"{force}_fraction")
     return draw
@@ -620,11 +615,11 @@ def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         "outer_clock": s["defects.outer"]["clock"],
         "inner_width": s["defects.inner"]["width"],
         "inner_depth": s["defects.inner"]["depth"],
-        "inner_angle_deg": _uniform(rng, (0, 360)),
+        "inner_angle_deg": uniform_draw(rng, (0, 360)),
         "ball_diameter": s["defects.ball"]["diameter"],
         "ball_depth": s["defects.ball"]["depth"],
-        "ball_angle_deg": _uniform(rng, (0, 360)),
-        "cage_angle_deg": _uniform(rng, (0, 360)),
+        "ball_angle_deg": uniform_draw(rng, (0, 360)),
+        "cage_angle_deg": uniform_draw(rng, (0, 360)),
         "clearance": spec.nominal.geometry.radial_clearance,
         "hertz_constant": spec.nominal.contact_constant,
         "shaft_mass": system.shaft_mass,
