@@ -126,11 +126,14 @@ def save_checkpoint(directory: str | Path, trained: Classifier) -> Path:
     Returns
     -------
     pathlib.Path
-        The file written.
+        The file written; the other kind's model file of an earlier run in `directory` is
+        removed, so that the directory loads as this model.
     """
     path = Path(directory) / trained.file_name
     with atomic_output(path) as temporary:
         _WRITERS[path.suffix]({**trained.meta, trained.weights_key: trained.weights()}, temporary)
+    for stale in set(MODEL_FILES) - {path.name}:  # a run directory holds one model
+        (path.parent / stale).unlink(missing_ok=True)
     return path
 
 

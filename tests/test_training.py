@@ -226,7 +226,9 @@ def test_save_checkpoint_writes_plain_metadata_with_the_weights(tmp_path, train_
         training={"seed": 1},
         data=data_fingerprint(train_file),
     )
+    (tmp_path / "model.skops").write_bytes(b"a baseline trained here before")
     path = save_checkpoint(tmp_path, NeuralClassifier(meta, model))
+    assert not (tmp_path / "model.skops").exists()  # the directory now loads as this model
     loaded = load_checkpoint(tmp_path)
     assert path.name == "model.pt" and loaded.meta == meta and loaded.name == "wdcnn"
     x = torch.randn(4, 2, 2048, generator=torch.Generator().manual_seed(0))
