@@ -1,6 +1,7 @@
 """Dataset generation speed of `datagen generate` on configs/default.toml (1 s samples).
 
-    python bench/generate.py [--repeats N] [--samples N] [--full-repeats N]
+    python bench/generate.py [--repeats N] [--samples N] [--full-repeats N] [--skip-background]
+                             [--skip-growth] [--growth-seconds S]
 
 Measures, after a JIT warm-up, with medians of interleaved repeats:
 
@@ -18,7 +19,12 @@ Measures, after a JIT warm-up, with medians of interleaved repeats:
    of configs/generic.toml at 12 and 25.6 kHz with `background.enabled` false and true, and at
    12 kHz in the healthy-baseline mode on the bundled data/cwru_excerpt.h5 (its healthy
    record; `datagen generate --match --background`), side by side (`--skip-background` leaves
-   it out).
+   it out);
+5. how the cost grows: generation alone (samples/s, and simulated model seconds per wall-clock
+   second and core) of configs/default.toml at fs = 12, 25.6 and 51.2 kHz and sample lengths
+   0.5, 1 and 4 s, on 1 core and on all cores, each run `--growth-seconds` of record long;
+   with the floating-point operations a step costs (FLOPS_PER_STEP, counted from the code) and
+   the rate that makes against the core's peak (`--skip-growth` leaves it out).
 
 Prints markdown tables, the machine and the command.
 """
@@ -55,6 +61,15 @@ BACKGROUND_TARGET = 0.8
 FULL_SAMPLES = 1000  # 5 classes x 200
 TARGET_FULL_SECONDS = 60.0  # for FULL_SAMPLES on 2 cores
 TARGET_EFFICIENCY = 0.85
+GROWTH_RATES = (12000.0, 25600.0, 51200.0)  # Hz
+GROWTH_DURATIONS = (0.5, 1.0, 4.0)  # s per sample
+FLOPS_PER_STEP = {"healthy": 800, "per loaded ball and defect": 12}
+"""Floating-point operations of one RK4 step (datagen/integrator.py, datagen/model.py; an FMA
+counts 2, a sqrt 1), healthy bearing, Z = 9: 4 derivative evaluations of 9 x 12 for the balls
+(deflection 4, clamp 1, load K d sqrt(d) 3, force components 4) and 35 for the rest (relative
+motion 4, shaft-rate forces 17, accelerations 14), 3 stage updates and the final update of the
+8 states (88), 2 placements of the 9 balls (2 x 54) and 2 angle advances (2 x 18). A defect adds
+about 12 per loaded ball it is tested against; the ball-pit and compound cases about 1000."""
 
 
 @njit(parallel=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
@@ -169,9 +184,15 @@ def main():
         "--full-repeats", type=int, default=3, help=f"runs of the {FULL_SAMPLES}-sample dataset"
     )
     parser.add_argument("--skip-background", action="store_true", help="leave out part 4")
+    parser.add_argument("--skip-growth", action="store_true", help="leave out part 5")
+    parser.add_argument(
+        "--growth-seconds", type=float, default=24.0, help="s of record per part-5 run"
+    )
     args = parser.parse_args()
     if not args.skip_background:
         background_cost(args)
+    if not args.skip_growth:
+        cost_growth(args)
     cores = default_workers()
     workers = sorted({1, cores})
 
@@ -318,6 +339,74 @@ def background_cost(args) -> None:
         f"Target: >= {BACKGROUND_TARGET:.0%} of the rate without a background "
         f"({'met' if worst >= BACKGROUND_TARGET else 'NOT met'}: worst {worst:.0%}); cores "
         f"kept busy by other processes meanwhile: {load.cores:.2f}."
+    )
+    print()
+
+
+def core_peak() -> tuple[float, int, str]:
+    """The core's clock (Hz, /proc/cpuinfo) and double-precision vector lanes (AVX-512: 8,
+    AVX2: 4, else 2), with the instruction set that gives them."""
+    flags, mhz = set(), 0.0
+    with open("/proc/cpuinfo") as cpuinfo:
+        for line in cpuinfo:
+            key, _, value = line.partition(":")
+            if key.strip() == "flags" and not flags:
+                flags = set(value.split())
+            elif key.strip() == "cpu MHz" and not mhz:
+                mhz = float(value)
+    vector = ((n, isa) for isa, n in (("avx512f", 8), ("avx2", 4)) if isa in flags)
+    lanes, isa = next(vector, (2, "sse2"))
+    return mhz * 1e6, lanes, isa
+
+
+def cost_growth(args) -> None:
+    """Part 5 of the docstring: samples/s against fs, sample length and cores."""
+    cores = default_workers()
+    workers = sorted({1, cores})
+    calls, shapes = {}, {}
+    for fs in GROWTH_RATES:
+        for duration in GROWTH_DURATIONS:
+            overrides = [f"simulation.fs={fs}", f"simulation.duration={duration}"]
+            spec = dataset_spec(load_config(CONFIG, overrides), str(CONFIG))
+            generate_samples(spec, 0, range(2))  # JIT warm-up of this grid
+            count = max(2 * cores, round(args.growth_seconds / duration))
+            nominal = spec.nominal
+            grid = integrator.SampleGrid.for_record(fs, duration, nominal.settle, nominal.max_step)
+            shapes[(fs, duration)] = (count, grid.n_steps, grid.dt)
+            for n in workers:
+                calls[(fs, duration, n)] = on_cpus(
+                    lambda spec=spec, count=count, n=n: generate_samples(spec, 0, range(count), n),
+                    n,
+                )
+    with OtherLoad() as load:
+        walls = median_wall_times(args.repeats, calls)
+    print(f"Cost growth: {CONFIG.name}, generation alone, {args.growth_seconds:g} s of record")
+    print("per run; 'model s / s': simulated model time (settling and FIR tail included) per")
+    print("wall-clock second and core:")
+    print()
+    header = " | ".join(f"{n} core{'s' * (n > 1)}, samples/s" for n in workers)
+    print(f"| fs, Hz | sample, s | {header} | efficiency | model s / s per core (1 core) |")
+    print("|---:|---:|" + "---:|" * (len(workers) + 2))
+    best = 0.0
+    for (fs, duration), (count, n_steps, dt) in shapes.items():
+        rates = [count / walls[(fs, duration, n)] for n in workers]
+        model_rate = rates[0] * n_steps * dt
+        best = max(best, rates[0] * n_steps)
+        cells = " | ".join(f"{rate:.1f}" for rate in rates)
+        efficiency = rates[-1] / (cores * rates[0])
+        print(f"| {fs:g} | {duration:g} | {cells} | {efficiency:.0%} | {model_rate:.1f} |")
+    clock, lanes, isa = core_peak()
+    scalar, vector = clock * 2 * 2, clock * lanes * 2 * 2  # 2 flops per FMA, 2 FMA units
+    achieved = best * FLOPS_PER_STEP["healthy"]
+    print()
+    print(
+        f"Physical limit: a step costs about {FLOPS_PER_STEP['healthy']} flops (healthy; "
+        f"FLOPS_PER_STEP), so the fastest cell's {best / 1e6:.2f} M steps/s per core are at "
+        f"least {achieved / 1e9:.1f} Gflop/s: {achieved / scalar:.0%} of the core's scalar peak "
+        f"({scalar / 1e9:.1f} Gflop/s: {clock / 1e6:.0f} MHz x 2 FMA units x 2) and "
+        f"{achieved / vector:.0%} of its vector peak ({vector / 1e9:.0f} Gflop/s, {lanes} lanes "
+        f"of {isa}; 2 FMA units assumed). "
+        f"Cores kept busy by other processes meanwhile: {load.cores:.2f}."
     )
     print()
 

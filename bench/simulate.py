@@ -1,15 +1,24 @@
-"""Simulation speed of the numba RK4 path, per fault type, against the scipy reference.
+"""Simulation speed of the numba RK4 path, per fault type, against a user's solve_ivp anchor and
+the scipy reference.
 
-    python bench/simulate.py [--repeats N] [--reference-repeats N]
+    python bench/simulate.py [--repeats N]
 
 Runs pinned to one CPU core with one numba thread, on the reference paper's case of
 configs/paper_er16k.toml (ER-16K, 1750 rpm, 50 N, 1.2 mm defects, fs = 25.6 kHz) at the default
-internal step; the RK4 path on the config's record (2 s after 0.2 s settling), the reference
-(datagen.reference) on a 0.1 s record in the same process. "Simulated seconds" count all
-integrated model time (settling, record and FIR tail); a run's wall time is the whole
-`simulate()` call, static equilibrium and decimation included; rates are medians of the repeats,
-which are interleaved over the fault types.
-Prints a markdown table, the machine and the command.
+internal step, side by side in one run, interleaved:
+
+- the kernel in-process: `simulate()` on the config's record (2 s after 0.2 s settling); a
+  run's wall time is the whole call, static equilibrium and decimation included, and
+  "simulated seconds" count all integrated model time (settling, record and FIR tail);
+- the CLI path: `datagen simulate` of the compound fault as a whole process (start-up, config,
+  HDF5 file), its cost per simulated second from the difference of a 5 s and a 1 s record, so
+  that the start-up cancels;
+- the anchor (bench/anchor.py): the same equations in NumPy through solve_ivp's RK45 at
+  rtol 1e-6, the right-hand side vectorized over the balls, on a 0.1 s record from t = 0;
+- the reference (datagen.reference, DOP853 at rtol 1e-10) on the same 0.1 s record.
+
+Rates are medians of rounds that run every case once. Prints markdown tables, the machine and
+the command.
 """
 
 import argparse
@@ -17,12 +26,14 @@ import os
 import platform
 import shlex
 import sys
+import tempfile
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
 
 import numba
-from common import cpu_model, median_wall_times  # bench/common.py, beside this script
+from anchor import simulate_anchor  # bench/anchor.py, beside this script
+from common import cpu_model, median_wall_times, run, tool
 
 from datagen.config import build_spec, load_config
 from datagen.faults import FAULTS
@@ -32,9 +43,10 @@ from datagen.spec import DEFAULT_MAX_STEP
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "paper_er16k.toml"
 # From t = 0 through the pitted ball's first pass of the load zone (about 61-69 ms).
-REFERENCE_RECORD = {"duration": 0.1, "settle": 0.0}
-TARGET_RATE = 20.0  # simulated s per wall-clock s per core
-TARGET_SPEEDUP = 500.0
+SHORT_RECORD = {"duration": 0.1, "settle": 0.0}
+CLI_DURATIONS = (1.0, 5.0)  # s: the CLI's cost per simulated second from their difference
+TARGET_RATE = 150.0  # simulated s per wall-clock s per core, compound fault
+TARGET_SPEEDUP = 1000.0  # over the anchor
 
 
 def simulated_seconds(fs: float, duration: float, settle: float) -> float:
@@ -43,12 +55,18 @@ def simulated_seconds(fs: float, duration: float, settle: float) -> float:
     return grid.n_steps * grid.dt
 
 
+def cli_call(duration: float, directory: Path):
+    """A zero-argument call running `datagen simulate` of the compound fault, `duration` s."""
+    command = [tool("datagen"), "simulate", "--config", CONFIG, "--fault", "compound"]
+    command += ["--set", f"simulation.duration={duration}", "--overwrite"]
+    return partial(run, [*command, "--out", directory / f"run-{duration:g}.h5"])
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7, help="runs per case (numba path)")
-    parser.add_argument("--reference-repeats", type=int, default=3, help="runs per case (scipy)")
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved rounds")
     args = parser.parse_args()
-    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # inherited by the CLI runs
     numba.set_num_threads(1)
 
     config = load_config(CONFIG)
@@ -65,37 +83,49 @@ def main():
 
     simulate(replace(specs["compound"], duration=0.01, settle=0.0))  # JIT warm-up
 
-    numba_walls = median_wall_times(
-        args.repeats,
-        {fault: partial(simulate, spec) for fault, spec in runs(record).items()},
-    )
-    reference_walls = median_wall_times(
-        args.reference_repeats,
-        {
-            fault: partial(simulate_reference, spec)
-            for fault, spec in runs(REFERENCE_RECORD).items()
-        },
-    )
-    rows = []
-    for fault in specs:
-        numba_rate = simulated_seconds(fs, **record) / numba_walls[fault]
-        reference_rate = simulated_seconds(fs, **REFERENCE_RECORD) / reference_walls[fault]
-        rows.append((fault, numba_rate, reference_rate, numba_rate / reference_rate))
+    with tempfile.TemporaryDirectory(prefix="bench-simulate-") as directory:
+        calls = {("cli", d): cli_call(d, Path(directory)) for d in CLI_DURATIONS}
+        for fault, spec in runs(record).items():
+            calls[("numba", fault)] = partial(simulate, spec)
+        for fault, spec in runs(SHORT_RECORD).items():
+            calls[("anchor", fault)] = partial(simulate_anchor, spec, SHORT_RECORD["duration"])
+            calls[("reference", fault)] = partial(simulate_reference, spec)
+        walls = median_wall_times(args.repeats, calls)
+    short, long = CLI_DURATIONS
+    cli_cost = (walls.pop(("cli", long)) - walls.pop(("cli", short))) / (long - short)
+
+    simulated = {"numba": simulated_seconds(fs, **record)}
+    simulated["anchor"] = SHORT_RECORD["duration"]
+    simulated["reference"] = simulated_seconds(fs, **SHORT_RECORD)
+    rate = {key: simulated[key[0]] / wall for key, wall in walls.items()}
 
     print(
-        "| fault | RK4 (numba), simulated s / s | reference (scipy DOP853), simulated s / s "
-        "| speed-up |"
+        "| fault | RK4 (numba), simulated s / s | anchor (solve_ivp RK45), simulated s / s "
+        "| RK4 / anchor | reference (DOP853), simulated s / s | RK4 / reference |"
     )
-    print("|---|---:|---:|---:|")
-    for fault, numba_rate, reference_rate, speedup in rows:
-        print(f"| {fault} | {numba_rate:.1f} | {reference_rate:.4f} | {speedup:,.0f}x |")
-    slowest = min(row[1] for row in rows)
-    least = min(row[3] for row in rows)
+    print("|---|---:|---:|---:|---:|---:|")
+    for fault in specs:
+        numba_rate, anchor, reference = (rate[(k, fault)] for k in ("numba", "anchor", "reference"))
+        print(
+            f"| {fault} | {numba_rate:.1f} | {anchor:.4f} | {numba_rate / anchor:,.0f}x "
+            f"| {reference:.4f} | {numba_rate / reference:,.0f}x |"
+        )
+    compound, anchor = rate[("numba", "compound")], rate[("anchor", "compound")]
+    cli_rate = 1.0 / cli_cost
     print()
     print(
-        f"Targets: >= {TARGET_RATE:g} simulated s / s per core (slowest: {slowest:.1f}, "
-        f"{'met' if slowest >= TARGET_RATE else 'NOT met'}); >= {TARGET_SPEEDUP:g}x the "
-        f"reference (least: {least:,.0f}x, {'met' if least >= TARGET_SPEEDUP else 'NOT met'})."
+        f"CLI path (`datagen simulate --fault compound`, from a {CLI_DURATIONS[1]:g} s and a "
+        f"{CLI_DURATIONS[0]:g} s record): {cli_rate:.1f} simulated s / s "
+        f"({cli_cost * 1e3:.1f} ms per simulated s), {cli_rate / anchor:,.0f}x the anchor; "
+        f"in-process {compound:.1f} simulated s / s, {compound / anchor:,.0f}x; the anchor "
+        f"{1 / anchor:.2f} s per simulated s."
+    )
+    print(
+        f"Targets: >= {TARGET_RATE:g} simulated s / s per core on the compound fault "
+        f"(in-process {compound:.1f}, CLI {cli_rate:.1f}: "
+        f"{'met' if min(compound, cli_rate) >= TARGET_RATE else 'NOT met'}); >= "
+        f"{TARGET_SPEEDUP:g}x the anchor (CLI {cli_rate / anchor:,.0f}x, "
+        f"{'met' if cli_rate / anchor >= TARGET_SPEEDUP else 'NOT met'})."
     )
     print(
         f"Machine: {cpu_model()}, {os.cpu_count()} cores (run pinned to 1 core, "
@@ -104,9 +134,9 @@ def main():
     )
     print(
         f"Case: {CONFIG.name}, fs = {fs:g} Hz, internal step <= {DEFAULT_MAX_STEP:g} s; RK4 "
-        f"record {record['duration']:g} s after {record['settle']:g} s settling, reference "
-        f"record {REFERENCE_RECORD['duration']:g} s from t = 0; medians of {args.repeats} (RK4) "
-        f"and {args.reference_repeats} (reference) runs."
+        f"record {record['duration']:g} s after {record['settle']:g} s settling, anchor and "
+        f"reference records {SHORT_RECORD['duration']:g} s from t = 0; medians of "
+        f"{args.repeats} rounds, each running every case once (interleaved)."
     )
     print(f"Command: python {shlex.join(sys.argv)}")
 

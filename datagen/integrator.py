@@ -4,10 +4,10 @@ accelerometer signal.
 The model is integrated at an internal rate M x fs (M an integer, so the internal step is
 dt = 1/(M fs) <= `max_step`), the pedestal acceleration (m/s^2, what a housing accelerometer
 sees) is taken at every internal step, low-pass filtered and decimated by M with a polyphase
-FIR (Kaiser window, stop-band below -80 dB above the output Nyquist frequency), and the first
-`settle` seconds are discarded. The default internal step (spec.DEFAULT_MAX_STEP) comes from the
-convergence study in tests/test_convergence.py. A run is described by a simulation spec
-(datagen/spec.py), packed for the kernel by `model.pack`.
+FIR (Kaiser window: -6 dB at the output Nyquist frequency, below -80 dB from 1.27 x Nyquist on;
+docs/physics.md), and the first `settle` seconds are discarded. The default internal step
+(spec.DEFAULT_MAX_STEP) comes from the convergence study in tests/test_convergence.py. A run is
+described by a simulation spec (datagen/spec.py), packed for the kernel by `model.pack`.
 """
 
 from __future__ import annotations
@@ -46,7 +46,10 @@ from .motion import Motion, angle_track, strike_table
 from .spec import SimulationSpec
 
 ANTIALIAS_WINDOW = ("kaiser", 8.6)
-_FILTER_TAIL = 16  # output samples simulated beyond the end so the FIR tail is not cut off
+# Output samples simulated beyond the end so the FIR tail is not cut off, and kept before the
+# start of the record when the settling is dropped before filtering: more than the FIR's half
+# length (10 output samples, scipy.signal.resample_poly), so the record is the same to the bit.
+_FILTER_TAIL = 16
 
 
 class SimulationError(RuntimeError):
@@ -198,7 +201,8 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
     Between exact evaluations every 1024 steps, the angles are advanced by rotation through
     the (small) track increments, or the constant half-step increments of steady rolling, and
     balls and defects are placed once per distinct stage time, so a step costs no
-    trigonometric call."""
+    trigonometric call. The placement at t + dt serves both the last stage of a step and the
+    first of the next, so a step places twice, except at the exact re-evaluations."""
     n = 8  # state size, a literal so the stage loops unroll
     n_balls = pitch_cos.shape[0]
     accel = np.empty((n_steps, 2))
@@ -229,19 +233,20 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
                     angles[row, 1] = math.sin(track[start, row])
             if not np.all(np.isfinite(y)):
                 return accel, i
-        # The three placements below are written out on purpose: folding them into a helper
-        # that returns the shaft angle made the compiled loop five times slower (measured).
-        place_elements(
-            angles,
-            _spin(track, p, start, half),
-            defects,
-            strikes,
-            pitch_cos,
-            pitch_sin,
-            ball_cos,
-            ball_sin,
-            phases,
-        )
+            # Elsewhere the previous step's last placement, at this same instant, still holds.
+            # The three placements are written out on purpose: folding them into a helper
+            # that returns the shaft angle made the compiled loop five times slower (measured).
+            place_elements(
+                angles,
+                _spin(track, p, start, half),
+                defects,
+                strikes,
+                pitch_cos,
+                pitch_sin,
+                ball_cos,
+                ball_sin,
+                phases,
+            )
         shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
         derivatives(y, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k1)
         for m in range(n):
@@ -344,9 +349,12 @@ class SampleGrid:
         return np.arange(self.n_steps) * self.dt
 
     def record(self, internal: np.ndarray) -> np.ndarray:
-        """Internal-rate samples [..., n_steps] -> the anti-aliased record [..., n_out]."""
-        sampled = decimate(internal, self.factor)[..., self.n_settle : self.n_settle + self.n_out]
-        return np.ascontiguousarray(sampled)
+        """Internal-rate samples [..., n_steps] -> the anti-aliased record [..., n_out]. The
+        settling is dropped before the filter, all but a FIR length of it."""
+        skip = max(self.n_settle - _FILTER_TAIL, 0)
+        sampled = decimate(internal[..., skip * self.factor :], self.factor)
+        start = self.n_settle - skip
+        return np.ascontiguousarray(sampled[..., start : start + self.n_out])
 
 
 def internal_factor(fs: float, max_step: float) -> int:

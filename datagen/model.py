@@ -78,8 +78,10 @@ N_PARAMETERS = 21
     OUTER_RADIUS,
     INNER_RADIUS,
     POSITION,
-) = range(12)
-DEFECT_FIELDS = 12
+    OUTER_DROP,
+    INNER_DROP,
+) = range(14)
+DEFECT_FIELDS = 14
 
 OUTER_CODE, INNER_CODE, BALL_CODE = 0, 1, 2
 """Integer codes of the defect kinds in the KIND column of the defect table (stored as floats)."""
@@ -91,7 +93,10 @@ def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
     """The kernel's inputs from a simulation spec: the parameter vector p [N_PARAMETERS] (SI:
     kg, N/m, N s/m, N/m^1.5, m, N; rates in rad/s, angles in rad; P_XS0, P_YS0 are left 0 for
     `integrator.static_equilibrium` to fill in) and the defect table [n_defects, DEFECT_FIELDS]
-    (lengths in m, angles as their cos/sin), one row per defect in the spec's order."""
+    (lengths in m, angles as their cos/sin), one row per defect in the spec's order. The
+    rectangular profile's drop is constant, so it is stored: OUTER_DROP and INNER_DROP hold
+    the full drop onto the outer and the inner race (a race spall's on its own race only, the
+    other 0; 0 for the smoothed profile, whose drop the kernel evaluates)."""
     system, operating, geometry = spec.system, spec.operating, spec.geometry
     rates = kinematic_rates(geometry, operating.rpm)
     p = np.zeros(N_PARAMETERS)
@@ -130,6 +135,18 @@ def _pack_defect(row: np.ndarray, defect: Defect, geometry: BearingGeometry) -> 
     row[BALL_RADIUS] = geometry.ball_radius
     row[OUTER_RADIUS] = geometry.outer_raceway_radius
     row[INNER_RADIUS] = geometry.inner_raceway_radius
+    if defect.profile == "rectangular":
+        r, depth, pit = geometry.ball_radius, defect.depth, isinstance(defect, BallDefect)
+        ro, ri = geometry.outer_raceway_radius, geometry.inner_raceway_radius
+        # The half chord as the kernel forms it: (ball or race) radius x sin(half angle).
+        if defect.kind != "inner":
+            row[OUTER_DROP] = defect_drop(
+                (r if pit else ro) * row[SIN_HALF_WIDTH], r, ro, True, depth
+            )
+        if defect.kind != "outer":
+            row[INNER_DROP] = defect_drop(
+                (r if pit else ri) * row[SIN_HALF_WIDTH], r, ri, False, depth
+            )
 
 
 # Rows of the angle array: the kernel sees time only through these rotating angles.
@@ -203,13 +220,17 @@ def place_elements(
 
 
 @kernel
-def _edge_distance(defects, k, radius, abs_sin_offset):
-    """Distance (m) of the contact from the nearer edge of defect k: the half chord for the
-    rectangular profile, shrinking to 0 at the edges for the smoothed one."""
-    half_chord = radius * defects[k, SIN_HALF_WIDTH]
+def _drop(defects, k, radius, abs_sin_offset, race, outer):
+    """Drop (m) of a ball into defect k onto the race of radius `race` (m; outer: the outer
+    race), its contact at |sin(offset)| `abs_sin_offset` from the defect centre on a circle of
+    `radius` (m): the stored full drop for the rectangular profile; for the smoothed one the
+    geometric drop at the contact's distance from the nearer edge, radius (sin(half width) -
+    |sin(offset)|), which shrinks to 0 at the edges."""
     if defects[k, PROFILE] == 0.0:
-        return half_chord
-    return half_chord - radius * abs_sin_offset
+        return defects[k, OUTER_DROP] if outer else defects[k, INNER_DROP]
+    half_chord = radius * defects[k, SIN_HALF_WIDTH]
+    edge = half_chord - radius * abs_sin_offset
+    return defect_drop(edge, defects[k, BALL_RADIUS], race, outer, defects[k, DEPTH])
 
 
 @kernel
@@ -223,8 +244,6 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
         kind = defects[k, KIND]
         cos_def = phases[k, 0]
         sin_def = phases[k, 1]
-        r = defects[k, BALL_RADIUS]
-        depth = defects[k, DEPTH]
         if kind == BALL_CODE:
             # The pit faces the outer race near spin angle 0 and the inner race near pi.
             if (
@@ -233,17 +252,17 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
                 or abs(cos_def) <= defects[k, COS_HALF_WIDTH]
             ):
                 continue
-            edge = _edge_distance(defects, k, r, abs(sin_def))
+            r, offset = defects[k, BALL_RADIUS], abs(sin_def)
             share = phases[k, 2]  # of the full drop, this revolution
             if cos_def > 0.0:
-                total += share * defect_drop(edge, r, defects[k, OUTER_RADIUS], True, depth)
+                total += share * _drop(defects, k, r, offset, defects[k, OUTER_RADIUS], True)
             else:
-                total += share * defect_drop(edge, r, defects[k, INNER_RADIUS], False, depth)
+                total += share * _drop(defects, k, r, offset, defects[k, INNER_RADIUS], False)
         elif cos_ball * cos_def + sin_ball * sin_def > defects[k, COS_HALF_WIDTH]:
             outer = kind == OUTER_CODE
             race = defects[k, OUTER_RADIUS] if outer else defects[k, INNER_RADIUS]
             offset = abs(sin_ball * cos_def - cos_ball * sin_def)
-            total += defect_drop(_edge_distance(defects, k, race, offset), r, race, outer, depth)
+            total += _drop(defects, k, race, offset, race, outer)
     return total
 
 

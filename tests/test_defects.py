@@ -12,8 +12,10 @@ from datagen.model import (
     A_SHAFT,
     A_SPIN,
     BALL_INDEX,
+    INNER_DROP,
     KIND,
     KIND_CODES,
+    OUTER_DROP,
     POSITION,
     excitation,
     pack,
@@ -82,6 +84,18 @@ def test_the_packed_table_holds_each_defect_in_the_specs_order(er16k, paper_poin
     assert table[:, KIND].tolist() == [KIND_CODES[kind] for kind in ("ball", "outer", "inner")]
     assert table[:, BALL_INDEX].tolist() == [4, -1, -1]  # race spalls sit on no ball
     assert table[:, POSITION].tolist() == [d.angle for d in defects]
+
+
+@pytest.mark.parametrize("profile, stored", [("rectangular", 1.0), ("smoothed", 0.0)])
+def test_the_table_stores_the_rectangular_drop_onto_each_race(er16k, paper_point, profile, stored):
+    pit = BallDefect(1.2e-3, profile=profile)
+    outer = OuterRaceDefect(1.2e-3, 0.25e-3, profile=profile)
+    inner = InnerRaceDefect(1.2e-3, 0.25e-3, profile=profile)
+    _, table = pack(SimulationSpec(er16k, paper_point, (pit, outer, inner)))
+    onto_outer = [pit.max_drop(er16k)[0], outer.max_drop(er16k), 0.0]  # a spall: its race only
+    onto_inner = [pit.max_drop(er16k)[1], 0.0, inner.max_drop(er16k)]
+    np.testing.assert_allclose(table[:, OUTER_DROP], stored * np.array(onto_outer), rtol=1e-12)
+    np.testing.assert_allclose(table[:, INNER_DROP], stored * np.array(onto_inner), rtol=1e-12)
 
 
 def _race_drop_along(er16k, paper_point, defect, offsets):
