@@ -1,7 +1,7 @@
 """Dataset generation speed of `datagen generate` on configs/default.toml (1 s samples).
 
     python bench/generate.py [--repeats N] [--samples N] [--full-repeats N] [--skip-background]
-                             [--skip-growth] [--growth-seconds S]
+                             [--skip-growth] [--growth-seconds S] [--skip-lockstep]
 
 Measures, after a JIT warm-up, with medians of interleaved repeats:
 
@@ -24,7 +24,11 @@ Measures, after a JIT warm-up, with medians of interleaved repeats:
    second and core) of configs/default.toml at fs = 12, 25.6 and 51.2 kHz and sample lengths
    0.5, 1 and 4 s, on 1 core and on all cores, each run `--growth-seconds` of record long;
    with the floating-point operations a step costs (FLOPS_PER_STEP, counted from the code) and
-   the rate that makes against the core's peak (`--skip-growth` leaves it out).
+   the rate that makes against the core's peak (`--skip-growth` leaves it out);
+6. the batched lockstep kernel (datagen.integrator.integrate_rk4_batch) against the one-sample
+   kernel on 1 pinned core: ns per RK4 step and sample at batch sizes 1 to 32, on the
+   recorded inputs of LOCKSTEP_SAMPLES generated healthy and as many compound samples of
+   LOCKSTEP_DURATION s (`--skip-lockstep` leaves it out).
 
 Prints markdown tables, the machine and the command.
 """
@@ -63,6 +67,9 @@ TARGET_FULL_SECONDS = 60.0  # for FULL_SAMPLES on 2 cores
 TARGET_EFFICIENCY = 0.85
 GROWTH_RATES = (12000.0, 25600.0, 51200.0)  # Hz
 GROWTH_DURATIONS = (0.5, 1.0, 4.0)  # s per sample
+LOCKSTEP_BATCHES = (1, 4, 8, 16, 32)
+LOCKSTEP_SAMPLES = 32  # per case, split into batches of each size
+LOCKSTEP_DURATION = 0.1  # s of record per sample (0.3 s of model time with the settling)
 FLOPS_PER_STEP = {"healthy": 800, "per loaded ball and defect": 12}
 """Floating-point operations of one RK4 step (datagen/integrator.py, datagen/model.py; an FMA
 counts 2, a sqrt 1), healthy bearing, Z = 9: 4 derivative evaluations of 9 x 12 for the balls
@@ -188,7 +195,10 @@ def main():
     parser.add_argument(
         "--growth-seconds", type=float, default=24.0, help="s of record per part-5 run"
     )
+    parser.add_argument("--skip-lockstep", action="store_true", help="leave out part 6")
     args = parser.parse_args()
+    if not args.skip_lockstep:
+        lockstep(args)
     if not args.skip_background:
         background_cost(args)
     if not args.skip_growth:
@@ -407,6 +417,60 @@ def cost_growth(args) -> None:
         f"{achieved / vector:.0%} of its vector peak ({vector / 1e9:.0f} Gflop/s, {lanes} lanes "
         f"of {isa}; 2 FMA units assumed). "
         f"Cores kept busy by other processes meanwhile: {load.cores:.2f}."
+    )
+    print()
+
+
+def lockstep(args) -> None:
+    """Part 6 of the docstring: the batched lockstep kernel against the one-sample kernel."""
+    overrides = [f"simulation.duration={LOCKSTEP_DURATION}"]
+    spec = dataset_spec(load_config(CONFIG, overrides), str(CONFIG))
+    inputs = recorded_inputs(spec, 0, range(8 * LOCKSTEP_SAMPLES))
+    cases = {  # by the number of defects: the healthy and the compound class
+        name: [args for args in inputs if args[2].shape[0] == n_defects][:LOCKSTEP_SAMPLES]
+        for name, n_defects in (("healthy", 0), ("compound", 2))
+    }
+    dt, n_steps = inputs[0][-2:]
+    calls = {}
+    for name, samples in cases.items():
+        if len(samples) < LOCKSTEP_SAMPLES:
+            raise RuntimeError(f"fewer than {LOCKSTEP_SAMPLES} {name} samples drawn")
+        calls[(name, "one-sample")] = on_cpus(thread_call(samples, 1), 1)
+        for size in LOCKSTEP_BATCHES:
+            batches = [
+                integrator.stack_samples([args[:-2] for args in samples[k : k + size]])
+                for k in range(0, len(samples), size)
+            ]
+            calls[(name, size)] = on_cpus(
+                lambda batches=batches: [
+                    integrator.integrate_rk4_batch(*batch, dt, n_steps) for batch in batches
+                ],
+                1,
+            )
+    for call in calls.values():  # JIT warm-up
+        call()
+    with OtherLoad() as load:
+        walls = median_wall_times(args.repeats, calls)
+    _, lanes, isa = core_peak()
+    print(f"Lockstep batches: {CONFIG.name}, integration part only (recorded inputs of")
+    print(f"{LOCKSTEP_SAMPLES} generated samples per case, {LOCKSTEP_DURATION:g} s records,")
+    print(f"{n_steps} steps of {dt * 1e6:.2f} us), 1 pinned core; ns per step and sample:")
+    print()
+    sizes = " | ".join(f"batch {size}" for size in LOCKSTEP_BATCHES)
+    print(f"| case | one-sample kernel | {sizes} | best / one-sample |")
+    print("|---|---:|" + "---:|" * (len(LOCKSTEP_BATCHES) + 1))
+    for name in cases:
+        per_step = {
+            key: 1e9 * walls[(name, key)] / (LOCKSTEP_SAMPLES * n_steps)
+            for key in ("one-sample", *LOCKSTEP_BATCHES)
+        }
+        cells = " | ".join(f"{per_step[size]:.1f}" for size in LOCKSTEP_BATCHES)
+        best = per_step["one-sample"] / min(per_step[size] for size in LOCKSTEP_BATCHES)
+        print(f"| {name} | {per_step['one-sample']:.1f} | {cells} | {best:.2f}x |")
+    print()
+    print(
+        f"The core has {lanes} double lanes ({isa}); medians of {args.repeats} interleaved runs; "
+        f"cores kept busy by other processes meanwhile: {load.cores:.2f}."
     )
     print()
 

@@ -200,23 +200,36 @@ def place_elements(
     moves its track off the centre line of the contact, where the race meets less of it."""
     c0, s0 = angles[A_CAGE, 0], angles[A_CAGE, 1]
     for j in range(pitch_cos.shape[0]):
-        ball_cos[j] = c0 * pitch_cos[j] - s0 * pitch_sin[j]
-        ball_sin[j] = s0 * pitch_cos[j] + c0 * pitch_sin[j]
+        ball_cos[j], ball_sin[j] = rotate(c0, s0, pitch_cos[j], pitch_sin[j])
+    shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
+    spin_c, spin_s = angles[A_SPIN, 0], angles[A_SPIN, 1]
     for k in range(defects.shape[0]):
-        kind = defects[k, KIND]
-        cp, sp = defects[k, COS_POSITION], defects[k, SIN_POSITION]
-        phases[k, 2] = 1.0
-        if kind == OUTER_CODE:
-            phases[k, 0], phases[k, 1] = cp, sp
-            continue
-        moving = A_SHAFT if kind == INNER_CODE else A_SPIN
-        c, s = angles[moving, 0], angles[moving, 1]
-        phases[k, 0] = c * cp - s * sp
-        phases[k, 1] = s * cp + c * sp
-        if kind == BALL_CODE:
-            turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / (2.0 * math.pi)
-            revolution = min(max(int(math.floor(turn)), 0), strikes.shape[1] - 1)
-            phases[k, 2] = strikes[k, revolution]
+        place_defect(k, shaft_c, shaft_s, spin_c, spin_s, spin_angle, defects, strikes, phases)
+
+
+@kernel
+def rotate(c, s, turn_cos, turn_sin):
+    """(cos, sin) of an angle with (cos, sin) = (c, s) turned by one of (turn_cos, turn_sin)."""
+    return c * turn_cos - s * turn_sin, s * turn_cos + c * turn_sin
+
+
+@kernel
+def place_defect(k, shaft_c, shaft_s, spin_c, spin_s, spin_angle, defects, strikes, phases):
+    """Row k of `phases` (see place_elements) for the shaft and spin angles (cos, sin) and the
+    absolute spin angle `spin_angle` (rad)."""
+    kind = defects[k, KIND]
+    cp, sp = defects[k, COS_POSITION], defects[k, SIN_POSITION]
+    phases[k, 2] = 1.0
+    if kind == OUTER_CODE:
+        phases[k, 0], phases[k, 1] = cp, sp
+        return
+    if kind == INNER_CODE:
+        phases[k, 0], phases[k, 1] = rotate(shaft_c, shaft_s, cp, sp)
+    else:
+        phases[k, 0], phases[k, 1] = rotate(spin_c, spin_s, cp, sp)
+        turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / (2.0 * math.pi)
+        revolution = min(max(int(math.floor(turn)), 0), strikes.shape[1] - 1)
+        phases[k, 2] = strikes[k, revolution]
 
 
 @kernel
@@ -267,6 +280,26 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
 
 
 @kernel
+def ball_deflection(dx, dy, cos_ball, sin_ball, clearance):
+    """Deflection (m; < 0: out of contact) of a ball at angle theta_j, (cos, sin) = (cos_ball,
+    sin_ball), for the shaft-pedestal offset (dx, dy) (m) and the radial clearance (m), before
+    any defect excitation."""
+    return dx * cos_ball + dy * sin_ball - clearance
+
+
+@kernel
+def ball_load(delta, stiffness, damping, normal_velocity):
+    """Load Q (N) of a ball of deflection `delta` (m; < 0: out of contact) with Hertz constant
+    `stiffness` (N/m^1.5), contact damping `damping` (N s/m) and relative velocity
+    `normal_velocity` (m/s) along its contact normal; never negative."""
+    delta = max(delta, 0.0)
+    q = stiffness * delta * math.sqrt(delta)
+    if damping > 0.0 and delta > 0.0:
+        q = max(0.0, q + damping * normal_velocity)
+    return q
+
+
+@kernel
 def contact_forces(dx, dy, dvx, dvy, ball_cos, ball_sin, p, defects, phases, loads):
     """Resultant ball force (F_x, F_y), N, for relative displacement (dx, dy) = shaft - pedestal
     (m) and relative velocity (dvx, dvy) (m/s), with the balls and defects placed by
@@ -278,14 +311,11 @@ def contact_forces(dx, dy, dvx, dvy, ball_cos, ball_sin, p, defects, phases, loa
     for j in range(ball_cos.shape[0]):
         c = ball_cos[j]
         s = ball_sin[j]
-        delta = dx * c + dy * s - clearance
+        delta = ball_deflection(dx, dy, c, s, clearance)
         # H >= 0 only lowers delta: balls outside the load zone need no defect lookup.
         if has_defects and delta > 0.0:
             delta -= excitation(j, c, s, defects, phases)
-        delta = max(delta, 0.0)
-        q = stiffness * delta * math.sqrt(delta)
-        if damping > 0.0 and delta > 0.0:
-            q = max(0.0, q + damping * (dvx * c + dvy * s))
+        q = ball_load(delta, stiffness, damping, dvx * c + dvy * s)
         loads[j] = q
         fx += q * c
         fy += q * s
@@ -309,17 +339,39 @@ def derivatives(y, shaft_cos, shaft_sin, ball_cos, ball_sin, p, defects, phases,
         phases,
         loads,
     )
-    # Shaft-rate forces: unbalance at 1x, misalignment at 2x, phases stored as (cos, sin) parts.
-    c, s = shaft_cos, shaft_sin
-    c2, s2 = c * c - s * s, 2.0 * c * s
-    ux = p[P_UNBALANCE_C] * c - p[P_UNBALANCE_S] * s + p[P_MISALIGN_C] * c2 - p[P_MISALIGN_S] * s2
-    uy = p[P_UNBALANCE_S] * c + p[P_UNBALANCE_C] * s + p[P_MISALIGN_S] * c2 + p[P_MISALIGN_C] * s2
-    ms, mp = p[P_MS], p[P_MP]
+    ux, uy = shaft_forces(
+        shaft_cos, shaft_sin, p[P_UNBALANCE_C], p[P_UNBALANCE_S], p[P_MISALIGN_C], p[P_MISALIGN_S]
+    )
     out[0] = y[4]
     out[1] = y[5]
     out[2] = y[6]
     out[3] = y[7]
-    out[4] = (ux - p[P_CS] * y[4] - p[P_KS] * (y[0] - p[P_XS0]) - fx) / ms
-    out[5] = (uy - p[P_W] - p[P_CS] * y[5] - p[P_KS] * (y[1] - p[P_YS0]) - fy) / ms
-    out[6] = (fx - p[P_CP] * y[6] - p[P_KP] * y[2]) / mp
-    out[7] = (fy - p[P_CP] * y[7] - p[P_KP] * y[3]) / mp
+    out[4], out[5], out[6], out[7] = accelerations(
+        y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], fx, fy, ux, uy, p[P_W],
+        p[P_MS], p[P_MP], p[P_KS], p[P_KP], p[P_CS], p[P_CP], p[P_XS0], p[P_YS0],
+    )  # fmt: skip
+
+
+@kernel
+def shaft_forces(c, s, unbalance_c, unbalance_s, misalign_c, misalign_s):
+    """Shaft-rate forces (U_x, U_y), N, at shaft angle (cos, sin) = (c, s): the unbalance at 1x
+    and the misalignment at 2x, their amplitude x phase given as (cos, sin) parts."""
+    c2, s2 = c * c - s * s, 2.0 * c * s
+    ux = unbalance_c * c - unbalance_s * s + misalign_c * c2 - misalign_s * s2
+    uy = unbalance_s * c + unbalance_c * s + misalign_s * c2 + misalign_c * s2
+    return ux, uy
+
+
+@kernel
+def accelerations(xs, ys, xp, yp, vxs, vys, vxp, vyp, fx, fy, ux, uy, w, ms, mp, ks, kp, cs, cp,
+                  xs0, ys0):  # fmt: skip
+    """Accelerations (x_s'', y_s'', x_p'', y_p''), m/s^2, of the equations of motion (module
+    docstring) at displacements (m) and velocities (m/s) of shaft and pedestal, ball force
+    (fx, fy) and shaft-rate force (ux, uy) (N), load w (N), masses (kg), stiffnesses (N/m),
+    damping (N s/m) and the shaft's rest position (xs0, ys0) (m)."""
+    return (
+        (ux - cs * vxs - ks * (xs - xs0) - fx) / ms,
+        (uy - w - cs * vys - ks * (ys - ys0) - fy) / ms,
+        (fx - cp * vxp - kp * xp) / mp,
+        (fy - cp * vyp - kp * yp) / mp,
+    )
