@@ -4,8 +4,8 @@ accelerometer signal.
 The model is integrated at an internal rate M x fs (M an integer, so the internal step is
 dt = 1/(M fs) <= `max_step`), the pedestal acceleration (m/s^2, what a housing accelerometer
 sees) is taken at every internal step, low-pass filtered and decimated by M with a polyphase
-FIR (Kaiser window: -6 dB at the output Nyquist frequency, below -80 dB from 1.27 x Nyquist on;
-docs/physics.md), and the first `settle` seconds are discarded. The default internal step
+FIR (datagen.antialias: Kaiser window, -6 dB at the output Nyquist frequency, below -80 dB from
+1.27 x Nyquist on; docs/physics.md), and the first `settle` seconds are discarded. The default internal step
 (spec.DEFAULT_MAX_STEP) comes from the convergence study in tests/test_convergence.py. A run is
 described by a simulation spec (datagen/spec.py), packed for the kernel by `model.pack`.
 """
@@ -16,9 +16,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
 
 from ._jit import kernel
+from .antialias import decimate
 from .geometry import characteristic_frequencies, rpm_to_hz
 from .model import (
     A_CAGE,
@@ -65,10 +65,9 @@ from .model import (
 from .motion import Motion, angle_track, strike_table
 from .spec import SimulationSpec
 
-ANTIALIAS_WINDOW = ("kaiser", 8.6)
 # Output samples simulated beyond the end so the FIR tail is not cut off, and kept before the
 # start of the record when the settling is dropped before filtering: more than the FIR's half
-# length (10 output samples, scipy.signal.resample_poly), so the record is the same to the bit.
+# length (10 output samples, datagen.antialias), so the record is the same to the bit.
 _FILTER_TAIL = 16
 
 
@@ -696,13 +695,6 @@ class SampleGrid:
 def internal_factor(fs: float, max_step: float) -> int:
     """Integer oversampling factor M so that dt = 1/(M fs) <= max_step."""
     return max(1, math.ceil(1.0 / (fs * max_step) - 1e-9))
-
-
-def decimate(samples: np.ndarray, factor: int) -> np.ndarray:
-    """Anti-aliased decimation by an integer factor along the last axis (polyphase FIR)."""
-    if factor == 1:
-        return samples
-    return signal.resample_poly(samples, 1, factor, axis=-1, window=ANTIALIAS_WINDOW)
 
 
 def simulate(spec: SimulationSpec, motion: Motion | None = None) -> Simulation:

@@ -2,8 +2,21 @@
 
 import numpy as np
 import pytest
+from scipy import signal
 
-from datagen.integrator import SampleGrid, decimate
+from datagen.antialias import ANTIALIAS_WINDOW, decimate
+from datagen.integrator import SampleGrid
+
+
+@pytest.mark.parametrize(
+    "factor, shape",
+    [(2, (50001,)), (3, (301,)), (4, (2, 123000)), (5, (3, 9999)), (8, (2, 2, 4000)), (9, (40,))],
+)
+def test_decimation_is_resample_poly_to_the_bit(factor, shape):
+    # Every length class: shorter than the filter, not a multiple of the factor, long.
+    samples = np.random.default_rng(factor).standard_normal(shape)
+    expected = signal.resample_poly(samples, 1, factor, axis=-1, window=ANTIALIAS_WINDOW)
+    assert np.array_equal(decimate(samples, factor), expected)
 
 
 @pytest.mark.parametrize("factor, n_settle", [(2, 0), (4, 10), (4, 5120), (9, 2400)])

@@ -1,0 +1,86 @@
+"""Anti-alias low-pass filtering and decimation of the internal-rate samples.
+
+The filter is `scipy.signal.resample_poly`'s for a down-sampling factor M: a Kaiser-windowed
+(beta 8.6) sinc low-pass of 20 M + 1 taps cut off at the output Nyquist frequency (-6 dB there,
+below -80 dB from 1.27 x Nyquist on: docs/physics.md), applied as a polyphase FIR that computes
+only the kept outputs. `decimate` evaluates every output's sum of products in the order scipy's
+compiled loop does (oldest input first, no fused multiply-add), so its results are the same to
+the bit as ``resample_poly(x, 1, M, window=("kaiser", 8.6))`` (tests/test_sampling.py); it runs
+eight outputs side by side, so the additions of one output do not wait for each other (1.6x
+scipy's loop, measured: docs/performance.md), and it releases the GIL.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from numba import njit
+from scipy import signal
+
+ANTIALIAS_WINDOW = ("kaiser", 8.6)
+
+# Compiled without fast-math: a fused multiply-add would round differently from scipy's loop.
+_exact_kernel = njit(cache=True, nogil=True, error_model="numpy")
+
+
+@lru_cache(maxsize=16)
+def antialias_taps(factor: int) -> tuple[np.ndarray, int]:
+    """The FIR of decimation by `factor` as resample_poly builds it, with its leading zero
+    padding, and the index of the first output resample_poly keeps (its delay compensation)."""
+    half_length = 10 * factor
+    taps = signal.firwin(2 * half_length + 1, 1.0 / factor, window=ANTIALIAS_WINDOW)
+    pre_pad = factor - half_length % factor
+    taps = np.concatenate((np.zeros(pre_pad), taps))
+    taps.setflags(write=False)
+    return taps, (half_length + pre_pad) // factor
+
+
+def decimate(samples: np.ndarray, factor: int) -> np.ndarray:
+    """Anti-aliased decimation by an integer `factor` along the last axis: [..., n] ->
+    [..., ceil(n / factor)], the same bits as scipy.signal.resample_poly(samples, 1, factor,
+    axis=-1, window=ANTIALIAS_WINDOW); `samples` itself for factor 1."""
+    if factor == 1:
+        return samples
+    samples = np.asarray(samples, dtype=float)
+    taps, first = antialias_taps(factor)
+    rows = np.ascontiguousarray(samples.reshape(-1, samples.shape[-1]))
+    n_out = -(-samples.shape[-1] // factor)
+    out = np.empty((rows.shape[0], n_out))
+    _fir_decimate(rows, taps, factor, first, out)
+    return out.reshape(samples.shape[:-1] + (n_out,))
+
+
+@_exact_kernel
+def _fir_decimate(x, taps, factor, first, out):
+    """out[c, i] = sum over the inputs j <= (first + i) factor of x[c, j] taps[(first + i)
+    factor - j], oldest input first (inputs outside x are 0, and skipped)."""
+    n_taps, n_in = taps.shape[0], x.shape[1]
+    lanes = 8  # outputs summed side by side
+    for c in range(x.shape[0]):
+        i = 0
+        while i < out.shape[1]:
+            newest = (first + i) * factor
+            oldest = newest - n_taps + 1
+            if oldest >= 0 and newest + (lanes - 1) * factor < n_in and i + lanes <= out.shape[1]:
+                a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+                for t in range(n_taps):
+                    tap = taps[n_taps - 1 - t]
+                    j = oldest + t
+                    a0 += x[c, j] * tap
+                    a1 += x[c, j + factor] * tap
+                    a2 += x[c, j + 2 * factor] * tap
+                    a3 += x[c, j + 3 * factor] * tap
+                    a4 += x[c, j + 4 * factor] * tap
+                    a5 += x[c, j + 5 * factor] * tap
+                    a6 += x[c, j + 6 * factor] * tap
+                    a7 += x[c, j + 7 * factor] * tap
+                out[c, i], out[c, i + 1], out[c, i + 2], out[c, i + 3] = a0, a1, a2, a3
+                out[c, i + 4], out[c, i + 5], out[c, i + 6], out[c, i + 7] = a4, a5, a6, a7
+                i += lanes
+            else:  # near either end: one output, the inputs outside x skipped
+                total = 0.0
+                for j in range(max(oldest, 0), min(newest, n_in - 1) + 1):
+                    total += x[c, j] * taps[newest - j]
+                out[c, i] = total
+                i += 1
