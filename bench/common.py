@@ -36,16 +36,22 @@ def print_torch_provenance(script: str, threads: int) -> None:
     print("command: " + shlex.join(["python", script, *sys.argv[1:]]))
 
 
-def median_wall_times(repeats: int, calls: dict) -> dict:
-    """Median wall-clock time (s) of each zero-argument call in `calls`, over `repeats` rounds
-    that run every call once, so that load from other processes spreads over all of them."""
+def wall_times(repeats: int, calls: dict) -> dict:
+    """Wall-clock times (s) of each zero-argument call in `calls`, one per round, over
+    `repeats` rounds that run every call once, so that load from other processes spreads over
+    all of them."""
     times = {name: [] for name in calls}
     for _ in range(repeats):
         for name, call in calls.items():
             start = time.perf_counter()
             call()
             times[name].append(time.perf_counter() - start)
-    return {name: statistics.median(values) for name, values in times.items()}
+    return times
+
+
+def median_wall_times(repeats: int, calls: dict) -> dict:
+    """Median wall-clock time (s) of each call in `calls` over `repeats` rounds (`wall_times`)."""
+    return {name: statistics.median(values) for name, values in wall_times(repeats, calls).items()}
 
 
 def tool(name: str) -> str:

@@ -23,8 +23,9 @@ Measures, after a JIT warm-up, with medians of interleaved repeats:
 5. how the cost grows: generation alone (samples/s, and simulated model seconds per wall-clock
    second and core) of configs/default.toml at fs = 12, 25.6 and 51.2 kHz and sample lengths
    0.5, 1 and 4 s, on 1 core and on all cores, each run `--growth-seconds` of record long;
-   with the floating-point operations a step costs (FLOPS_PER_STEP, counted from the code) and
-   the rate that makes against the core's peak (`--skip-growth` leaves it out);
+   with the floating-point operations a step costs (FLOPS_PER_STEP, counted from the code), the
+   rate that makes against the core's peak, and the floor a step's chain of dependent
+   operations sets (CHAIN_CYCLES_PER_STAGE) (`--skip-growth` leaves it out);
 6. the batched lockstep kernel (datagen.integrator.integrate_rk4_batch) against the one-sample
    kernel on 1 pinned core: ns per RK4 step and sample at batch sizes 1 to 32, on the
    recorded inputs of LOCKSTEP_SAMPLES generated healthy and as many compound samples of
@@ -70,13 +71,21 @@ GROWTH_DURATIONS = (0.5, 1.0, 4.0)  # s per sample
 LOCKSTEP_BATCHES = (1, 4, 8, 16, 32)
 LOCKSTEP_SAMPLES = 32  # per case, split into batches of each size
 LOCKSTEP_DURATION = 0.1  # s of record per sample (0.3 s of model time with the settling)
-FLOPS_PER_STEP = {"healthy": 800, "per loaded ball and defect": 12}
+FLOPS_PER_STEP = {"healthy": 650, "per loaded ball and defect": 12}
 """Floating-point operations of one RK4 step (datagen/integrator.py, datagen/model.py; an FMA
-counts 2, a sqrt 1), healthy bearing, Z = 9: 4 derivative evaluations of 9 x 12 for the balls
-(deflection 4, clamp 1, load K d sqrt(d) 3, force components 4) and 35 for the rest (relative
-motion 4, shaft-rate forces 17, accelerations 14), 3 stage updates and the final update of the
-8 states (88), 2 placements of the 9 balls (2 x 54) and 2 angle advances (2 x 18). A defect adds
-about 12 per loaded ball it is tested against; the ball-pit and compound cases about 1000."""
+counts 2, a sqrt 1), healthy bearing, Z = 9, 3 balls loaded (the paper's 50 N): 4 derivative
+evaluations of 9 x 5 for the balls' deflections (4, and the test of contact 1), 3 x 8 for the
+loaded balls' loads (K d sqrt(d) 4, force components 4) and 35 for the rest (relative motion 4,
+shaft-rate forces 17, accelerations 14), 3 stage updates and the final update of the 8 states
+(88), 2 placements of the 9 balls (2 x 54) and 2 angle advances (2 x 18). A defect adds about
+12 per loaded ball it is tested against."""
+CHAIN_CYCLES_PER_STAGE = 55
+"""Latency, in cycles, of the chain of dependent operations through one RK4 stage (each stage
+needs the previous stage's state), counted from the code with the usual x86 latencies (add 3,
+multiply 3, FMA 4, square root about 20): stage state y + h k (4), relative displacement (3),
+deflection (7), the square root and the Hertz load (23), the force sum over 3 loaded balls
+(12), the acceleration (6). Four stages a step: one sample cannot step faster than
+4 x 55 cycles, whatever the core's width."""
 
 
 @njit(parallel=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
@@ -408,6 +417,7 @@ def cost_growth(args) -> None:
     clock, lanes, isa = core_peak()
     scalar, vector = clock * 2 * 2, clock * lanes * 2 * 2  # 2 flops per FMA, 2 FMA units
     achieved = best * FLOPS_PER_STEP["healthy"]
+    floor = 4 * CHAIN_CYCLES_PER_STAGE / clock
     print()
     print(
         f"Physical limit: a step costs about {FLOPS_PER_STEP['healthy']} flops (healthy; "
@@ -415,7 +425,11 @@ def cost_growth(args) -> None:
         f"least {achieved / 1e9:.1f} Gflop/s: {achieved / scalar:.0%} of the core's scalar peak "
         f"({scalar / 1e9:.1f} Gflop/s: {clock / 1e6:.0f} MHz x 2 FMA units x 2) and "
         f"{achieved / vector:.0%} of its vector peak ({vector / 1e9:.0f} Gflop/s, {lanes} lanes "
-        f"of {isa}; 2 FMA units assumed). "
+        f"of {isa}; 2 FMA units assumed). The bound is the latency of a step's dependent chain, "
+        f"not the flops: 4 stages x {CHAIN_CYCLES_PER_STAGE} cycles (CHAIN_CYCLES_PER_STAGE) "
+        f"= {floor * 1e9:.0f} ns a step at {clock / 1e6:.0f} MHz, {1 / floor / 1e6:.2f} M "
+        f"steps/s; the fastest cell (whole generation, not the kernel alone) is at "
+        f"{best * floor:.0%} of it. "
         f"Cores kept busy by other processes meanwhile: {load.cores:.2f}."
     )
     print()

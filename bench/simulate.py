@@ -10,9 +10,12 @@ internal step, side by side in one run, interleaved:
 - the kernel in-process: `simulate()` on the config's record (2 s after 0.2 s settling); a
   run's wall time is the whole call, static equilibrium and decimation included, and
   "simulated seconds" count all integrated model time (settling, record and FIR tail);
-- the CLI path: `datagen simulate` of the compound fault as a whole process (start-up, config,
-  HDF5 file), its cost per simulated second from the difference of a 5 s and a 1 s record, so
-  that the start-up cancels;
+- the CLI path: `datagen simulate` of the compound fault (config, simulation, HDF5 file), its
+  cost per simulated second from the difference of a 5 s and a 1 s record run back to back, so
+  that the start-up cancels (the median of the rounds' differences); run two ways: as whole
+  processes, and in this process through `datagen.cli.main` (the same command after the
+  start-up: on a shared machine the start-up's seconds of imports vary between runs by more
+  than the 4 s of simulation cost);
 - the anchor (bench/anchor.py): the same equations in NumPy through solve_ivp's RK45 at
   rtol 1e-6, the right-hand side vectorized over the balls, on a 0.1 s record from t = 0;
 - the reference (datagen.reference, DOP853 at rtol 1e-10) on the same 0.1 s record.
@@ -22,9 +25,12 @@ the command.
 """
 
 import argparse
+import contextlib
+import io
 import os
 import platform
 import shlex
+import statistics
 import sys
 import tempfile
 from dataclasses import replace
@@ -33,8 +39,9 @@ from pathlib import Path
 
 import numba
 from anchor import simulate_anchor  # bench/anchor.py, beside this script
-from common import cpu_model, median_wall_times, run, tool
+from common import cpu_model, run, tool, wall_times
 
+from datagen.cli import main as cli_main
 from datagen.config import build_spec, load_config
 from datagen.faults import FAULTS
 from datagen.integrator import SampleGrid, simulate
@@ -55,11 +62,18 @@ def simulated_seconds(fs: float, duration: float, settle: float) -> float:
     return grid.n_steps * grid.dt
 
 
-def cli_call(duration: float, directory: Path):
-    """A zero-argument call running `datagen simulate` of the compound fault, `duration` s."""
-    command = [tool("datagen"), "simulate", "--config", CONFIG, "--fault", "compound"]
+def cli_command(duration: float, directory: Path) -> list[str]:
+    """`datagen simulate` of the compound fault, `duration` s, its arguments after the tool."""
+    command = ["simulate", "--config", str(CONFIG), "--fault", "compound"]
     command += ["--set", f"simulation.duration={duration}", "--overwrite"]
-    return partial(run, [*command, "--out", directory / f"run-{duration:g}.h5"])
+    return [*command, "--out", str(directory / f"run-{duration:g}.h5")]
+
+
+def in_process_cli(argv: list[str]) -> None:
+    """`datagen.cli.main(argv)` with its report line discarded; stops on failure."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        if cli_main(argv) != 0:
+            raise RuntimeError(f"datagen {shlex.join(argv)} failed")
 
 
 def main():
@@ -84,15 +98,28 @@ def main():
     simulate(replace(specs["compound"], duration=0.01, settle=0.0))  # JIT warm-up
 
     with tempfile.TemporaryDirectory(prefix="bench-simulate-") as directory:
-        calls = {("cli", d): cli_call(d, Path(directory)) for d in CLI_DURATIONS}
+        calls = {}
+        for d in CLI_DURATIONS:
+            argv = cli_command(d, Path(directory))
+            calls[("cli", d)] = partial(run, [tool("datagen"), *argv])
+            calls[("cli in-process", d)] = partial(in_process_cli, argv)
         for fault, spec in runs(record).items():
             calls[("numba", fault)] = partial(simulate, spec)
         for fault, spec in runs(SHORT_RECORD).items():
             calls[("anchor", fault)] = partial(simulate_anchor, spec, SHORT_RECORD["duration"])
             calls[("reference", fault)] = partial(simulate_reference, spec)
-        walls = median_wall_times(args.repeats, calls)
+        times = wall_times(args.repeats, calls)
     short, long = CLI_DURATIONS
-    cli_cost = (walls.pop(("cli", long)) - walls.pop(("cli", short))) / (long - short)
+    # The difference within each round (the two runs back to back), then its median: the
+    # start-up varies between rounds by more than the 4 s of simulation cost.
+    cli_cost = {
+        way: statistics.median(
+            (b - a) / (long - short)
+            for a, b in zip(times.pop((way, short)), times.pop((way, long)), strict=True)
+        )
+        for way in ("cli", "cli in-process")
+    }
+    walls = {name: statistics.median(values) for name, values in times.items()}
 
     simulated = {"numba": simulated_seconds(fs, **record)}
     simulated["anchor"] = SHORT_RECORD["duration"]
@@ -111,18 +138,21 @@ def main():
             f"| {reference:.4f} | {numba_rate / reference:,.0f}x |"
         )
     compound, anchor = rate[("numba", "compound")], rate[("anchor", "compound")]
-    cli_rate = 1.0 / cli_cost
+    cli_rate = 1.0 / cli_cost["cli in-process"]
+    whole = 1.0 / cli_cost["cli"]
     print()
     print(
         f"CLI path (`datagen simulate --fault compound`, from a {CLI_DURATIONS[1]:g} s and a "
         f"{CLI_DURATIONS[0]:g} s record): {cli_rate:.1f} simulated s / s "
-        f"({cli_cost * 1e3:.1f} ms per simulated s), {cli_rate / anchor:,.0f}x the anchor; "
-        f"in-process {compound:.1f} simulated s / s, {compound / anchor:,.0f}x; the anchor "
-        f"{1 / anchor:.2f} s per simulated s."
+        f"({cli_cost['cli in-process'] * 1e3:.1f} ms per simulated s), {cli_rate / anchor:,.0f}x "
+        f"the anchor, run in-process (`datagen.cli.main`); as whole processes {whole:.1f} "
+        f"simulated s / s ({cli_cost['cli'] * 1e3:.1f} ms per simulated s), "
+        f"{whole / anchor:,.0f}x; in-process `simulate()` {compound:.1f} simulated s / s, "
+        f"{compound / anchor:,.0f}x; the anchor {1 / anchor:.2f} s per simulated s."
     )
     print(
         f"Targets: >= {TARGET_RATE:g} simulated s / s per core on the compound fault "
-        f"(in-process {compound:.1f}, CLI {cli_rate:.1f}: "
+        f"(`simulate()` {compound:.1f}, CLI {cli_rate:.1f}: "
         f"{'met' if min(compound, cli_rate) >= TARGET_RATE else 'NOT met'}); >= "
         f"{TARGET_SPEEDUP:g}x the anchor (CLI {cli_rate / anchor:,.0f}x, "
         f"{'met' if cli_rate / anchor >= TARGET_SPEEDUP else 'NOT met'})."

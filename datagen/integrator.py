@@ -5,9 +5,10 @@ The model is integrated at an internal rate M x fs (M an integer, so the interna
 dt = 1/(M fs) <= `max_step`), the pedestal acceleration (m/s^2, what a housing accelerometer
 sees) is taken at every internal step, low-pass filtered and decimated by M with a polyphase
 FIR (datagen.antialias: Kaiser window, -6 dB at the output Nyquist frequency, below -80 dB from
-1.27 x Nyquist on; docs/physics.md), and the first `settle` seconds are discarded. The default internal step
-(spec.DEFAULT_MAX_STEP) comes from the convergence study in tests/test_convergence.py. A run is
-described by a simulation spec (datagen/spec.py), packed for the kernel by `model.pack`.
+1.27 x Nyquist on; docs/physics.md), and the first `settle` seconds are discarded. The default
+internal step (spec.DEFAULT_MAX_STEP) comes from the convergence study in
+tests/test_convergence.py. A run is described by a simulation spec (datagen/spec.py), packed
+for the kernel by `model.pack`.
 """
 
 from __future__ import annotations

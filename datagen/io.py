@@ -30,6 +30,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .chunks import write_rows
 from .geometry import BearingGeometry
 
 SCHEMA_VERSION = 1
@@ -418,7 +419,7 @@ class DatasetWriter:
                 f"{self.path}: signals of sample {start + int(np.argmin(finite))} are NaN or "
                 "infinite; a dataset holds finite values only"
             )
-        self.file["signals"][start:stop] = signals
+        write_rows(self.file["signals"], start, signals, GZIP_LEVEL)
         self.file["labels"][start:stop] = np.asarray(labels, dtype=np.int32)
         for name, values in conditions.items():
             self.file["conditions"][name][start:stop] = values

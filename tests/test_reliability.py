@@ -726,6 +726,24 @@ def assert_same_dataset(path, reference):
     assert bytes_but_created(path) == bytes_but_created(reference)
 
 
+def rows_written(process: subprocess.Popen, partial: Path, timeout: float = 60.0) -> bool:
+    """Wait until `process` has written a batch into its partial file (its completed_samples
+    attribute, read without HDF5's file lock: the writer holds the file open); False if the
+    process ended first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            return False
+        try:
+            with h5py.File(partial, "r", locking=False) as file:
+                if file.attrs.get("completed_samples", 0) > 0:
+                    return True
+        except OSError:  # caught mid-write
+            pass
+        time.sleep(0.01)
+    return False
+
+
 def started_writing(process: subprocess.Popen, partial: Path, timeout: float = 60.0) -> bool:
     """Wait until `process` has written to its partial file (the file appears, or its
     modification time changes); False if the process ended first."""
@@ -797,7 +815,7 @@ def test_ctrl_c_exits_130_with_one_line_and_keeps_a_resumable_partial(
         generate_command(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     assert started_writing(process, partial)  # the partial file is created ...
-    time.sleep(0.3)  # ... and a few batches written
+    assert rows_written(process, partial)  # ... and a batch written (a sleep is machine-bound)
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
     assert process.returncode == 130 and stdout == ""
