@@ -91,7 +91,7 @@ deflection (7), the square root and the Hertz load (23), the force sum over 3 lo
 @njit(parallel=True, fastmath=FASTMATH, error_model="numpy", nogil=True)
 def integrate_batch(y0, p, defects, strikes, pitch_cos, pitch_sin, tracks, dt, n_steps, out, bad):
     """integrate_rk4 for every sample b of a batch (typed lists of its inputs), in parallel:
-    acceleration into out[b] [n_steps, 2], first non-finite step into bad[b]. Compiled with the
+    acceleration into out[b] [2, n_steps], first non-finite step into bad[b]. Compiled with the
     kernel's own flags, since integrate_rk4 is inlined here."""
     for index in prange(out.shape[0]):
         b = np.int64(index)  # prange indices are unsigned, typed-list indices signed
@@ -127,7 +127,7 @@ def prange_call(inputs: list[tuple]):
         numba.typed.List(np.ascontiguousarray(args[k]) for args in inputs)
         for k in range(len(arrays))
     ]
-    out = np.empty((len(inputs), n_steps, 2))
+    out = np.empty((len(inputs), 2, n_steps))
     bad = np.empty(len(inputs), dtype=np.int64)
 
     def call():

@@ -6,8 +6,8 @@ below -80 dB from 1.27 x Nyquist on: docs/physics.md), applied as a polyphase FI
 only the kept outputs. `decimate` evaluates every output's sum of products in the order scipy's
 compiled loop does (oldest input first, no fused multiply-add), so its results are the same to
 the bit as ``resample_poly(x, 1, M, window=("kaiser", 8.6))`` (tests/test_sampling.py); it runs
-eight outputs side by side, so the additions of one output do not wait for each other (1.6x
-scipy's loop, measured: docs/performance.md), and it releases the GIL.
+eight outputs side by side, so the additions of one output do not wait for each other (about
+2.5x scipy's loop, measured: docs/performance.md), and it releases the GIL.
 """
 
 from __future__ import annotations
@@ -57,7 +57,13 @@ def _fir_decimate(x, taps, factor, first, out):
     factor - j], oldest input first (inputs outside x are 0, and skipped)."""
     n_taps, n_in = taps.shape[0], x.shape[1]
     lanes = 8  # outputs summed side by side
+    # Unsigned indices in the inner loop: signed ones make numba wrap negative indices
+    # around, a select per load that made the loop 3x slower (measured).
+    step = np.uint64(factor)
+    o1, o2, o3, o4 = step, step * np.uint64(2), step * np.uint64(3), step * np.uint64(4)
+    o5, o6, o7 = step * np.uint64(5), step * np.uint64(6), step * np.uint64(7)
     for c in range(x.shape[0]):
+        row = np.uint64(c)
         i = 0
         while i < out.shape[1]:
             newest = (first + i) * factor
@@ -65,16 +71,16 @@ def _fir_decimate(x, taps, factor, first, out):
             if oldest >= 0 and newest + (lanes - 1) * factor < n_in and i + lanes <= out.shape[1]:
                 a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
                 for t in range(n_taps):
-                    tap = taps[n_taps - 1 - t]
-                    j = oldest + t
-                    a0 += x[c, j] * tap
-                    a1 += x[c, j + factor] * tap
-                    a2 += x[c, j + 2 * factor] * tap
-                    a3 += x[c, j + 3 * factor] * tap
-                    a4 += x[c, j + 4 * factor] * tap
-                    a5 += x[c, j + 5 * factor] * tap
-                    a6 += x[c, j + 6 * factor] * tap
-                    a7 += x[c, j + 7 * factor] * tap
+                    tap = taps[np.uint64(n_taps - 1 - t)]
+                    j = np.uint64(oldest + t)
+                    a0 += x[row, j] * tap
+                    a1 += x[row, j + o1] * tap
+                    a2 += x[row, j + o2] * tap
+                    a3 += x[row, j + o3] * tap
+                    a4 += x[row, j + o4] * tap
+                    a5 += x[row, j + o5] * tap
+                    a6 += x[row, j + o6] * tap
+                    a7 += x[row, j + o7] * tap
                 out[c, i], out[c, i + 1], out[c, i + 2], out[c, i + 3] = a0, a1, a2, a3
                 out[c, i + 4], out[c, i + 5], out[c, i + 6], out[c, i + 7] = a4, a5, a6, a7
                 i += lanes

@@ -210,8 +210,8 @@ _RESYNC = 1023  # re-evaluate the angles exactly every 1024 steps, against round
 
 @kernel
 def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_steps):
-    """Classical RK4 from y0 at t = 0; returns the pedestal acceleration [n_steps, 2] (m/s^2)
-    at t = i dt and the index of the first non-finite step (-1 if none).
+    """Classical RK4 from y0 at t = 0; returns the pedestal acceleration [2, n_steps] (m/s^2;
+    rows x, y) at t = i dt and the index of the first non-finite step (-1 if none).
 
     track: cage, shaft and spin angles at every half step (motion.angle_track), or empty for
     steady rolling at the rates in `p`; strikes: per defect and ball revolution, the share of
@@ -225,7 +225,7 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
     first of the next, so a step places twice, except at the exact re-evaluations."""
     n = 8  # state size, a literal so the stage loops unroll
     n_balls = pitch_cos.shape[0]
-    accel = np.empty((n_steps, 2))
+    accel = np.empty((2, n_steps))  # channels first: the decimation reads rows
     y = y0.copy()
     k1 = np.empty(n)
     k2 = np.empty(n)
@@ -303,8 +303,8 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
         )
         shaft_c, shaft_s = angles[A_SHAFT, 0], angles[A_SHAFT, 1]
         derivatives(stage, shaft_c, shaft_s, ball_cos, ball_sin, p, defects, phases, loads, k4)
-        accel[i, 0] = k1[6]
-        accel[i, 1] = k1[7]
+        accel[0, i] = k1[6]
+        accel[1, i] = k1[7]
         for m in range(n):
             y[m] += _increment(k1[m], k2[m], k3[m], k4[m], dt)
     if not np.all(np.isfinite(y)):
@@ -761,7 +761,7 @@ def simulate(spec: SimulationSpec, motion: Motion | None = None) -> Simulation:
             f"defects {list(spec.defects)}"
         )
     return Simulation(
-        acceleration=grid.record(accel.T),
+        acceleration=grid.record(accel),
         fs=float(spec.fs),
         dt=dt,
         frequencies=characteristic_frequencies(geometry, rpm_to_hz(operating.rpm)),

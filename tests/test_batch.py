@@ -73,7 +73,7 @@ def test_each_sample_of_a_batch_matches_the_one_sample_kernel(samples, motion):
     for b, args in enumerate(samples):
         alone, bad_alone = integrator.integrate_rk4(*args)
         assert bad_alone == -1
-        error = np.abs(accel[b].T - alone).max() / np.abs(alone).max()
+        error = np.abs(accel[b] - alone).max() / np.abs(alone).max()
         assert error <= TOLERANCE, (b, error)
 
 
