@@ -15,13 +15,11 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
 from scipy import signal
 
-ANTIALIAS_WINDOW = ("kaiser", 8.6)
+from ._jit import exact_kernel
 
-# Compiled without fast-math: a fused multiply-add would round differently from scipy's loop.
-_exact_kernel = njit(cache=True, nogil=True, error_model="numpy")
+ANTIALIAS_WINDOW = ("kaiser", 8.6)
 
 
 @lru_cache(maxsize=16)
@@ -51,7 +49,7 @@ def decimate(samples: np.ndarray, factor: int) -> np.ndarray:
     return out.reshape(samples.shape[:-1] + (n_out,))
 
 
-@_exact_kernel
+@exact_kernel
 def _fir_decimate(x, taps, factor, first, out):
     """out[c, i] = sum over the inputs j <= (first + i) factor of x[c, j] taps[(first + i)
     factor - j], oldest input first (inputs outside x are 0, and skipped)."""

@@ -41,6 +41,7 @@ import math
 
 import numpy as np
 
+from ._jit import exact_kernel
 from .geometry import BearingGeometry, characteristic_frequencies
 from .sensor import pink_noise, transmission_path
 from .signals import rms
@@ -204,31 +205,24 @@ def machine_background(
 
     def tones(fundamental: float, orders, amplitudes) -> np.ndarray:
         """sum_k a_k cos(h_k theta + phi_ck), theta = 2 pi f t, for increasing whole orders
-        h_k: cos(h theta) and sin(h theta) by the Chebyshev recurrence x_(h+1) = 2 cos(theta)
-        x_h - x_(h-1), one cosine and one sine in all instead of one per tone (the tones were
-        the background's main cost)."""
+        h_k (`_add_tones`): one cosine and one sine in all instead of one per tone."""
         angles = phases(len(orders))[:, :, 0]
         if fundamental not in oscillators:  # the shaft's and the supply's serve twice
             theta = 2 * math.pi * fundamental * t
             oscillators[fundamental] = np.cos(theta), np.sin(theta)
-        cos_h, sin_h = (x.copy() for x in oscillators[fundamental])  # rewritten in place below
-        twice = 2 * cos_h
-        cos_prev, sin_prev = np.ones(length), np.zeros(length)
-        reached, total = 1, np.zeros(shape)
-        for column, (order, amplitude) in enumerate(zip(orders, amplitudes, strict=True)):
-            for _ in range(order - reached):
-                # x_(h+1) = 2 cos(theta) x_h - x_(h-1), written over x_(h-1): no new array
-                cos_prev *= -1
-                cos_prev += twice * cos_h
-                sin_prev *= -1
-                sin_prev += twice * sin_h
-                cos_prev, cos_h = cos_h, cos_prev
-                sin_prev, sin_h = sin_h, sin_prev
-            reached = order
-            for channel in range(n_channels):
-                phase = angles[channel, column]
-                total[channel] += (amplitude * math.cos(phase)) * cos_h
-                total[channel] -= (amplitude * math.sin(phase)) * sin_h
+        # math's cos and sin, as before the loop was compiled (NumPy's may differ in the last bit)
+        weights = np.empty((n_channels, len(orders), 2))
+        for (channel, column), phase in np.ndenumerate(angles):
+            amplitude = amplitudes[column]
+            weights[channel, column] = amplitude * math.cos(phase), amplitude * math.sin(phase)
+        total = np.zeros(shape)
+        _add_tones(
+            *oscillators[fundamental],
+            np.asarray(orders, dtype=np.int64),
+            weights[..., 0],
+            weights[..., 1],
+            total,
+        )
         return total
 
     components = {}
@@ -256,6 +250,29 @@ def machine_background(
         name: math.sqrt(shares[name]) * _unit_rms(signal) if shares[name] > 0 else np.zeros(shape)
         for name, signal in components.items()
     }
+
+
+@exact_kernel
+def _add_tones(cos_1, sin_1, orders, cos_weights, sin_weights, total):
+    """Add sum_k cos_weights[c, k] cos(h_k theta) - sin_weights[c, k] sin(h_k theta) to each
+    channel c of `total` [C, L], from cos(theta), sin(theta) [L] and increasing whole orders
+    h_k >= 1: cos(h theta) and sin(h theta) by the Chebyshev recurrence x_(h+1) = 2 cos(theta)
+    x_h - x_(h-1). Compiled (one pass over the record instead of several array passes per
+    order, the background's main cost), without fast-math: the bits are those of the same
+    arithmetic in NumPy."""
+    n_channels, length = total.shape
+    for i in range(length):
+        twice = 2.0 * cos_1[i]
+        cos_h, sin_h, cos_prev, sin_prev = cos_1[i], sin_1[i], 1.0, 0.0
+        reached = 1
+        for k in range(orders.shape[0]):
+            for _ in range(orders[k] - reached):
+                cos_prev, cos_h = cos_h, -cos_prev + twice * cos_h
+                sin_prev, sin_h = sin_h, -sin_prev + twice * sin_h
+            reached = orders[k]
+            for channel in range(n_channels):
+                total[channel, i] += cos_weights[channel, k] * cos_h
+                total[channel, i] -= sin_weights[channel, k] * sin_h
 
 
 def _impulse_train(rng: np.random.Generator, draw: dict, fs: float, shape) -> np.ndarray:
