@@ -726,22 +726,33 @@ def assert_same_dataset(path, reference):
     assert bytes_but_created(path) == bytes_but_created(reference)
 
 
-def rows_written(process: subprocess.Popen, partial: Path, timeout: float = 60.0) -> bool:
-    """Wait until `process` has written a batch into its partial file (its completed_samples
-    attribute, read without HDF5's file lock: the writer holds the file open); False if the
-    process ended first."""
+def wait_for(process: subprocess.Popen, ready, timeout: float, what: str) -> bool:
+    """Poll `ready()` until it is true (True) or `process` ends first (False); after `timeout`
+    s kill the process and fail, naming `what` that did not happen."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if process.poll() is not None:
             return False
+        if ready():
+            return True
+        time.sleep(0.005)
+    process.kill()
+    raise AssertionError(f"{what} within {timeout} s")
+
+
+def rows_written(process: subprocess.Popen, partial: Path, timeout: float = 60.0) -> bool:
+    """Wait until `process` has written a batch into its partial file (its completed_samples
+    attribute, read without HDF5's file lock: the writer holds the file open); False if the
+    process ended first."""
+
+    def written():
         try:
             with h5py.File(partial, "r", locking=False) as file:
-                if file.attrs.get("completed_samples", 0) > 0:
-                    return True
-        except OSError:  # caught mid-write
-            pass
-        time.sleep(0.01)
-    return False
+                return file.attrs.get("completed_samples", 0) > 0
+        except OSError:  # not created yet, or caught mid-write
+            return False
+
+    return wait_for(process, written, timeout, f"{partial}: no batch written")
 
 
 def started_writing(process: subprocess.Popen, partial: Path, timeout: float = 60.0) -> bool:
@@ -751,15 +762,8 @@ def started_writing(process: subprocess.Popen, partial: Path, timeout: float = 6
     def stamp():
         return partial.stat().st_mtime_ns if partial.exists() else None
 
-    initial, deadline = stamp(), time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            return False
-        if stamp() != initial:
-            return True
-        time.sleep(0.005)
-    process.kill()
-    raise AssertionError(f"{partial}: no write within {timeout} s")
+    initial = stamp()
+    return wait_for(process, lambda: stamp() != initial, timeout, f"{partial}: no write")
 
 
 def test_kill_9_at_random_points_then_resume_equals_an_uninterrupted_run(uninterrupted, tmp_path):
