@@ -54,6 +54,7 @@ figures. Prints markdown tables, the machine and the command. A benchmark, not a
 
 import argparse
 import csv
+import json
 import sys
 import tempfile
 import time
@@ -153,6 +154,7 @@ def training_config(args, seed: int, window: int | str | None = None) -> TrainCo
         lr=args.lr,
         lr_schedule=args.lr_schedule,
         band=args.band,
+        input_options=dict(args.input_options) or None,
     )
 
 
@@ -258,6 +260,22 @@ def _parser() -> argparse.ArgumentParser:
         "--band",
         type=lambda text: [float(value) for value in text.split(",")],
         help="LOW,HIGH Hz: band-pass before the envelope of the order input (default: none)",
+    )
+    add(
+        "--input-option",
+        action="append",
+        default=[],
+        dest="input_options",
+        type=lambda text: (text.partition("=")[0], json.loads(text.partition("=")[2])),
+        metavar="KEY=JSON",
+        help="a further parameter of the input representation (diagnosis train --input-option)",
+    )
+    add(
+        "--sources",
+        type=Path,
+        metavar="DIR",
+        help="read each simulated source sim_<target>_<seed>.h5 from DIR (an earlier run's "
+        "--work with the same --config, --samples and --set) instead of generating it",
     )
     add("--seeds", default="0", help="comma-separated seeds of the simulated sets and training")
     add("--threads", type=int, default=1)
@@ -368,14 +386,19 @@ def _bench(args, work: Path, grades: GroupTable | None) -> int:
     for seed in seeds:
         figures = not args.no_figures and seed == seeds[0]
         for position, target in enumerate(targets):
-            source = work / f"sim_{target.prefix}_{seed}.h5"
-            background = ["--background", target.real] if args.healthy_baseline else []
-            run(
-                [tool("datagen"), "generate", "--config", args.config, "--match", target.real]
-                + ["--samples", args.samples, "--seed", seed, "--out", source, "--overwrite"]
-                + sets_options
-                + background
-            )
+            name = f"sim_{target.prefix}_{seed}.h5"
+            if args.sources is not None:
+                source = args.sources / name
+                if not source.is_file():
+                    sys.exit(f"--sources {args.sources}: no {name}")
+            else:
+                source = work / name
+                background = ["--background", target.real] if args.healthy_baseline else []
+                run(
+                    [tool("datagen"), "generate", "--config", args.config, "--match"]
+                    + [target.real, "--samples", args.samples, "--seed", seed, "--out", source]
+                    + ["--overwrite", *sets_options, *background]
+                )
             if target.importer == "manifest" and target.groups is None:
                 target = replace(target, groups=_condition_groups(target, source, work))
                 targets[position] = target

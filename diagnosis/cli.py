@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import re
 import sys
 from collections.abc import Iterator
@@ -167,6 +168,17 @@ _snr_range = _pair("--augment-snr", "dB")
 _band = _pair("--band", "Hz")
 
 
+def _input_option(text: str) -> tuple[str, object]:
+    """KEY=VALUE of --input-option, VALUE as JSON where it parses, else the text."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value
+
+
 def _method_list(text: str) -> list[str]:
     methods = _names(text)
     unknown = [method for method in methods if method not in METHODS]
@@ -272,6 +284,15 @@ def _training_options(parser: argparse.ArgumentParser, defaults: dict = DEFAULTS
         help=f"order input: bins from order 0 to --max-order (default {OrderSpectrum.n_bins})",
     )
     add(
+        "--input-option",
+        type=_input_option,
+        action="append",
+        dest="input_options",
+        metavar="KEY=VALUE",
+        help="a further parameter of the input representation, VALUE read as JSON where it "
+        "parses (e.g. whiten=false, speed_search=null, band=full for --input ses); repeatable",
+    )
+    add(
         "--augment-snr",
         type=_snr_range,
         metavar="LOW,HIGH",
@@ -305,6 +326,7 @@ def _train_config(args: argparse.Namespace, model: str) -> TrainConfig:
         band=args.band,
         max_order=args.max_order,
         order_bins=args.order_bins,
+        input_options=None if args.input_options is None else dict(args.input_options),
     )
 
 

@@ -17,6 +17,10 @@ the spectral amplitudes below are relative to the window's rms and a sensor gain
 - ``order``: [C, n_bins], the envelope spectrum at the orders ``order_axis()`` =
   linspace(0, max_order, n_bins), an order being a frequency divided by the shaft frequency
   rpm / 60 Hz.
+- ``ses``: [C, n_bins], the front end of `datagen.frontend` at the same orders: the speed
+  refined from the window's shaft harmonics, cepstral pre-whitening, the kurtogram's band and
+  the squared envelope spectrum in units of its median (log10 with ``scale = "log"``: the
+  noise floor reads 0).
 
 ``scale`` of the spectral representations: ``"log"`` (default) gives log10(amplitude + 1e-6),
 amplitudes in units of the window rms (a floor at -120 dB, so a zero bin reads -6), ``"linear"``
@@ -38,6 +42,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.signal import zoom_fft
 
+from datagen.frontend import SPEED_SEARCH, ses_orders
 from datagen.signals import amplitude_spectrum, envelope, envelope_spectrum
 
 SCALES = ("log", "linear")
@@ -207,8 +212,73 @@ class OrderSpectrum(_Enveloped):
         return self._scaled(np.abs(transform) * 2 / taper.sum())
 
 
+BAND_CHOICES = ("kurtogram", "full")
+"""``ses`` demodulation bands: the kurtogram's per window and channel, or the whole band."""
+
+
+@dataclass(frozen=True)
+class SquaredEnvelopeOrders(_Spectral):
+    """The front end's squared envelope spectrum in orders, [C, n_bins] at
+    linspace(0, max_order, n_bins) (`datagen.frontend.ses_orders`): speed refined within
+    +/- speed_search of the stated rpm (None: the stated rpm), cepstral pre-whitening
+    (`whiten`), band "kurtogram" or "full"; amplitudes in units of the spectrum's median."""
+
+    name: ClassVar[str] = "ses"
+    needs_rpm: ClassVar[bool] = True
+    max_order: float = 10.0
+    n_bins: int = 201
+    speed_search: float | None = SPEED_SEARCH
+    whiten: bool = True
+    band: str = "kurtogram"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.max_order > 0:
+            raise ValueError(f"ses: max_order must be > 0, got {self.max_order!r}")
+        if int(self.n_bins) != self.n_bins or self.n_bins < 2:
+            raise ValueError(f"ses: n_bins must be an integer >= 2, got {self.n_bins!r}")
+        if self.speed_search is not None and not 0 < self.speed_search < 0.5:
+            raise ValueError(
+                f"ses: speed_search must be in (0, 0.5) or None, got {self.speed_search!r}"
+            )
+        if self.band not in BAND_CHOICES:
+            raise ValueError(f"ses: band must be one of {BAND_CHOICES}, got {self.band!r}")
+
+    def order_axis(self) -> np.ndarray:
+        """The orders of the output bins, [n_bins] (multiples of the shaft frequency)."""
+        return np.linspace(0.0, self.max_order, self.n_bins)
+
+    def output_length(self, window):
+        return self.n_bins
+
+    def check(self, fs, rpm=None):
+        top = self.max_order * np.max(rpm) * (1 + (self.speed_search or 0)) / 60
+        if not 2 * top < fs / 2:
+            raise ValueError(
+                f"ses: the band for max_order {self.max_order:g} at {np.max(rpm):g} rpm "
+                f"({2 * top:g} Hz wide) does not fit below the Nyquist frequency {fs / 2:g} Hz"
+            )
+
+    def __call__(self, window, fs, rpm=None):
+        band = "kurtogram" if self.band == "kurtogram" else None
+        spectra, _, _ = ses_orders(
+            window,
+            fs,
+            rpm,
+            max_order=self.max_order,
+            n_bins=self.n_bins,
+            speed_search=self.speed_search,
+            whiten=self.whiten,
+            band=band,
+        )
+        if self.scale == "log":
+            return np.log10(spectra + LOG_FLOOR).astype(np.float32)
+        return spectra.astype(np.float32)
+
+
 REPRESENTATIONS: dict[str, type[Representation]] = {
-    kind.name: kind for kind in (Raw, Spectrum, EnvelopeSpectrum, OrderSpectrum)
+    kind.name: kind
+    for kind in (Raw, Spectrum, EnvelopeSpectrum, OrderSpectrum, SquaredEnvelopeOrders)
 }
 
 

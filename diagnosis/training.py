@@ -46,8 +46,10 @@ from .plots import plot_training_curve
 from .representations import REPRESENTATIONS, make_representation
 
 ENVELOPE_INPUTS = ("envelope", "order")
+ORDER_INPUTS = ("order", "ses")
+"""The inputs on an order axis (`max_order`, `order_bins`)."""
 """The inputs that band-pass before their Hilbert envelope (`TrainConfig.band`)."""
-NEURAL_INPUT_OPTIONS = ("augment_snr", "band", "max_order", "order_bins")
+NEURAL_INPUT_OPTIONS = ("augment_snr", "band", "max_order", "order_bins", "input_options")
 """`TrainConfig` fields that shape the neural models' input only: a baseline refuses them set
 (it reads raw windows), and `diagnosis benchmark` clears them for its baselines."""
 
@@ -177,6 +179,9 @@ class TrainConfig:
         (None: the representation's defaults, order 10 in 201 bins,
         `diagnosis.representations.OrderSpectrum`; a bearing whose fault orders or their
         harmonics lie above order 10 needs a higher max_order).
+    input_options : dict or None
+        Further parameters of the input representation (`diagnosis.representations`), e.g.
+        ``{"whiten": False}`` for ``ses``; checked by the representation.
 
     Raises
     ------
@@ -214,6 +219,7 @@ class TrainConfig:
     band: list[float] | None = None
     max_order: float | None = None
     order_bins: int | None = None
+    input_options: dict | None = None
 
     def __post_init__(self):
         if self.input is None and self.model in DEFAULT_INPUTS:
@@ -261,11 +267,22 @@ class TrainConfig:
         order_options = [
             name for name in ("max_order", "order_bins") if getattr(self, name) is not None
         ]
-        if order_options and (self.input != "order" or self.model in BASELINES):
+        if order_options and (self.input not in ORDER_INPUTS or self.model in BASELINES):
             raise ValueError(
-                f"{', '.join(order_options)}: options of the neural models' input 'order', not "
+                f"{', '.join(order_options)}: options of the neural models' inputs "
+                f"{', '.join(ORDER_INPUTS)}, not "
                 f"of model {self.model!r} with input {self.input!r}"
             )
+        if self.input_options is not None:
+            if self.model in BASELINES:
+                raise ValueError(
+                    f"input_options apply to the neural models' inputs, not to model {self.model!r}"
+                )
+            named = {"band", "max_order", "n_bins"} & set(self.input_options)
+            if named:
+                raise ValueError(
+                    f"input_options {sorted(named)}: set them with band, max_order, order_bins"
+                )
         make_representation(self.representation)  # a bad band or order axis fails here
         if self.augment_snr is not None:
             if len(self.augment_snr) != 2 or not self.augment_snr[0] <= self.augment_snr[1]:
@@ -288,7 +305,7 @@ class TrainConfig:
             config["max_order"] = self.max_order
         if self.order_bins is not None:
             config["n_bins"] = self.order_bins
-        return config
+        return {**config, **(self.input_options or {})}
 
     def to_dict(self) -> dict:
         return asdict(self)

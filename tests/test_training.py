@@ -334,7 +334,7 @@ def test_accuracy_by_condition_bands_is_nan_safe():
             "band applies to the neural models' inputs envelope, order",
         ),
         ({"band": [4000.0, 500.0], "input": "order"}, r"band must be \(low, high\) Hz"),
-        ({"max_order": 20.0, "input": "envelope"}, "max_order: options of the .* input 'order'"),
+        ({"max_order": 20.0, "input": "envelope"}, "max_order: options of the .* inputs order, ses"),
         ({"order_bins": 401, "model": "rf"}, "order_bins: options of the neural models' input"),
         ({"max_order": 0.0, "input": "order"}, "order: max_order must be > 0"),
         ({"order_bins": 1, "input": "order"}, "order: n_bins must be an integer >= 2"),
@@ -386,6 +386,7 @@ NEURAL_INPUT_VALUES = {
     "band": [1000.0, 4000.0],
     "max_order": 20.0,
     "order_bins": 401,
+    "input_options": {"whiten": False},
 }
 """A valid value of each neural-only input option (valid for a ResNet on the matching input)."""
 
@@ -394,9 +395,8 @@ NEURAL_INPUT_VALUES = {
 def test_a_baseline_refuses_every_neural_input_option(option, value):
     with pytest.raises(ValueError, match=option):
         TrainConfig(model="rf", **{option: value})
-    TrainConfig(
-        model="resnet1d", input="raw" if option == "augment_snr" else "order", **{option: value}
-    )
+    inputs = {"augment_snr": "raw", "input_options": "ses"}
+    TrainConfig(model="resnet1d", input=inputs.get(option, "order"), **{option: value})
 
 
 def test_the_neural_input_options_are_the_ones_tested():
