@@ -365,7 +365,9 @@ def _add_evaluate(commands) -> None:
         help="score a trained model on a labelled dataset file",
         description="Balanced accuracy, per-class recall, healthy false-alarm rate, accuracy, "
         "macro-F1, per-class precision/recall/F1, confusion matrix, accuracy by speed, load "
-        "and SNR band and, with --groups, by group of recordings; classes matched by name. "
+        "and SNR band and, with --groups, by group of recordings; then the summary and "
+        "confusion matrix per recording (the mean probability of its windows; each sample of "
+        "a file without the condition 'recording'); classes matched by name. "
         "Prints a summary; --report also writes the JSON and the confusion matrix as PNG "
         "(same name, .png).",
     )

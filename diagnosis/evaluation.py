@@ -24,12 +24,23 @@ ratios are scikit-learn's (`confusion_matrix`, `precision_recall_fscore_support`
 - ``by_group``: null, or with a group table (`diagnosis.groups`, ``--groups``) group name ->
   ``recordings`` (ids), ``windows``, ``accuracy``, ``balanced_accuracy`` and ``recall``
   (class -> recall, the classes present in the group) of the windows of its recordings.
+
+`dataset_report` (what `evaluate` and `diagnosis.transfer` return) adds ``recordings``: one
+decision per recording, the class of the highest mean probability over its windows
+(`recording_decisions`), scored as above (``balanced_accuracy`` to ``per_class``, counted in
+recordings), with ``identified_by`` (``recording``, the condition of imported files, or
+``sample`` where the file has none: each sample is then a recording), ``count`` (decisions),
+``windows`` (``min``, ``max`` windows per decision) and ``split_by_label`` (the ids of
+recordings whose windows carry several labels, a hand-made file: each label's windows are then
+decided apart, and the summary warns). The mean needs one window, which every sample has: a
+window longer than the signals is refused when the windows are cut (`WindowDataset`).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,13 +52,22 @@ from datagen.io import atomic_output
 from .checkpoint import load_checkpoint
 from .data import WindowDataset, condition_groups
 from .estimators import Classifier
-from .groups import RECORDING_CONDITION, UNGROUPED, GroupTable, recording_groups
+from .groups import (
+    RECORDING_CONDITION,
+    UNGROUPED,
+    GroupTable,
+    check_finite_ids,
+    plain_id,
+    recording_groups,
+)
 
 REPORT_CONDITIONS = ("rpm", "load_n", "snr_db")
 """Conditions of `by_condition`: speed, load and SNR."""
 DEFAULT_BANDS = 3
 HEALTHY = "healthy"
 """The class whose windows predicted as another are false alarms (`false_alarm_rate`)."""
+SAMPLE = "sample"
+"""`RecordingDecisions.key` of a file without the condition ``recording``: each sample is one."""
 
 
 def write_json(path: str | Path, content) -> None:
@@ -154,15 +174,40 @@ def classification_report(
     bands per condition; groups: group name -> recording ids (`diagnosis.groups.
     recording_groups`), the windows' recordings being ``conditions["recording"]``.
     JSON-serializable (undefined ratios are None)."""
-    data_labels, model_labels = list(data_labels), list(model_labels)
     conditions = conditions or {}
     if bands < 1:
         raise ValueError(f"bands must be >= 1, got {bands}")
     if groups is not None and RECORDING_CONDITION not in conditions:
         raise ValueError(f"groups need the windows' condition {RECORDING_CONDITION!r}")
+    labels, true_index, predicted_index = _matched(true, data_labels, predicted, model_labels)
+    correct = true_index == predicted_index
+    return {
+        **_scores(labels, true_index, predicted_index, list(model_labels)),
+        "by_condition": _by_condition(correct, conditions, condition_units or {}, bands),
+        "by_group": None
+        if groups is None
+        else _by_group(
+            true_index, predicted_index, labels, conditions[RECORDING_CONDITION], groups
+        ),
+    }
+
+
+def _matched(
+    true, data_labels, predicted, model_labels
+) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(the report's labels: the model's, then the file's it lacks; `true` and `predicted` as
+    indices into them)."""
+    data_labels, model_labels = list(data_labels), list(model_labels)
     labels = model_labels + [name for name in data_labels if name not in model_labels]
     true_index = np.array([labels.index(name) for name in data_labels])[np.asarray(true)]
     predicted_index = np.asarray(predicted, dtype=np.int64)  # model labels lead `labels`
+    return labels, true_index, predicted_index
+
+
+def _scores(
+    labels: list[str], true_index: np.ndarray, predicted_index: np.ndarray, model_labels
+) -> dict:
+    """The report's keys ``balanced_accuracy`` to ``per_class`` (module docstring)."""
     indices = np.arange(len(labels))
     confusion = confusion_matrix(true_index, predicted_index, labels=indices)
     precision, recall, f1, support = precision_recall_fscore_support(
@@ -180,23 +225,83 @@ def classification_report(
         }
         for k, name in enumerate(labels)
     }
-    correct = true_index == predicted_index
     healthy = labels.index(HEALTHY) if HEALTHY in labels else None
     alarms = 0 if healthy is None else support[healthy] - confusion[healthy, healthy]
     return {
         "balanced_accuracy": _balanced_accuracy(true_index, predicted_index),
         "false_alarm_rate": None if healthy is None else _ratio(alarms, support[healthy]),
-        "accuracy": float(correct.mean()),
+        "accuracy": float(np.mean(true_index == predicted_index)),
         "macro_f1": float(np.mean(f1[support > 0])),
         "labels": labels,
         "confusion": confusion.tolist(),
         "per_class": per_class,
-        "by_condition": _by_condition(correct, conditions, condition_units or {}, bands),
-        "by_group": None
-        if groups is None
-        else _by_group(
-            true_index, predicted_index, labels, conditions[RECORDING_CONDITION], groups
-        ),
+    }
+
+
+@dataclass(frozen=True)
+class RecordingDecisions:
+    """The windows of a `WindowDataset` aggregated per recording (`recording_decisions`)."""
+
+    key: str
+    """RECORDING_CONDITION, or SAMPLE for a file without it (each sample is a recording)."""
+    ids: np.ndarray
+    """[R] float64: the recording id (or sample index) of each decision."""
+    labels: np.ndarray
+    """[R] int64: its label, an index into the dataset's ``label_names``."""
+    windows: np.ndarray
+    """[R] int64: the number of its windows."""
+    proba: np.ndarray
+    """[R, K]: the mean of its windows' class probabilities."""
+    split: list[int | float]
+    """The ids of recordings whose windows carry several labels, one decision per label."""
+
+
+def recording_decisions(dataset: WindowDataset, proba: np.ndarray) -> RecordingDecisions:
+    """The mean class probabilities `proba` [M, K] of `dataset`'s windows per recording (the
+    condition ``recording``, else per sample) and label, in order of id then label. Raises
+    ValueError naming the file for a non-finite recording id."""
+    if RECORDING_CONDITION in dataset.conditions:
+        key, ids = RECORDING_CONDITION, dataset.conditions[RECORDING_CONDITION]
+        check_finite_ids(dataset.path, ids, dataset.samples)
+    else:
+        key, ids = SAMPLE, dataset.samples.astype(np.float64)
+    units, inverse = np.unique(np.column_stack([ids, dataset.labels]), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)  # numpy 2.0.0 returns it as a column
+    windows = np.bincount(inverse, minlength=len(units))
+    sums = np.zeros((len(units), proba.shape[1]))
+    np.add.at(sums, inverse, proba)
+    recordings, labels_each = np.unique(units[:, 0], return_counts=True)
+    return RecordingDecisions(
+        key=key,
+        ids=units[:, 0],
+        labels=units[:, 1].astype(np.int64),
+        windows=windows,
+        proba=sums / windows[:, None],
+        split=[plain_id(value) for value in recordings[labels_each > 1]],
+    )
+
+
+def split_warning(split: Sequence) -> str:
+    """The warning about recordings with windows of several labels (`RecordingDecisions`)."""
+    return (
+        f"warning: recording(s) {', '.join(f'{value:g}' for value in split)} hold windows of "
+        "several labels: each label's windows are decided apart"
+    )
+
+
+def _recording_report(
+    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]
+) -> dict:
+    decisions = recording_decisions(dataset, proba)
+    matched = _matched(
+        decisions.labels, dataset.label_names, decisions.proba.argmax(axis=1), model_labels
+    )
+    return {
+        **_scores(*matched, list(model_labels)),
+        "identified_by": decisions.key,
+        "count": int(decisions.ids.size),
+        "windows": {"min": int(decisions.windows.min()), "max": int(decisions.windows.max())},
+        "split_by_label": decisions.split,
     }
 
 
@@ -208,8 +313,9 @@ def dataset_report(
     groups: dict[str, Sequence] | None = None,
 ) -> dict:
     """`classification_report` of the probabilities `proba` [M, K] of `dataset`'s windows
-    (groups: group name -> recording ids, `diagnosis.groups.recording_groups` of its file)."""
-    return classification_report(
+    (groups: group name -> recording ids, `diagnosis.groups.recording_groups` of its file),
+    with ``recordings``: the decisions per recording scored (module docstring)."""
+    report = classification_report(
         dataset.labels,
         dataset.label_names,
         proba.argmax(axis=1),
@@ -219,6 +325,7 @@ def dataset_report(
         bands,
         groups,
     )
+    return {**report, "recordings": _recording_report(dataset, proba, model_labels)}
 
 
 def evaluate(
@@ -255,7 +362,8 @@ def evaluate(
     dict
         The report, classes matched by name (module docstring): ``balanced_accuracy``,
         ``false_alarm_rate``, ``accuracy``, ``macro_f1``, ``per_class``, ``confusion``,
-        ``by_condition``, ``by_group``; `format_report` prints it.
+        ``by_condition``, ``by_group``, and ``recordings`` (the same scores of one decision
+        per recording, the mean probability of its windows); `format_report` prints it.
 
     Raises
     ------
@@ -280,9 +388,9 @@ def _recalls(recall: dict[str, float]) -> str:
     return ", ".join(f"{name} {value:.3f}" for name, value in recall.items())
 
 
-def _summary_lines(report: dict) -> list[str]:
+def _summary_lines(report: dict, unit: str = "windows") -> list[str]:
     """Balanced accuracy, per-class recall and the healthy false alarms, then accuracy: the
-    figures that a rare healthy class cannot hide come first."""
+    figures that a rare healthy class cannot hide come first (unit: what the counts count)."""
     present = {
         name: entry["recall"] for name, entry in report["per_class"].items() if not entry["absent"]
     }
@@ -292,13 +400,13 @@ def _summary_lines(report: dict) -> list[str]:
         f"recall: {_recalls(present)}",
     ]
     if report["false_alarm_rate"] is None:
-        lines.append(f"{HEALTHY} false alarms: - (no {HEALTHY} windows)")
+        lines.append(f"{HEALTHY} false alarms: - (no {HEALTHY} {unit})")
     else:
         k = report["labels"].index(HEALTHY)
         row = report["confusion"][k]
         lines.append(
             f"{HEALTHY} false alarms {report['false_alarm_rate']:.4f} ({sum(row) - row[k]} of "
-            f"{sum(row)} {HEALTHY} windows predicted faulty)"
+            f"{sum(row)} {HEALTHY} {unit} predicted faulty)"
         )
     lines.append(f"accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}")
     return lines
@@ -318,6 +426,29 @@ def _group_lines(by_group: dict) -> list[str]:
     return lines
 
 
+def _confusion_lines(report: dict, width: int) -> list[str]:
+    lines = ["confusion (rows: true, columns: predicted):"]
+    lines.append(" " * width + "".join(f"{name[:8]:>9}" for name in report["labels"]))
+    for name, row in zip(report["labels"], report["confusion"], strict=True):
+        lines.append(f"{name:<{width}}" + "".join(f"{count:>9}" for count in row))
+    return lines
+
+
+def _recording_lines(recordings: dict, width: int) -> list[str]:
+    low, high = recordings["windows"]["min"], recordings["windows"]["max"]
+    what = "recordings" if recordings["identified_by"] == RECORDING_CONDITION else "samples"
+    lines = [
+        "",
+        f"per recording, the mean probability of its windows ({recordings['count']} {what}, "
+        f"{low if low == high else f'{low}-{high}'} windows each):",
+        *_summary_lines(recordings, what),
+        *_confusion_lines(recordings, width),
+    ]
+    if recordings["split_by_label"]:
+        lines.append(split_warning(recordings["split_by_label"]))
+    return lines
+
+
 def format_report(report: dict) -> str:
     """The report as text: what ``diagnosis evaluate`` prints.
 
@@ -331,7 +462,8 @@ def format_report(report: dict) -> str:
     str
         Balanced accuracy, per-class recall, healthy false alarms, then accuracy and
         macro-F1; the per-class table, the confusion matrix, accuracy by condition band and
-        the groups' figures, one per line.
+        the groups' figures; then (a report of `evaluate`) the summary and confusion matrix
+        per recording, one per line.
     """
     width = max(len(name) for name in report["labels"]) + 2
     lines = [*_summary_lines(report), ""]
@@ -346,10 +478,7 @@ def format_report(report: dict) -> str:
         lines.append(
             f"{name:<{width}}    {cells[0]}  {cells[1]}  {cells[2]}  {entry['support']:>7}{note}"
         )
-    lines += ["", "confusion (rows: true, columns: predicted):"]
-    lines.append(" " * width + "".join(f"{name[:8]:>9}" for name in report["labels"]))
-    for name, row in zip(report["labels"], report["confusion"], strict=True):
-        lines.append(f"{name:<{width}}" + "".join(f"{count:>9}" for count in row))
+    lines += ["", *_confusion_lines(report, width)]
     for condition, entry in report["by_condition"].items():
         cells = []
         for band in entry["bands"]:
@@ -359,6 +488,8 @@ def format_report(report: dict) -> str:
         lines.append(f"accuracy by {condition} [{entry['units']}]: " + ", ".join(cells))
     if report["by_group"] is not None:
         lines += _group_lines(report["by_group"])
+    if "recordings" in report:
+        lines += _recording_lines(report["recordings"], width)
     return "\n".join(lines)
 
 

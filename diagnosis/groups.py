@@ -153,7 +153,8 @@ def read_groups(path: str | Path) -> GroupTable:
     return GroupTable(path, tuple(rows))
 
 
-def _plain_id(value: float) -> int | float:
+def plain_id(value: float) -> int | float:
+    """A recording id as stored (float64) written plainly: an int where it is integral."""
     return int(value) if float(value).is_integer() else float(value)
 
 
@@ -171,19 +172,26 @@ def recording_ids(data: str | Path, purpose: str = "needs"):
     return meta, meta.conditions[RECORDING_CONDITION][0]
 
 
+def check_finite_ids(data: str | Path, ids: np.ndarray, samples: np.ndarray) -> None:
+    """Raise ValueError naming dataset file `data` and the samples whose recording id is not
+    finite (`ids` [M]: the condition RECORDING_CONDITION of samples `samples` [M])."""
+    finite = np.isfinite(ids)
+    if not finite.all():
+        bad = np.unique(samples[~finite])
+        raise ValueError(
+            f"{data}: condition {RECORDING_CONDITION!r} is not finite for samples {bad.tolist()}"
+        )
+
+
 def file_recordings(data: str | Path) -> tuple[list[int | float], dict[str, int | float]]:
     """(the recording ids of dataset file `data` in sorted order, name -> id of those the
     file's ``recordings`` attribute names: source files and text ids,
     `datagen.baseline.recording_names`). Raises ValueError naming the file when it has no
     condition ``recording`` or a non-finite id."""
     meta, values = recording_ids(data, "groups of recordings need")
-    if not np.isfinite(values).all():
-        bad = np.flatnonzero(~np.isfinite(values))
-        raise ValueError(
-            f"{data}: condition {RECORDING_CONDITION!r} is not finite for samples {bad.tolist()}"
-        )
-    ids = [_plain_id(value) for value in np.unique(values)]
-    names = {name: _plain_id(value) for name, value in recording_names(meta.attrs).items()}
+    check_finite_ids(data, values, np.arange(values.size))
+    ids = [plain_id(value) for value in np.unique(values)]
+    names = {name: plain_id(value) for name, value in recording_names(meta.attrs).items()}
     return ids, names
 
 

@@ -105,3 +105,6 @@ REPORT_KEYS = [  # the keys of an evaluation report, in order
     "by_condition",
     "by_group",
 ]
+DATASET_REPORT_KEYS = [*REPORT_KEYS, "recordings"]
+"""The keys of a report of a dataset file (evaluate, transfer, validation): the decisions per
+recording after the window-level ones."""

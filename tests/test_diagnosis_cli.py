@@ -14,7 +14,7 @@ import torch
 from datagen.io import read_dataset, write_dataset
 from diagnosis.cli import main
 
-from .conftest import CLASSES, REPORT_KEYS, WINDOW
+from .conftest import CLASSES, DATASET_REPORT_KEYS, REPORT_KEYS, WINDOW
 
 WINDOWS_PER_SAMPLE = 3600 // WINDOW
 
@@ -56,7 +56,7 @@ def test_train_writes_the_run_directory_and_reports_progress(run_dir):
     assert len(progress) == 3 and "train loss" in progress[0] and "val loss" in progress[0]
     metrics = json.loads((out / "metrics.json").read_text())
     assert [entry["epoch"] for entry in metrics["history"]] == [1, 2, 3]
-    assert list(metrics["validation"]) == REPORT_KEYS
+    assert list(metrics["validation"]) == DATASET_REPORT_KEYS
     assert metrics["split"]["method"] == "random"
     checkpoint = torch.load(out / "model.pt", weights_only=True)
     assert checkpoint["input"]["representation"]["name"] == "envelope"
@@ -71,7 +71,7 @@ def test_evaluate_writes_the_report_and_its_confusion_png(run_dir, test_file, tm
     )
     assert status == 0
     report = json.loads(report_path.read_text())
-    assert list(report) == REPORT_KEYS
+    assert list(report) == DATASET_REPORT_KEYS
     assert (tmp_path / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert report["labels"] == CLASSES
     assert sum(map(sum, report["confusion"])) == 30 * WINDOWS_PER_SAMPLE

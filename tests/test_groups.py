@@ -1,7 +1,8 @@
 """Balanced metrics and evaluation by groups of recordings: balanced accuracy and the healthy
 false-alarm rate on a hand-made confusion, per-group figures on a hand-made dataset file,
 `diagnosis evaluate --groups` end to end and its input errors (exit status 2, nothing
-written), and the bundled Smith & Randall grades."""
+written), decisions per recording (hand-made probabilities on the hand-made file, per sample
+without recordings), and the bundled Smith & Randall grades."""
 
 import csv
 import json
@@ -15,7 +16,12 @@ from sklearn.metrics import balanced_accuracy_score
 from datagen.geometry import bearing
 from datagen.io import read_dataset, write_dataset
 from diagnosis.data import WindowDataset
-from diagnosis.evaluation import classification_report, dataset_report, format_report
+from diagnosis.evaluation import (
+    classification_report,
+    dataset_report,
+    format_report,
+    recording_decisions,
+)
 from diagnosis.groups import UNGROUPED, read_groups, recording_groups
 from diagnosis.importers import CWRU_LABELS, CWRU_NAME
 from diagnosis.training import TrainConfig, train
@@ -76,27 +82,38 @@ RECORDINGS = [
     (32, "outer", 1, "outer_b.mat"),
 ]
 LENGTH, HAND_WINDOW = 256, 128  # two windows per sample
+IDS = np.repeat([r[0] for r in RECORDINGS], [r[2] for r in RECORDINGS]).astype(float)
+LABELS = np.repeat([CLASSES.index(r[1]) for r in RECORDINGS], [r[2] for r in RECORDINGS])
+
+
+def write_hand_made(
+    path: Path, ids=IDS, labels=LABELS, length=LENGTH, fs=1000.0, extra_attrs=None
+) -> Path:
+    """A hand-made file of len(labels) samples: one noise channel of `length` points at `fs`
+    Hz, 1500 rpm, the recording ids `ids` (None: no condition ``recording``, as simulated)."""
+    conditions = {"rpm": (np.full(len(labels), 1500.0), "rpm")}
+    if ids is not None:
+        conditions["recording"] = (np.asarray(ids, dtype=float), "1")
+    return write_dataset(
+        path,
+        np.random.default_rng(0).normal(size=(len(labels), 1, length)),
+        fs=fs,
+        labels=np.asarray(labels),
+        label_names=CLASSES,
+        channels=["y"],
+        conditions=conditions,
+        config_toml="",
+        bearing=bearing("6205"),
+        extra_attrs=extra_attrs,
+    )
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
-    """The hand-made file: RECORDINGS at 1 kHz, one noise channel, 1500 rpm."""
-    ids = np.repeat([r[0] for r in RECORDINGS], [r[2] for r in RECORDINGS]).astype(float)
-    labels = np.repeat([CLASSES.index(r[1]) for r in RECORDINGS], [r[2] for r in RECORDINGS])
-    signals = np.random.default_rng(0).normal(size=(ids.size, 1, LENGTH))
+    """The hand-made file: RECORDINGS at 1 kHz, their source names in ``recordings``."""
     summary = [{"recording": i, "source": s, "label": c, "samples": n} for i, c, n, s in RECORDINGS]
-    return write_dataset(
-        tmp_path_factory.mktemp("groups") / "recorded.h5",
-        signals,
-        fs=1000.0,
-        labels=labels,
-        label_names=CLASSES,
-        channels=["y"],
-        conditions={"recording": (ids, "1"), "rpm": (np.full(ids.size, 1500.0), "rpm")},
-        config_toml="",
-        bearing=bearing("6205"),
-        extra_attrs={"recordings": json.dumps(summary)},
-    )
+    path = tmp_path_factory.mktemp("groups") / "recorded.h5"
+    return write_hand_made(path, extra_attrs={"recordings": json.dumps(summary)})
 
 
 def write_table(path: Path, text: str, encoding: str = "utf-8") -> Path:
@@ -241,6 +258,124 @@ def test_bad_group_tables_are_one_line_with_status_2_and_write_nothing(
     assert stderr.count("\n") == 1 and stderr.startswith("diagnosis: error: "), stderr
     assert message in stderr
     assert stdout == "" and not any(report.parent.iterdir())
+
+
+# ---- decisions per recording -----------------------------------------------------------------
+
+MODEL_CLASSES = [*CLASSES, "ball"]
+"""The model's classes: "ball" is absent from the hand-made file."""
+WINDOW_PROBA = np.array(
+    [
+        # per window of the hand-made file (samples of recordings 11, 12, 21, 21, 31, 32)
+        [[1.0, 0, 0, 0], [1.0, 0, 0, 0]],  # 11 healthy: healthy
+        [[0.3, 0.7, 0, 0], [0.6, 0.4, 0, 0]],  # 12 healthy: inner (mean 0.55), a false alarm
+        [[0.6, 0.4, 0, 0], [0.6, 0.4, 0, 0]],  # 21 inner: 3 of its 4 windows say healthy,
+        [[0.6, 0.4, 0, 0], [0.0, 1.0, 0, 0]],  # the mean says inner (0.55)
+        [[0, 0, 0.4, 0.6], [0, 0, 1.0, 0]],  # 31 outer: outer (0.7)
+        [[0, 0, 0.2, 0.8], [0, 0, 0.2, 0.8]],  # 32 outer: ball, a class the data lacks
+    ]
+).reshape(-1, 4)
+
+
+def test_the_mean_probability_decides_each_recording_once(recorded):
+    dataset = WindowDataset(recorded, window=HAND_WINDOW)
+    report = dataset_report(dataset, WINDOW_PROBA, MODEL_CLASSES, 3)
+    of_21 = WINDOW_PROBA[dataset.conditions["recording"] == 21].argmax(axis=1)
+    assert np.bincount(of_21).argmax() == 0  # the windows' majority: healthy
+    assert report["accuracy"] == pytest.approx(5 / 12)  # the window level as before
+    recordings = report["recordings"]
+    assert list(recordings)[:4] == ["balanced_accuracy", "false_alarm_rate", "accuracy", "macro_f1"]
+    assert recordings["identified_by"] == "recording" and recordings["count"] == 5
+    assert recordings["windows"] == {"min": 2, "max": 4} and recordings["split_by_label"] == []
+    assert recordings["labels"] == MODEL_CLASSES
+    # 21 once (its 2 samples, 4 windows) and inner; 32 predicted as ball
+    assert recordings["confusion"] == [[1, 1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 0]]
+    assert recordings["balanced_accuracy"] == pytest.approx((0.5 + 1 + 0.5) / 3)
+    assert recordings["false_alarm_rate"] == pytest.approx(0.5)
+    assert recordings["per_class"]["healthy"]["recall"] == pytest.approx(0.5)
+    assert recordings["accuracy"] == pytest.approx(3 / 5)
+    ball = recordings["per_class"]["ball"]
+    assert ball["absent"] and ball["in_model"] and ball["support"] == 0 and ball["predicted"] == 1
+    lines = format_report(report).splitlines()
+    first = lines.index(
+        "per recording, the mean probability of its windows (5 recordings, 2-4 windows each):"
+    )
+    assert lines[first + 1].startswith("balanced accuracy 0.6667 (mean recall over the 3 classes")
+    assert lines[first + 2] == "recall: healthy 0.500, inner 1.000, outer 0.500"
+    assert lines[first + 3].startswith("healthy false alarms 0.5000 (1 of 2 healthy recordings")
+    assert lines[first + 4].startswith("accuracy 0.6000")
+    assert lines[first + 5] == "confusion (rows: true, columns: predicted):"
+    assert not any(line.startswith("warning") for line in lines)
+
+
+def test_a_file_without_recordings_decides_per_sample(tmp_path):
+    dataset = WindowDataset(
+        write_hand_made(tmp_path / "simulated.h5", ids=None), window=HAND_WINDOW
+    )
+    report = dataset_report(dataset, WINDOW_PROBA, MODEL_CLASSES, 3)
+    recordings = report["recordings"]
+    assert recordings["identified_by"] == "sample" and recordings["count"] == 6
+    assert recordings["windows"] == {"min": 2, "max": 2}
+    # the samples of 21 apart: healthy (0.6) and inner (0.7)
+    assert recordings["confusion"] == [[1, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 0]]
+    assert recordings["balanced_accuracy"] == pytest.approx(0.5)
+    assert recordings["false_alarm_rate"] == pytest.approx(0.5)
+    assert "(6 samples, 2 windows each):" in format_report(report)
+
+
+def test_a_recording_of_several_labels_is_decided_per_label_with_a_warning(tmp_path):
+    labels = LABELS.copy()
+    labels[3] = CLASSES.index("outer")  # the second sample of recording 21
+    dataset = WindowDataset(
+        write_hand_made(tmp_path / "mixed.h5", labels=labels), window=HAND_WINDOW
+    )
+    decisions = recording_decisions(dataset, WINDOW_PROBA)
+    assert decisions.split == [21]
+    assert decisions.ids.tolist() == [11, 12, 21, 21, 31, 32]
+    labels = [CLASSES[k] for k in decisions.labels]
+    assert labels == ["healthy", "healthy", "inner", "outer", "outer", "outer"]
+    np.testing.assert_allclose(decisions.proba[2], [0.6, 0.4, 0, 0])  # 21 inner: one sample
+    report = dataset_report(dataset, WINDOW_PROBA, MODEL_CLASSES, 3)
+    assert report["recordings"]["split_by_label"] == [21] and report["recordings"]["count"] == 6
+    assert format_report(report).endswith(
+        "warning: recording(s) 21 hold windows of several labels: each label's windows are "
+        "decided apart"
+    )
+
+
+def test_a_recording_id_that_is_not_finite_is_refused(tmp_path):
+    ids = IDS.copy()
+    ids[4] = np.nan
+    dataset = WindowDataset(write_hand_made(tmp_path / "nan.h5", ids=ids), window=HAND_WINDOW)
+    with pytest.raises(
+        ValueError,
+        match=r"nan.h5: condition 'recording' is not finite for "
+        r"samples \[4\]",
+    ):
+        dataset_report(dataset, WINDOW_PROBA, MODEL_CLASSES, 3)
+
+
+def test_a_window_longer_than_the_recordings_is_refused(forest, test_recordings, tmp_path):
+    # the recordings cut to 512 points at the model's 12 kHz: none has a window of 1024
+    data = read_dataset(test_recordings)
+    short = write_dataset(
+        tmp_path / "short.h5",
+        data.signals[:, :, :512],
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=data.conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+    report = tmp_path / "out" / "report.json"
+    report.parent.mkdir()
+    status, stdout, stderr = run(
+        ["evaluate", "--model", forest, "--data", short, "--report", report]
+    )
+    assert status == 2 and stdout == "" and not any(report.parent.iterdir())
+    assert "short.h5: window of 1024 points at 12000 Hz is longer than the signals" in stderr
 
 
 # ---- the bundled Smith & Randall grades ---------------------------------------------------------

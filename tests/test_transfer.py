@@ -19,7 +19,7 @@ from diagnosis.losses import coral_loss, dann_coefficient, multi_kernel_mmd
 from diagnosis.training import TrainConfig
 from diagnosis.transfer import TransferConfig, transfer
 
-from .conftest import CLASSES, REPORT_KEYS, WINDOW
+from .conftest import CLASSES, DATASET_REPORT_KEYS, WINDOW
 from .test_diagnosis_cli import run
 from .test_training import quiet
 
@@ -134,7 +134,7 @@ def test_the_report_gives_the_groups_of_the_target_recordings(shifted_runs):
 def test_runs_write_a_checkpoint_that_evaluate_reproduces(shifted_runs, shifted_target, tmp_path):
     for method, (out, metrics) in shifted_runs.items():
         assert sorted(p.name for p in out.iterdir()) == OUTPUTS, method
-        assert list(metrics["report"]) == REPORT_KEYS
+        assert list(metrics["report"]) == DATASET_REPORT_KEYS
         assert json.loads((out / "metrics.json").read_text()) == metrics
         for image in ("confusion.png", "embedding.png"):
             assert (out / image).read_bytes()[:4] == b"\x89PNG"
