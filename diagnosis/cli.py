@@ -61,6 +61,9 @@ from .evaluation import (
     evaluate,
     format_report,
     prediction_rows,
+    recording_decisions,
+    recording_rows,
+    split_warning,
     write_json,
 )
 from .fetch import DATASETS, RETRIES, fetch_dataset
@@ -434,11 +437,19 @@ def _add_predict(commands) -> None:
         "predict",
         help="per-window predictions and class probabilities",
         description="One row per window: sample index, window start (points at the model's "
-        "rate), the file's label, the predicted label and one probability per model class. "
-        "Printed as a table, or written as CSV with --out.",
+        "rate), the file's label, the predicted label and one probability per model class; "
+        "with --per-recording one row per recording instead: its id, windows, label, the "
+        "class of the highest mean probability and the mean probabilities. Printed as a "
+        "table, or written as CSV with --out.",
     )
     _model_options(parser)
     parser.add_argument("--out", type=Path, help="CSV file (default: print a table)")
+    parser.add_argument(
+        "--per-recording",
+        action="store_true",
+        help="one row per recording (condition 'recording'; without it, per sample): the mean "
+        "probabilities of its windows",
+    )
     overwrite_option(parser)
     parser.set_defaults(run=_predict)
 
@@ -453,7 +464,16 @@ def _predict(args: argparse.Namespace) -> int:
     with _input_errors():
         dataset = trained.dataset(args.data)
         proba = trained.predict_proba(dataset, batch_size=args.batch_size, device=device)
-    header, rows = prediction_rows(dataset, proba, trained.label_names)
+        if args.per_recording:
+            decisions = recording_decisions(dataset, proba)  # a non-finite id: an input error
+    if args.per_recording:
+        if decisions.split:
+            print(split_warning(decisions.split), file=sys.stderr)
+        header, rows = recording_rows(decisions, dataset.label_names, trained.label_names)
+        written = f"{len(rows)} {header[0]}s of {len(dataset)} windows"
+    else:
+        header, rows = prediction_rows(dataset, proba, trained.label_names)
+        written = f"{len(rows)} windows"
     if args.out is None:
         cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
         widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
@@ -464,7 +484,7 @@ def _predict(args: argparse.Namespace) -> int:
         writer = csv.writer(stream)
         writer.writerow(header)
         writer.writerows(rows)
-    print(f"wrote {args.out}: {len(rows)} windows", file=sys.stderr)
+    print(f"wrote {args.out}: {written}", file=sys.stderr)
     return 0
 
 

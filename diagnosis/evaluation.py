@@ -512,3 +512,25 @@ def prediction_rows(
         for i in range(len(dataset))
     ]
     return header, rows
+
+
+def recording_rows(
+    decisions: RecordingDecisions, data_labels: Sequence[str], model_labels: Sequence[str]
+) -> tuple[list[str], list[list]]:
+    """(header, rows) of per-recording predictions (`recording_decisions`): the recording id
+    (column ``recording``, or ``sample`` for a file without recordings), its windows, the
+    file's label, the predicted label (the highest mean probability), then the mean
+    probability of each model class (``p_<name>``)."""
+    header = [decisions.key, "windows", "label", "predicted", *[f"p_{n}" for n in model_labels]]
+    predicted = decisions.proba.argmax(axis=1)
+    rows = [
+        [
+            plain_id(decisions.ids[r]),
+            int(decisions.windows[r]),
+            data_labels[decisions.labels[r]],
+            model_labels[predicted[r]],
+            *[float(p) for p in decisions.proba[r]],
+        ]
+        for r in range(decisions.ids.size)
+    ]
+    return header, rows

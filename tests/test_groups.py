@@ -2,7 +2,8 @@
 false-alarm rate on a hand-made confusion, per-group figures on a hand-made dataset file,
 `diagnosis evaluate --groups` end to end and its input errors (exit status 2, nothing
 written), decisions per recording (hand-made probabilities on the hand-made file, per sample
-without recordings), and the bundled Smith & Randall grades."""
+without recordings, `evaluate` and `predict --per-recording` end to end), and the bundled
+Smith & Randall grades."""
 
 import csv
 import json
@@ -353,6 +354,70 @@ def test_a_recording_id_that_is_not_finite_is_refused(tmp_path):
         r"samples \[4\]",
     ):
         dataset_report(dataset, WINDOW_PROBA, MODEL_CLASSES, 3)
+
+
+@pytest.fixture(scope="module")
+def class_recordings(test_file, tmp_path_factory) -> Path:
+    """The shared test file with a recording id per 2 samples of a class (id 100 x class +
+    rank)."""
+    data = read_dataset(test_file)
+    rank = np.array([np.count_nonzero(data.labels[:i] == c) for i, c in enumerate(data.labels)])
+    conditions = dict(data.conditions)
+    conditions["recording"] = ((100 * data.labels + rank // 2).astype(float), "1")
+    return write_dataset(
+        tmp_path_factory.mktemp("recordings") / "class_recordings.h5",
+        data.signals,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+
+
+def test_predict_per_recording_gives_the_decisions_evaluate_scores(
+    forest, class_recordings, tmp_path
+):
+    report_path, windows, recordings = (tmp_path / n for n in ("r.json", "w.csv", "rec.csv"))
+    model = ["--model", forest, "--data", class_recordings]
+    status, stdout, stderr = run(["evaluate", *model, "--report", report_path])
+    assert status == 0, stderr
+    report = json.loads(report_path.read_text())["recordings"]
+    assert run(["predict", *model, "--out", windows])[0] == 0
+    status, _, stderr = run(["predict", *model, "--per-recording", "--out", recordings])
+    rows = list(csv.DictReader(recordings.open()))
+    per_window = list(csv.DictReader(windows.open()))
+    assert status == 0 and f": {len(rows)} recordings of {len(per_window)} windows" in stderr
+    assert list(rows[0])[:4] == ["recording", "windows", "label", "predicted"]
+    ids = read_dataset(class_recordings, load_signals=False).conditions["recording"][0]
+    assert len(rows) == report["count"] == np.unique(ids).size < len(ids)
+    # each row's probabilities are the mean of its windows' in `predict`
+    for row in rows:
+        mine = [w for w in per_window if ids[int(w["sample"])] == float(row["recording"])]
+        assert int(row["windows"]) == len(mine) and {w["label"] for w in mine} == {row["label"]}
+        for name in CLASSES:
+            mean = np.mean([float(w[f"p_{name}"]) for w in mine])
+            assert float(row[f"p_{name}"]) == pytest.approx(mean, abs=1e-12)
+    truth, guess = [r["label"] for r in rows], [r["predicted"] for r in rows]
+    assert report["accuracy"] == pytest.approx(np.mean(np.array(truth) == guess))
+    assert report["balanced_accuracy"] == pytest.approx(balanced_accuracy_score(truth, guess))
+    assert f"({report['count']} recordings, " in stdout
+
+
+def test_predict_per_recording_warns_of_recordings_of_several_labels(forest, test_recordings):
+    data = read_dataset(test_recordings, load_signals=False)
+    ids = data.conditions["recording"][0]
+    mixed = [i for i in np.unique(ids) if np.unique(data.labels[ids == i]).size > 1]
+    assert mixed  # 3 consecutive samples: not all of one class
+    status, stdout, stderr = run(
+        ["predict", "--model", forest, "--data", test_recordings, "--per-recording"]
+    )
+    assert status == 0
+    assert f"recording(s) {', '.join(f'{i:g}' for i in mixed)} hold windows of several" in stderr
+    pairs = {(i, label) for i, label in zip(ids, data.labels, strict=True)}
+    assert len(stdout.splitlines()) == 1 + len(pairs)
 
 
 def test_a_window_longer_than_the_recordings_is_refused(forest, test_recordings, tmp_path):
