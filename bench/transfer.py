@@ -28,7 +28,9 @@ model reads windows of the same points and the seeds' models can be averaged.
    and of finetune with each K of `--finetune` on every target, with the same training options;
    no real label is read for training except finetune's K labelled windows per class;
 4. prints per target and method the balanced accuracy, each class's recall (healthy recall =
-   1 - the healthy false-alarm rate), then the accuracy, on the target's test windows; and for
+   1 - the healthy false-alarm rate), then the accuracy, on the target's test windows, and the
+   balanced accuracy and healthy recall per test recording (the mean probability of its
+   windows); and for
    CWRU the accuracy per grade group (the groups of `--grades`: Y1, Y (= Y1 + Y2), Y2, P1, P
    (= P1 + P2), P2, N1, healthy). Each cell is the mean over the seeds with the min-max range
    in brackets; the balanced accuracy, the accuracy and the Y and P accuracies are also given
@@ -406,11 +408,13 @@ def _print_tables(args, rows: dict, targets: list[Target]) -> None:
         f"{args.samples} samples of `datagen generate --config {args.config.name} --match` per "
         f"target and seed; mean over seeds {args.seeds}, min-max in brackets; finetune "
         f"labels: {args.label_recordings} recordings, drawn with {drawn}, source weight "
-        f"{args.finetune_source_weight:g}). Healthy recall = 1 - the healthy false-alarm rate."
+        f"{args.finetune_source_weight:g}). Healthy recall = 1 - the healthy false-alarm rate; "
+        "per recording: one decision per test recording, the mean probability of its windows."
     )
     print()
     head = ["target", "method", "balanced accuracy", *(f"recall {c}" for c in CLASSES)]
-    head += ["accuracy", "balanced, per seed", "accuracy, per seed", "s"]
+    head += ["accuracy", "balanced, per recording", f"recall {HEALTHY}, per recording"]
+    head += ["balanced, per seed", "accuracy, per seed", "s"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * 2 + "---:|" * (len(head) - 2))
     for (name, stem), runs in rows.items():
@@ -418,6 +422,8 @@ def _print_tables(args, rows: dict, targets: list[Target]) -> None:
         cells = [name, stem, spread(r["balanced_accuracy"] for r in reports)]
         cells += [spread(recall(r, name) for r in reports) for name in CLASSES]
         cells.append(spread(r["accuracy"] for r in reports))
+        cells.append(spread(r["recordings"]["balanced_accuracy"] for r in reports))
+        cells.append(spread(recall(r["recordings"], HEALTHY) for r in reports))
         cells.append(per_seed(r["balanced_accuracy"] for r in reports))
         cells.append(per_seed(r["accuracy"] for r in reports))
         cells.append(f"{np.mean([r.seconds for r in runs]):.0f}")
