@@ -293,7 +293,8 @@ def _training_options(parser: argparse.ArgumentParser, defaults: dict = DEFAULTS
         dest="input_options",
         metavar="KEY=VALUE",
         help="a further parameter of the input representation, VALUE read as JSON where it "
-        "parses (e.g. whiten=false, speed_search=null, band=full for --input ses); repeatable",
+        "parses (e.g. whiten=false, speed_search=null, demodulation=full for --input ses); "
+        "repeatable",
     )
     add(
         "--augment-snr",
@@ -766,6 +767,13 @@ def _add_transfer(commands) -> None:
         help="finetune: seed of the labelled windows' draw (default: --seed); runs at several "
         "--seed values with one --label-seed share their labels and test windows",
     )
+    parser.add_argument(
+        "--members",
+        type=int,
+        default=TransferConfig.members,
+        help="models trained and adapted at seeds --seed, --seed + 1, ..., averaged into one "
+        f"(a seed ensemble; default {TransferConfig.members})",
+    )
     _training_options(parser)
     parser.set_defaults(run=_transfer)
 
@@ -784,6 +792,7 @@ def _transfer(args: argparse.Namespace) -> int:
             finetune_source_weight=args.finetune_source_weight,
             label_recordings=args.label_recordings,
             label_seed=args.label_seed,
+            members=args.members,
         )
         groups = None if args.groups is None else read_groups(args.groups)
         metrics = transfer(args.source, args.target, args.out, config, groups=groups)

@@ -212,7 +212,7 @@ class OrderSpectrum(_Enveloped):
         return self._scaled(np.abs(transform) * 2 / taper.sum())
 
 
-BAND_CHOICES = ("kurtogram", "full")
+DEMODULATIONS = ("kurtogram", "full")
 """``ses`` demodulation bands: the kurtogram's per window and channel, or the whole band."""
 
 
@@ -221,7 +221,8 @@ class SquaredEnvelopeOrders(_Spectral):
     """The front end's squared envelope spectrum in orders, [C, n_bins] at
     linspace(0, max_order, n_bins) (`datagen.frontend.ses_orders`): speed refined within
     +/- speed_search of the stated rpm (None: the stated rpm), cepstral pre-whitening
-    (`whiten`), band "kurtogram" or "full"; amplitudes in units of the spectrum's median."""
+    (`whiten`), the demodulation band "kurtogram" or "full"; amplitudes in units of the
+    spectrum's median."""
 
     name: ClassVar[str] = "ses"
     needs_rpm: ClassVar[bool] = True
@@ -229,7 +230,7 @@ class SquaredEnvelopeOrders(_Spectral):
     n_bins: int = 201
     speed_search: float | None = SPEED_SEARCH
     whiten: bool = True
-    band: str = "kurtogram"
+    demodulation: str = "kurtogram"
 
     def __post_init__(self):
         super().__post_init__()
@@ -241,8 +242,10 @@ class SquaredEnvelopeOrders(_Spectral):
             raise ValueError(
                 f"ses: speed_search must be in (0, 0.5) or None, got {self.speed_search!r}"
             )
-        if self.band not in BAND_CHOICES:
-            raise ValueError(f"ses: band must be one of {BAND_CHOICES}, got {self.band!r}")
+        if self.demodulation not in DEMODULATIONS:
+            raise ValueError(
+                f"ses: demodulation must be one of {DEMODULATIONS}, got {self.demodulation!r}"
+            )
 
     def order_axis(self) -> np.ndarray:
         """The orders of the output bins, [n_bins] (multiples of the shaft frequency)."""
@@ -260,7 +263,7 @@ class SquaredEnvelopeOrders(_Spectral):
             )
 
     def __call__(self, window, fs, rpm=None):
-        band = "kurtogram" if self.band == "kurtogram" else None
+        band = "kurtogram" if self.demodulation == "kurtogram" else None
         spectra, _, _ = ses_orders(
             window,
             fs,

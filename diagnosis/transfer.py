@@ -49,7 +49,7 @@ from datagen.io import read_dataset
 from datagen.match import file_sha256
 
 from .adaptation import FEATURE_ALIGNMENT_METHODS, adapt_batch_norm, alignment_objective
-from .checkpoint import data_fingerprint, save_checkpoint
+from .checkpoint import data_fingerprint, ensemble_checkpoint, save_checkpoint
 from .data import WindowDataset
 from .distributed import World
 from .estimators import NeuralClassifier
@@ -132,6 +132,10 @@ class TransferConfig:
         The seed of that draw (None: training.seed), so that runs at several training seeds
         can share their labelled windows and test windows (and be averaged with
         ``diagnosis ensemble``).
+    members : int
+        Models trained and adapted at the training seeds seed, seed + 1, ...; more than one
+        are averaged into one model (a seed ensemble, `diagnosis.checkpoint.
+        ensemble_checkpoint`), which is scored and saved.
 
     Raises
     ------
@@ -160,6 +164,7 @@ class TransferConfig:
     finetune_source_weight: float = FINETUNE_SOURCE_WEIGHT
     label_recordings: str = "fewest"
     label_seed: int | None = None
+    members: int = 1
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -191,6 +196,8 @@ class TransferConfig:
             raise ValueError(
                 f"finetune_source_weight must be >= 0, got {self.finetune_source_weight}"
             )
+        if self.members < 1:
+            raise ValueError(f"members must be >= 1, got {self.members}")
         if self.label_recordings not in LABEL_RECORDINGS:
             raise ValueError(
                 f"label_recordings {self.label_recordings!r} is not one of "
@@ -352,7 +359,7 @@ def transfer(
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if config.method in UNSUPERVISED_METHODS and len(target_set) < 2:
         raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
-    held_out = np.array([], dtype=np.int64)
+    held_out, labelled = np.array([], dtype=np.int64), None
     if config.method == "finetune":
         labelled, held_out, held_recordings = finetune_split(
             target_set,
@@ -381,52 +388,34 @@ def transfer(
         f"{list(train_set.item_shape)}, device {device}{thread_text()}"
     )
 
-    fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
-    source_only = NeuralClassifier(meta).fit(train_set, **fit)
-    adapted, adaptation = source_only, {}
-    if config.method == "adabn":
-        adapted = NeuralClassifier(
+    runs = [
+        _train_and_adapt(
+            config,
+            replace(training, seed=training.seed + k),
             meta,
-            adapt_batch_norm(
-                copy.deepcopy(source_only.model), target_set, training.batch_size, device
-            ),
-        )
-    elif config.method in FEATURE_ALIGNMENT_METHODS:
-        objective = alignment_objective(
-            config.method, source_only.model.feature_dim, target_set, config.adapt_weight, training
-        )
-        log(f"adaptation: {config.method}, weight {config.adapt_weight:g}")
-        adapted = NeuralClassifier(meta).fit(train_set, **fit, objective=objective)
-        adaptation = {"history": adapted.history_, "best_epoch": adapted.best_epoch_}
-    elif config.method == "finetune":
-        parameters = config.parameters()
-        windows = offset_windows(target_set, labelled, to_model)
-        log(
-            f"fine-tuning on {labelled.size} labelled target windows ({len(windows)} with "
-            f"offsets), {parameters['steps']} steps, lr {parameters['lr']:g}"
-        )
-        finetuned, finetune_history = finetune_network(
-            copy.deepcopy(source_only.model),
-            windows,
             train_set,
-            training,
-            parameters["lr"],
-            parameters["steps"],
+            val_set,
+            target_set,
+            to_model,
+            labelled,
             device,
             log,
-            source_weight=config.finetune_source_weight,
         )
-        adapted = NeuralClassifier(meta, finetuned)
-        adaptation = {
-            "history": finetune_history,
-            "training_windows": len(windows),
-            "labelled_windows": [
-                {"sample": int(target_set.samples[i]), "start": int(target_set.starts[i])}
-                for i in labelled
-            ],
-            "held_recordings": held_recordings,
-            "held_samples": held_out.tolist(),
-        }
+        for k in range(config.members)
+    ]
+    if config.members == 1:
+        ((source_only, adapted, adaptation),) = runs
+    else:
+        log(f"seed ensemble: the {config.members} models at seeds {training.seed}.. averaged")
+        source_only = ensemble_checkpoint([run[0] for run in runs])
+        adapted = (
+            source_only if config.method == "none" else ensemble_checkpoint([r[1] for r in runs])
+        )
+        adaptation = {"members": [run[2] for run in runs]}
+        source_only.history_ = [run[0].history_ for run in runs]
+        source_only.best_epoch_ = [run[0].best_epoch_ for run in runs]
+    if config.method == "finetune":
+        adaptation.update(held_recordings=held_recordings, held_samples=held_out.tolist())
 
     report = _report(adapted, test_set, device, target_groups)
     baseline = (
@@ -482,13 +471,71 @@ def transfer(
         source_view = source_only if config.method == "adabn" else adapted
         panels.append((f"after {config.method}", source_view.model, adapted.model))
     plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
-    model_file = save_checkpoint(out, NeuralClassifier({**meta, "transfer": record}, adapted.model))
+    model_file = save_checkpoint(
+        out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
+    )
     log(
         f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
         f"{report['accuracy']:.4f} (source only: {baseline['balanced_accuracy']:.4f}, "
         f"{baseline['accuracy']:.4f}); wrote {model_file}"
     )
     return metrics
+
+
+def _train_and_adapt(
+    config, training, meta, train_set, val_set, target_set, to_model, labelled, device, log
+) -> tuple[NeuralClassifier, NeuralClassifier, dict]:
+    """(source-only model, adapted model, adaptation record) of one training seed."""
+    meta = {**meta, "training": {**meta["training"], "seed": training.seed}}
+    fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
+    source_only = NeuralClassifier(meta).fit(train_set, **fit)
+    if config.method == "adabn":
+        model = adapt_batch_norm(
+            copy.deepcopy(source_only.model), target_set, training.batch_size, device
+        )
+        return source_only, NeuralClassifier(meta, model), {}
+    if config.method in FEATURE_ALIGNMENT_METHODS:
+        objective = alignment_objective(
+            config.method, source_only.model.feature_dim, target_set, config.adapt_weight, training
+        )
+        log(f"adaptation: {config.method}, weight {config.adapt_weight:g}")
+        adapted = NeuralClassifier(meta).fit(train_set, **fit, objective=objective)
+        return (
+            source_only,
+            adapted,
+            {"history": adapted.history_, "best_epoch": adapted.best_epoch_},
+        )
+    if config.method == "finetune":
+        parameters = config.parameters()
+        windows = offset_windows(target_set, labelled, to_model)
+        log(
+            f"fine-tuning on {labelled.size} labelled target windows ({len(windows)} with "
+            f"offsets), {parameters['steps']} steps, lr {parameters['lr']:g}"
+        )
+        finetuned, finetune_history = finetune_network(
+            copy.deepcopy(source_only.model),
+            windows,
+            train_set,
+            training,
+            parameters["lr"],
+            parameters["steps"],
+            device,
+            log,
+            source_weight=config.finetune_source_weight,
+        )
+        return (
+            source_only,
+            NeuralClassifier(meta, finetuned),
+            {
+                "history": finetune_history,
+                "training_windows": len(windows),
+                "labelled_windows": [
+                    {"sample": int(target_set.samples[i]), "start": int(target_set.starts[i])}
+                    for i in labelled
+                ],
+            },
+        )
+    return source_only, source_only, {}
 
 
 def _protocol(method: str) -> str:

@@ -151,8 +151,8 @@ def test_the_ses_input_checks_its_options_and_reads_the_front_end():
     from diagnosis.representations import make_representation
     from diagnosis.training import TrainConfig
 
-    with pytest.raises(ValueError, match="band must be one of"):
-        make_representation({"name": "ses", "band": "octave"})
+    with pytest.raises(ValueError, match="demodulation must be one of"):
+        make_representation({"name": "ses", "demodulation": "octave"})
     with pytest.raises(ValueError, match="set them with band"):
         TrainConfig(input="ses", input_options={"max_order": 20})
     config = TrainConfig(input="ses", input_options={"whiten": False}, order_bins=101)

@@ -334,7 +334,10 @@ def test_accuracy_by_condition_bands_is_nan_safe():
             "band applies to the neural models' inputs envelope, order",
         ),
         ({"band": [4000.0, 500.0], "input": "order"}, r"band must be \(low, high\) Hz"),
-        ({"max_order": 20.0, "input": "envelope"}, "max_order: options of the .* inputs order, ses"),
+        (
+            {"max_order": 20.0, "input": "envelope"},
+            "max_order: options of the .* inputs order, ses",
+        ),
         ({"order_bins": 401, "model": "rf"}, "order_bins: options of the neural models' input"),
         ({"max_order": 0.0, "input": "order"}, "order: max_order must be > 0"),
         ({"order_bins": 1, "input": "order"}, "order: n_bins must be an integer >= 2"),
