@@ -165,6 +165,30 @@ def test_the_other_unsupervised_methods_run_from_the_command_line(
     assert stdout.startswith(f"balanced accuracy {metrics['report']['balanced_accuracy']:.4f}")
 
 
+def test_members_train_a_seed_ensemble_whose_first_member_is_the_single_run(
+    train_file, shifted_target, tmp_path
+):
+    """--members 2 --seed 4 trains and adapts (AdaBN) the models of training seeds 4 and 5 on
+    one split of the source (the split's seed is --seed) and saves their average: its first
+    member is the model of the single run at seed 4, its second another model."""
+    argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method", "adabn"]
+    outs = {name: tmp_path / name for name in ("both", "single")}
+    for name, extra in (("both", ["--members", 2]), ("single", [])):
+        status, _, stderr = run([*argv, *extra, "--seed", 4, "--out", outs[name], *QUICK, *WDCNN])
+        assert status == 0, stderr
+    ensemble, single = load_checkpoint(outs["both"]), load_checkpoint(outs["single"])
+    assert ensemble.name == "ensemble"
+    first, second = ensemble.model.members
+    for key, value in single.model.state_dict().items():
+        torch.testing.assert_close(first.state_dict()[key], value)
+    assert not torch.equal(second.head.weight, first.head.weight)
+    metrics = json.loads((outs["both"] / "metrics.json").read_text())
+    assert len(metrics["adaptation"]["members"]) == 2
+    status, _, stderr = run([*argv, "--members", 0, "--out", tmp_path / "none", *QUICK])
+    assert status == 2 and "members must be >= 1" in stderr
+    assert not (tmp_path / "none").exists()
+
+
 def test_finetune_tests_on_recordings_other_than_its_labelled_ones(
     train_file, shifted_target, tmp_path
 ):
