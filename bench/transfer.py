@@ -109,8 +109,10 @@ class Run:
 
     report: dict
     seconds: float
-    run_dir: Path
+    run_dir: Path | None
+    """None for a `none` row read from an adabn run's source-only report (no model file)."""
     test_samples: list[int]
+    metrics: dict | None = None
 
 
 def score(run_dir: Path, target: Target, test_samples: list[int]) -> dict:
@@ -168,11 +170,12 @@ def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run
         label_recordings=args.label_recordings,
         finetune_source_weight=args.finetune_source_weight,
         label_seed=args.label_seed if method == "finetune" else None,
+        members=args.members,
     )
     start = time.perf_counter()
     metrics = transfer(source, target.real, out, config, groups=target.groups)
     seconds = time.perf_counter() - start
-    return Run(metrics["report"], seconds, out, metrics["test"]["samples"])
+    return Run(metrics["report"], seconds, out, metrics["test"]["samples"], metrics)
 
 
 def _with_ensembles(rows: dict, targets: dict[str, Target], work: Path) -> dict:
@@ -184,7 +187,7 @@ def _with_ensembles(rows: dict, targets: dict[str, Target], work: Path) -> dict:
     for (name, stem), runs in rows.items():
         combined[(name, stem)] = runs
         samples = runs[0].test_samples
-        if any(other.test_samples != samples for other in runs):
+        if any(other.test_samples != samples or other.run_dir is None for other in runs):
             continue
         out = work / f"run_{targets[name].prefix}_{stem}_ensemble"
         start = time.perf_counter()
@@ -278,6 +281,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="read each simulated source sim_<target>_<seed>.h5 from DIR (an earlier run's "
         "--work with the same --config, --samples and --set) instead of generating it",
+    )
+    add(
+        "--members",
+        type=int,
+        default=TransferConfig.members,
+        help="models per run, a seed ensemble (diagnosis transfer --members)",
     )
     add("--seeds", default="0", help="comma-separated seeds of the simulated sets and training")
     add("--threads", type=int, default=1)
@@ -406,8 +415,14 @@ def _bench(args, work: Path, grades: GroupTable | None) -> int:
                 targets[position] = target
             for method, k in jobs:
                 stem = method if k is None else f"{method}{k}"
+                if stem == "none" and ("adabn", None) in jobs:
+                    continue  # the adabn run's source-only model is the none model
                 out = work / f"run_{target.prefix}_{stem}_{seed}"
                 result = transfer_run(args, target, method, source, out, seed, k)
+                if stem == "adabn" and ("none", None) in jobs:
+                    report = result.metrics["source_only_report"]
+                    none = Run(report, result.seconds, None, result.test_samples)
+                    rows.setdefault((target.name, "none"), []).append(none)
                 rows.setdefault((target.name, stem), []).append(result)
                 if figures:
                     prefix = "" if target.name == "CWRU" else f"{target.prefix}_"

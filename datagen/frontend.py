@@ -38,7 +38,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import median_filter
 from scipy.signal import zoom_fft
 from scipy.signal.windows import tukey
 
@@ -90,8 +89,9 @@ def refine_speed(
     """The shaft speed of `x` [..., W] (channels summed) within +/- `search` x `nominal_rpm`.
 
     The amplitude spectrum (Hann window, zero-padded x SPEED_PADDING) is taken in log10 and
-    its running median over FLOOR_WIDTH_HZ subtracted; each candidate speed scores the mean of
-    that height at its first `harmonics` shaft harmonics below fs / 2 (at least 2); the best
+    its floor (medians over FLOOR_WIDTH_HZ, `block_median_floor`) subtracted; each candidate
+    speed scores the mean of that height, clipped to +/- HEIGHT_CLIP, at its first
+    `harmonics` shaft harmonics below fs / 2 (at least 2); the best
     candidate wins when it scores SHAFT_LINE_MIN or more, else the nominal speed is returned
     with ``found`` False.
 
@@ -140,8 +140,7 @@ def refine_speed(
     spectrum = np.abs(np.fft.rfft((x - x.mean(axis=-1, keepdims=True)) * taper, padded, axis=-1))
     log_spectrum = np.log10(spectrum.sum(axis=0) + 1e-30)
     step = fs / padded
-    floor = median_filter(log_spectrum, size=max(3, int(FLOOR_WIDTH_HZ / step)), mode="nearest")
-    height = log_spectrum - floor
+    height = log_spectrum - block_median_floor(log_spectrum, max(3, int(FLOOR_WIDTH_HZ / step)))
     candidates = nominal_rpm / 60 * np.linspace(1 - search, 1 + search, SPEED_GRID)
     orders = np.arange(1, usable + 1)
     bins = np.rint(np.outer(candidates, orders) / step).astype(np.int64)
@@ -156,6 +155,15 @@ def edge_tapered(x: np.ndarray) -> np.ndarray:
     """`x` [..., W] with its mean removed and EDGE_TAPER of it Tukey-tapered."""
     x = np.asarray(x, dtype=np.float64)
     return (x - x.mean(axis=-1, keepdims=True)) * tukey(x.shape[-1], EDGE_TAPER)
+
+
+def block_median_floor(values: np.ndarray, block: int) -> np.ndarray:
+    """A running floor of `values` [n]: the median of each run of `block` values, interpolated
+    linearly between the runs' centres (a running median's shape at a fraction of its cost)."""
+    n_blocks = max(1, values.size // block)
+    medians = np.median(values[: n_blocks * block].reshape(n_blocks, -1), axis=1)
+    centres = (np.arange(n_blocks) + 0.5) * (values.size / n_blocks)
+    return np.interp(np.arange(values.size), centres, medians)
 
 
 def prewhiten(x: np.ndarray) -> np.ndarray:

@@ -719,7 +719,12 @@ def _add_transfer(commands) -> None:
     _groups_option(parser)
     parser.add_argument("--source", type=Path, required=True, help="labelled source (HDF5)")
     parser.add_argument("--target", type=Path, required=True, help="target dataset (HDF5)")
-    parser.add_argument("--method", choices=TRANSFER_METHODS, required=True)
+    parser.add_argument(
+        "--method",
+        choices=TRANSFER_METHODS,
+        default=TransferConfig.method,
+        help=f"default {TransferConfig.method} (the best measured: docs/experiments.md)",
+    )
     parser.add_argument("--out", type=Path, required=True, help="run directory")
     parser.add_argument(
         "--model", choices=MODELS, default=DEFAULTS["model"], help=f"default {DEFAULTS['model']}"

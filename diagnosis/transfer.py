@@ -107,7 +107,8 @@ class TransferConfig:
     Parameters
     ----------
     method : str
-        One of `TRANSFER_METHODS`: ``none`` (the source-only model), ``adabn``, ``coral``,
+        One of `TRANSFER_METHODS` (default ``adabn``, the best measured on the development
+        rigs, docs/experiments.md): ``none`` (the source-only model), ``adabn``, ``coral``,
         ``mmd``, ``dann`` (unsupervised, on the unlabelled target windows) or ``finetune``
         (on `target_labels` labelled target windows per class); module docstring.
     training : TrainConfig
@@ -155,7 +156,7 @@ class TransferConfig:
        2016: ``dann``.
     """
 
-    method: str
+    method: str = "adabn"
     training: TrainConfig = field(default_factory=TrainConfig)
     target_labels: int | None = None
     adapt_weight: float = 1.0
@@ -325,8 +326,9 @@ def transfer(
     dict
         The metrics written to ``metrics.json``: ``report``, the evaluation report on the
         target's test windows (`diagnosis.evaluation.evaluate`'s keys), and
-        ``source_only_balanced_accuracy`` (and ``_accuracy``, ``_macro_f1``), the model
-        before adaptation, beside the method, split and window records.
+        ``source_only_balanced_accuracy`` (and ``_accuracy``, ``_macro_f1``; the whole report
+        as ``source_only_report``), the model before adaptation, beside the method, split and
+        window records.
 
     Raises
     ------
@@ -456,6 +458,7 @@ def transfer(
         "source_only_balanced_accuracy": baseline["balanced_accuracy"],
         "source_only_accuracy": baseline["accuracy"],
         "source_only_macro_f1": baseline["macro_f1"],
+        "source_only_report": baseline,
         "groups": None if groups is None else groups.path.name,
         "adaptation": adaptation,
         "report": report,

@@ -105,6 +105,7 @@ def test_adabn_and_coral_beat_the_source_only_model_on_a_shifted_domain(shifted_
         assert metrics["report"]["accuracy"] >= none["report"]["accuracy"] + 0.15, method
         # the same seed gives the same source-only model inside every run
         assert metrics["source_only_accuracy"] == none["report"]["accuracy"]
+        assert metrics["source_only_report"] == none["report"]
         assert metrics["protocol"].startswith("transductive")
         assert metrics["test"]["adaptation_windows"] == metrics["test"]["windows"] == 270
 
