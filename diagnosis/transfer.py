@@ -107,7 +107,7 @@ class TransferConfig:
     Parameters
     ----------
     method : str
-        One of `TRANSFER_METHODS` (default ``adabn``, the best measured on the development
+        One of `TRANSFER_METHODS` (default ``none``, the best measured on the development
         rigs, docs/experiments.md): ``none`` (the source-only model), ``adabn``, ``coral``,
         ``mmd``, ``dann`` (unsupervised, on the unlabelled target windows) or ``finetune``
         (on `target_labels` labelled target windows per class); module docstring.
@@ -156,7 +156,7 @@ class TransferConfig:
        2016: ``dann``.
     """
 
-    method: str = "adabn"
+    method: str = "none"
     training: TrainConfig = field(default_factory=TrainConfig)
     target_labels: int | None = None
     adapt_weight: float = 1.0
