@@ -5,6 +5,8 @@ A run directory (`diagnosis train --out DIR`) holds one model file:
 - ``model.pt`` for the neural models (`diagnosis.models`): a dict of plain Python values and
   tensors written with `torch.save`, loadable with ``torch.load(path, weights_only=True)``
   (no pickled code);
+- ``model.json`` for the envelope method (`diagnosis.envelope`): the same dict as JSON text,
+  its thresholds under ``"thresholds"``; numbers and names only, read with `json.loads`;
 - ``model.skops`` for the scikit-learn baselines (`diagnosis.baselines`): the same dict with
   the fitted Pipeline under ``"estimator"`` in place of ``"state_dict"``, written with
   `skops.io.dump`. skops rebuilds objects without unpickling: loading refuses any type
@@ -38,6 +40,7 @@ lists the members' models; every command that reads a model reads it.
 from __future__ import annotations
 
 import hashlib
+import json
 import pickle
 from collections.abc import Sequence
 from pathlib import Path
@@ -49,12 +52,15 @@ import torch
 from datagen import __version__
 from datagen.io import atomic_output, read_dataset
 
+from .envelope import EnvelopeClassifier
 from .estimators import BaselineClassifier, Classifier, NeuralClassifier
 from .models import ENSEMBLE, Ensemble
 
 FORMAT = "bearingsim-diagnosis-model"
 FORMAT_VERSION = 1
-MODEL_FILES = {kind.file_name: kind for kind in (NeuralClassifier, BaselineClassifier)}
+MODEL_FILES = {
+    kind.file_name: kind for kind in (NeuralClassifier, BaselineClassifier, EnvelopeClassifier)
+}
 """Model file name in a run directory -> the `Classifier` it holds."""
 TORCH_FILE = NeuralClassifier.file_name
 SKLEARN_FILE = BaselineClassifier.file_name
@@ -143,7 +149,11 @@ def _dump_skops(content: dict, path: Path) -> None:
     skops.io.dump(content, path)
 
 
-_WRITERS = {".pt": torch.save, ".skops": _dump_skops}
+def _dump_json(content: dict, path: Path) -> None:
+    path.write_text(json.dumps(content, indent=2) + "\n")
+
+
+_WRITERS = {".pt": torch.save, ".skops": _dump_skops, ".json": _dump_json}
 """Model file suffix -> the writer of its checkpoint dict."""
 
 
@@ -212,7 +222,9 @@ def _model_file(path: Path) -> Path:
     if path.suffix == ".joblib":
         _refuse_joblib(path)
     if path.suffix not in _KINDS:
-        raise CheckpointError(f"{path}: a model file ends in .pt (torch) or .skops (scikit-learn)")
+        raise CheckpointError(
+            f"{path}: a model file ends in .pt (torch), .skops (scikit-learn) or .json (envelope)"
+        )
     return path
 
 
@@ -254,7 +266,15 @@ def _read_torch(path: Path) -> object:
         ) from None
 
 
-_READERS = {".pt": _read_torch, ".skops": _read_skops}
+def _read_json(path: Path) -> object:
+    """The content of a JSON model file (plain values; nothing is executed)."""
+    try:
+        return json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CheckpointError(f"{path}: not a {FORMAT} file (not JSON: {error})") from None
+
+
+_READERS = {".pt": _read_torch, ".skops": _read_skops, ".json": _read_json}
 """Model file suffix -> the reader of its content."""
 
 

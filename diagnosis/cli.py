@@ -1,5 +1,5 @@
-"""The ``diagnosis`` command line: train, evaluate, predict, ensemble, benchmark, fetch,
-import, transfer (docs/diagnosis.md).
+"""The ``diagnosis`` command line: train, evaluate, predict, ensemble, benchmark, envelope,
+fetch, import, transfer (docs/diagnosis.md).
 
 Same conventions as ``datagen``: COMMANDS lists one function per subcommand, each adds its
 subparser and sets ``run``. Input errors (options, missing or malformed dataset and model
@@ -25,6 +25,7 @@ from contextlib import contextmanager
 from dataclasses import fields
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from datagen import __version__
@@ -37,6 +38,7 @@ from datagen.cliutil import (
     overwrite_option,
     run_command,
 )
+from datagen.frontend import SPEED_SEARCH
 from datagen.io import atomic_output
 
 from . import importers
@@ -56,16 +58,20 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from .data import SPLIT_METHODS
+from .data import SPLIT_METHODS, read_metadata
+from .envelope import ENVELOPE, HARMONICS, EnvelopeClassifier, envelope_model, healthy_background
 from .evaluation import (
     DEFAULT_BANDS,
+    dataset_report,
     evaluate,
     format_report,
     prediction_rows,
+    recording_report,
+    summary_lines,
     write_json,
 )
 from .fetch import DATASETS, RETRIES, fetch_dataset
-from .groups import read_groups
+from .groups import read_groups, recording_groups
 from .models import MODELS
 from .plots import plot_confusion
 from .representations import REPRESENTATIONS, OrderSpectrum
@@ -78,8 +84,11 @@ from .training import (
     METHODS,
     METRICS_FILE,
     TrainConfig,
+    reference_rpm,
     resolve_device,
+    resolve_windows,
     train,
+    window_text,
 )
 from .transfer import (
     CONFUSION_FILE,
@@ -96,6 +105,7 @@ from .transfer import (
 TRAIN_FILES = (TORCH_FILE, SKLEARN_FILE, METRICS_FILE, CURVE_FILE)
 """What train writes into its run directory (either model file)."""
 TRANSFER_FILES = (TORCH_FILE, METRICS_FILE, CONFUSION_FILE, EMBEDDING_FILE)
+ENVELOPE_FILES = (EnvelopeClassifier.file_name, METRICS_FILE, CONFUSION_FILE)
 DEFAULTS = {field.name: field.default for field in fields(TrainConfig)}
 """The defaults of train and transfer: TrainConfig's (input None: the model's)."""
 DEFAULT_SNR = "-10,-5,0,5,10"
@@ -769,12 +779,137 @@ def _transfer(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_envelope(commands) -> None:
+    parser = commands.add_parser(
+        "envelope",
+        help="the envelope-analysis baseline: no training, a stated false-alarm probability",
+        description="Score every window of --data by the squared envelope spectrum's lines at "
+        "BPFO, BPFI (with shaft sidebands), BSF and 2xBSF (with cage sidebands) against the "
+        "local floor, with thresholds for the false-alarm probability --false-alarm: from a "
+        "noise model, or from the healthy windows of --background (the windows used are kept "
+        "out of the scored ones). Writes model.json, metrics.json (the report per window and "
+        "per recording) and confusion.png into --out; prints the report.",
+    )
+    parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
+    parser.add_argument("--out", type=Path, required=True, help="run directory")
+    parser.add_argument(
+        "--false-alarm",
+        type=float,
+        default=0.01,
+        help="probability that a healthy window is called faulty (default 0.01)",
+    )
+    parser.add_argument(
+        "--background",
+        type=Path,
+        metavar="REAL.h5",
+        help="set the thresholds from the healthy windows of this file (its samples labelled "
+        "healthy; the same file as --data: the healthy-baseline mode's choice of recordings)",
+    )
+    parser.add_argument(
+        "--background-recordings",
+        type=_names,
+        metavar="IDS",
+        help="comma-separated healthy recording ids of --background to use (default: all, or "
+        "half of them where it is --data)",
+    )
+    parser.add_argument(
+        "--window", default=DEFAULTS["window"], help=f"as in train (default {DEFAULTS['window']})"
+    )
+    parser.add_argument("--hop", help="between window starts (default: the window)")
+    parser.add_argument("--channels", type=_names, help="comma-separated channel names")
+    parser.add_argument(
+        "--harmonics",
+        type=int,
+        default=HARMONICS,
+        help=f"harmonics of each fault line (default {HARMONICS})",
+    )
+    parser.add_argument(
+        "--speed-search",
+        type=float,
+        default=SPEED_SEARCH,
+        help="half-width of the shaft-speed search, a fraction of the stated speed (default "
+        f"{SPEED_SEARCH:g}; 0: every window at its stated speed)",
+    )
+    parser.add_argument(
+        "--bands", type=int, default=DEFAULT_BANDS, help="bands per condition in by_condition"
+    )
+    _groups_option(parser)
+    parser.set_defaults(run=_envelope, threads=None)
+
+
+def _envelope(args: argparse.Namespace) -> int:
+    inputs = [("--data", args.data), ("--background", args.background), ("--groups", args.groups)]
+    check_run_directory(args.out, ENVELOPE_FILES, inputs)
+    if args.background_recordings is not None and args.background is None:
+        raise UsageError("--background-recordings needs --background")
+    with _input_errors():
+        groups = (
+            None if args.groups is None else recording_groups(read_groups(args.groups), args.data)
+        )
+        config, windows = resolve_windows(TrainConfig(window=args.window, hop=args.hop), args.data)
+        given = {
+            "window": args.window,
+            "hop": args.hop,
+            "false_alarm": args.false_alarm,
+            "speed_search": args.speed_search,
+        }
+        model = envelope_model(
+            args.data,
+            window=config.window,
+            hop=config.hop,
+            rpm=windows["rpm"] or reference_rpm(args.data),
+            channels=args.channels,
+            false_alarm=args.false_alarm,
+            harmonics=args.harmonics,
+            speed_search=args.speed_search or None,
+            training={
+                **given,
+                "background": None if args.background is None else args.background.name,
+            },
+        )
+        scored = None
+        if args.background is not None:
+            used, same = healthy_background(args.background, args.data, args.background_recordings)
+            model = model.with_background(model.dataset(args.background, samples=used))
+            if same:
+                scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
+        dataset = model.dataset(args.data, samples=scored)
+        proba = model.predict_proba(dataset)
+    report = dataset_report(dataset, proba, model.label_names, args.bands, groups)
+    recordings = recording_report(dataset, proba, model.label_names, args.bands, groups)
+    metrics = {
+        "model": ENVELOPE,
+        "windows": windows,
+        "false_alarm": args.false_alarm,
+        "threshold": model.config["threshold"],
+        "thresholds": model.model,
+        "test": {"samples": np.unique(dataset.samples).tolist(), "windows": len(dataset)},
+        "report": report,
+        "recordings": recordings,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json(args.out / METRICS_FILE, metrics)
+    plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
+    path = save_checkpoint(args.out, model)
+    print(format_report(report))
+    units = sum(map(sum, recordings["confusion"]))
+    print(f"\nper recording ({units} recordings, the majority of their windows):")
+    print("\n".join(summary_lines(recordings)))
+    print(
+        f"wrote {path}: thresholds {model.config['threshold']['method']} for a false-alarm "
+        f"probability {args.false_alarm:g} per window, {window_text(windows)}",
+        file=sys.stderr,
+    )
+    return 0
+
+
 COMMANDS = (
     _add_train,
     _add_evaluate,
     _add_predict,
     _add_ensemble,
     _add_benchmark,
+    _add_envelope,
     _add_fetch,
     _add_import,
     _add_transfer,

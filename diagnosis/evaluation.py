@@ -221,6 +221,37 @@ def dataset_report(
     )
 
 
+def recording_report(
+    dataset: WindowDataset,
+    proba: np.ndarray,
+    model_labels: Sequence[str],
+    bands: int = DEFAULT_BANDS,
+    groups: dict[str, Sequence] | None = None,
+) -> dict:
+    """`classification_report` of the recordings of `dataset`'s windows rather than of the
+    windows: a recording (condition ``recording``, else a sample) is one unit, its
+    probabilities the mean of its windows' `proba` [M, K] (so one-hot decisions vote), its
+    conditions its first window's."""
+    ids = dataset.conditions.get(RECORDING_CONDITION, dataset.samples.astype(np.float64))
+    _, first, unit = np.unique(
+        np.stack([ids, dataset.labels]), axis=1, return_index=True, return_inverse=True
+    )
+    unit = unit.ravel()
+    mean = np.zeros((first.size, proba.shape[1]))
+    np.add.at(mean, unit, proba)
+    mean /= np.bincount(unit)[:, None]
+    return classification_report(
+        dataset.labels[first],
+        dataset.label_names,
+        mean.argmax(axis=1),
+        model_labels,
+        {name: values[first] for name, values in dataset.conditions.items()},
+        dataset.condition_units,
+        bands,
+        groups,
+    )
+
+
 def evaluate(
     model: Classifier | str | Path,
     data: str | Path,
@@ -280,7 +311,7 @@ def _recalls(recall: dict[str, float]) -> str:
     return ", ".join(f"{name} {value:.3f}" for name, value in recall.items())
 
 
-def _summary_lines(report: dict) -> list[str]:
+def summary_lines(report: dict) -> list[str]:
     """Balanced accuracy, per-class recall and the healthy false alarms, then accuracy: the
     figures that a rare healthy class cannot hide come first."""
     present = {
@@ -334,7 +365,7 @@ def format_report(report: dict) -> str:
         the groups' figures, one per line.
     """
     width = max(len(name) for name in report["labels"]) + 2
-    lines = [*_summary_lines(report), ""]
+    lines = [*summary_lines(report), ""]
     lines.append(f"{'class':<{width}} precision  recall      f1  support")
     for name, entry in report["per_class"].items():
         cells = [

@@ -1,0 +1,535 @@
+"""The textbook envelope-analysis baseline (`diagnosis envelope`): no training, a decision with
+a stated false-alarm probability.
+
+Every window goes through the front end of the learned methods (`datagen.frontend.ses_orders`:
+refined speed, cepstral pre-whitening, the kurtogram's band, the squared envelope spectrum in
+orders) on a finer order axis (bins a quarter of the order resolution 1 / R apart, R the
+window's shaft revolutions at the reference speed). The spectrum is divided by its running
+median over +/- FLOOR_ORDERS (the local noise floor), so that a bin of Gaussian noise has
+height h with P(h > t) = exp(-t^2 ln 2) (a Rayleigh magnitude in units of its median; Randall
+& Antoni 2011, sec. 3.3, the squared envelope of Gaussian noise).
+
+Lines (`fault_lines`, orders of the shaft speed; `datagen.geometry`): outer race k BPFO; inner
+race k BPFI and k BPFI +/- 1 (shaft sidebands); ball BSF, k 2 BSF and k 2 BSF +/- FTF (cage
+sidebands); k = 1 .. harmonics. Each line is searched within +/- (0.5 / R + slip x order):
+half the resolution and the rolling elements' slip (1-2 %, Randall & Antoni 2011, sec. 2.2),
+which also covers the speed estimate's error (under 0.5 %, tests/test_frontend.py). A line
+whose search interval overlaps one of another family or a shaft harmonic's (+/- 1 / R) is
+excluded for both: its height cannot say which fault it is.
+
+Statistic of a family: T = sum over its lines of ln 2 x h_max^2, h_max the largest height
+within the line's interval (the largest over the channels). Under Gaussian noise each term is
+about the largest of n independent unit exponentials, n = the interval's width x R (its
+resolution cells), and the law of T is their convolution (`null_survival`); the
+exponential's scale TAIL_SCALE is calibrated once on Gaussian noise. Thresholds (`threshold`
+of the model's config):
+
+- ``analytic``: T's (1 - alpha / (K C)) quantile under that noise model, K families, C
+  channels (Bonferroni: a window of noise is called faulty with probability <= alpha);
+- ``empirical``: from the healthy windows of a background (`with_background`), the
+  (1 - alpha / K) quantile of each family's T over them (a constant false-alarm rate from the
+  machine's own null), where they number at least K / alpha;
+- ``scaled``: with fewer background windows (but at least MIN_BACKGROUND), the analytic
+  threshold times the ratio of the background's median T to the noise model's median, when
+  above one: the null's shape from the noise model, its level from the machine.
+
+Decision: healthy where no family's T exceeds its threshold, else the family with the largest
+T / threshold. `predict_proba` is that decision one-hot, so a recording's mean over its
+windows is the share of its windows per decision and its argmax the majority vote (a tie goes
+to healthy, the first class).
+
+A window whose shaft comb is not found, or found at the edge of the speed search (the speed
+may lie outside it), is scored at the stated speed, and a warning names its recording: the
+documented fallback of the front end, never silent.
+
+References
+----------
+.. [1] R. B. Randall, J. Antoni, "Rolling element bearing diagnostics - a tutorial", Mech.
+   Syst. Signal Process. 25 (2011) 485-520.
+.. [2] W. A. Smith, R. B. Randall, "Rolling element bearing diagnostics using the Case Western
+   Reserve University data: A benchmark study", Mech. Syst. Signal Process. 64-65 (2015)
+   100-131: the envelope analysis of the benchmark, lines judged against the local floor.
+.. [3] J. Antoni, "Fast computation of the kurtogram for the detection of transient faults",
+   Mech. Syst. Signal Process. 21 (2007) 108-124.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import median_filter
+from scipy.signal import fftconvolve
+
+from datagen.baseline import HEALTHY, choose_segments, recording_text
+from datagen.frontend import SPEED_GRID, SPEED_SEARCH, ses_orders
+from datagen.geometry import BearingGeometry, characteristic_frequencies
+from datagen.match import file_sha256
+
+from .data import WindowDataset, read_metadata
+from .estimators import Classifier
+
+ENVELOPE = "envelope"
+"""The method's name (model name in its checkpoint, a method of `diagnosis benchmark`)."""
+CLASSES = (HEALTHY, "inner", "outer", "ball")
+"""Its classes, healthy first (a tie of the per-recording vote goes to healthy)."""
+FAMILIES = ("inner", "outer", "ball")
+HARMONICS = 3
+SLIP = 0.015
+"""Half-width of a line's search interval beyond the resolution, a fraction of its order."""
+FLOOR_ORDERS = 2.0
+"""Half-width of the running median that is the local floor, orders."""
+BINS_PER_RESOLUTION = 4
+SHAFT_GUARD = 2.0
+"""Half-width around a shaft harmonic that no line is searched in, in resolution cells 1 / R:
+the Hann main lobe of a shaft line (its side lobes are 31 dB down)."""
+TAIL_SCALE = 1.13
+"""Scale of the unit exponential of a bin in the noise model, calibrated once on Gaussian
+noise (3420 family statistics: 12 and 64 kHz, 6205 and 6203, windows of 10 and 20
+revolutions; at 1.13 the rate of T above its 0.1 ... 0.001 quantile is 0.74-1.17 x the
+stated one): the squared envelope spectrum's tail is a little heavier than a Rayleigh
+magnitude's, its floor being a median of a few dozen correlated bins and its band the
+kurtogram's most impulsive one."""
+MIN_BACKGROUND = 3
+"""Fewest healthy background windows a threshold is set from (the median of three)."""
+NULL_STEP = 0.01
+"""Grid step of the noise model's law of T (units of ln 2 h^2)."""
+THRESHOLD_METHODS = ("analytic", "empirical", "scaled")
+NOT_TRAINED = f"{ENVELOPE}: no weights to train; diagnosis envelope sets its thresholds"
+
+
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def fault_orders(geometry: BearingGeometry) -> dict[str, float]:
+    """BPFO, BPFI, BSF and FTF of `geometry` in orders (multiples of the shaft speed)."""
+    rates = characteristic_frequencies(geometry, 1.0)
+    return {name: float(rates[name]) for name in ("bpfo", "bpfi", "bsf", "ftf")}
+
+
+def _subtract(segments: list[list[float]], low: float, high: float) -> list[list[float]]:
+    """`segments` ([low, high] order intervals) less the interval [low, high]."""
+    rest = []
+    for a, b in segments:
+        rest += [[a, min(b, low)]] if a < low else []
+        rest += [[max(a, high), b]] if b > high else []
+    return [[a, b] for a, b in rest if b > a]
+
+
+def fault_lines(
+    orders: dict[str, float], revolutions: float, harmonics: int = HARMONICS, slip: float = SLIP
+) -> tuple[dict[str, list[dict]], list[dict]]:
+    """The lines of each family (module docstring) for a window of `revolutions` shaft
+    revolutions: ({family: [{"name", "order", "segments", "cells"}]}, the excluded lines with
+    what they overlap). A line's `segments` are the [low, high] orders it is searched in: its
+    interval less those of the other families' lines and less +/- SHAFT_GUARD / R around
+    every shaft harmonic; `cells` = their width x R (at least 1); a line left less
+    than a bin is excluded. `orders`: `fault_orders`. Raises ValueError where a family keeps
+    no line (a window too short to resolve them)."""
+    if not revolutions > 0 or harmonics < 1 or not 0 <= slip < 0.5:
+        raise ValueError(
+            f"envelope lines: revolutions {revolutions!r} > 0, harmonics {harmonics!r} >= 1 and "
+            f"slip {slip!r} in [0, 0.5) expected"
+        )
+    bpfo, bpfi, bsf, ftf = (orders[name] for name in ("bpfo", "bpfi", "bsf", "ftf"))
+    wanted = {"outer": [], "inner": [], "ball": [("BSF", bsf)]}
+    for k in range(1, harmonics + 1):
+        wanted["outer"].append((f"{k}xBPFO", k * bpfo))
+        wanted["inner"] += [(f"{k}xBPFI", k * bpfi)]
+        wanted["inner"] += [(f"{k}xBPFI{sign}1", k * bpfi + s) for sign, s in (("-", -1), ("+", 1))]
+        wanted["ball"] += [(f"{2 * k}xBSF", 2 * k * bsf)]
+        wanted["ball"] += [
+            (f"{2 * k}xBSF{sign}FTF", 2 * k * bsf + s * ftf) for sign, s in (("-", -1), ("+", 1))
+        ]
+    resolution = 1.0 / revolutions
+    lines = []
+    for family in FAMILIES:
+        for name, order in wanted[family]:
+            tolerance = 0.5 * resolution + slip * order
+            lines.append((family, name, order, order - tolerance, order + tolerance))
+    guard = SHAFT_GUARD * resolution
+    top = max(line[-1] for line in lines)
+    shafts = [(f"{k}x shaft", k - guard, k + guard) for k in range(1, math.ceil(top + guard) + 1)]
+    kept = {family: [] for family in FAMILIES}
+    excluded = []
+    for family, name, order, low, high in lines:
+        segments, near = [[low, high]], []
+        others = [(n, a, b) for f, n, _, a, b in lines if f != family] + shafts
+        for other, a, b in others:
+            if a < high and b > low:
+                segments = _subtract(segments, a, b)
+                near.append(other)
+        width = sum(b - a for a, b in segments)
+        if width < resolution / BINS_PER_RESOLUTION:
+            excluded.append({"family": family, "name": name, "order": order, "near": near})
+            continue
+        cells = max(1.0, width * revolutions)
+        kept[family].append({"name": name, "order": order, "segments": segments, "cells": cells})
+    empty = [family for family in FAMILIES if not kept[family]]
+    if empty:
+        raise ValueError(
+            f"envelope: a window of {revolutions:.3g} revolutions (order resolution "
+            f"{resolution:.3g}) leaves family(ies) {', '.join(empty)} no line clear of the "
+            "others' and the shaft harmonics'; use a longer window (e.g. 10rev)"
+        )
+    return kept, excluded
+
+
+def null_survival(cells, grid: np.ndarray) -> np.ndarray:
+    """P(T > grid) under the noise model: T the sum of independent maxima of `cells[l]`
+    exponentials of scale TAIL_SCALE each (CDF (1 - exp(-s / TAIL_SCALE))^n). `grid`: 0,
+    NULL_STEP, ... (units of ln 2 h^2)."""
+    law = np.zeros(grid.size)
+    law[0] = 1.0
+    for n in cells:
+        cdf = (-np.expm1(-grid / TAIL_SCALE)) ** n
+        law = fftconvolve(law, np.diff(cdf, prepend=0.0))[: grid.size].clip(0)
+    return (1.0 - np.cumsum(law)).clip(0)
+
+
+def _null_grid(cells) -> np.ndarray:
+    top = TAIL_SCALE * (
+        40.0 + sum(math.log(n) + 10.0 for n in cells)
+    )  # survival far below 1e-9 beyond
+    return np.arange(0.0, top, NULL_STEP)
+
+
+def analytic_threshold(cells, probability: float) -> float:
+    """The T exceeded with `probability` under the noise model (`null_survival`)."""
+    grid = _null_grid(cells)
+    return float(grid[np.argmax(null_survival(cells, grid) <= probability)])
+
+
+def null_median(cells) -> float:
+    """The median of T under the noise model."""
+    return analytic_threshold(cells, 0.5)
+
+
+def family_statistics(spectra: np.ndarray, order_axis: np.ndarray, lines: dict) -> np.ndarray:
+    """[len(FAMILIES)] statistics T of one window's spectra [C, n_bins] at `order_axis`
+    (module docstring): heights over the local floor, largest over the channels."""
+    step = order_axis[1] - order_axis[0]
+    floor = median_filter(spectra, size=(1, 2 * round(FLOOR_ORDERS / step) + 1), mode="nearest")
+    heights = spectra / np.where(floor > 0, floor, 1.0)
+    result = np.empty(len(FAMILIES))
+    for f, family in enumerate(FAMILIES):
+        terms = [heights[:, _searched(order_axis, line)].max(axis=1) for line in lines[family]]
+        result[f] = (math.log(2) * np.square(terms)).sum(axis=0).max()
+    return result
+
+
+def _searched(order_axis: np.ndarray, line: dict) -> np.ndarray:
+    """The bins of `order_axis` in the line's segments (at least the nearest one)."""
+    inside = np.zeros(order_axis.size, dtype=bool)
+    for low, high in line["segments"]:
+        inside |= (order_axis >= low) & (order_axis <= high)
+    if not inside.any():
+        inside[np.argmin(np.abs(order_axis - np.mean(line["segments"][0])))] = True
+    return inside
+
+
+class EnvelopeClassifier(Classifier):
+    """The envelope baseline behind the `Classifier` interface: `model` holds the thresholds
+    ({family: T}); its config (``meta["model"]["config"]``) the lines, the front end's
+    settings, the false-alarm probability and how the thresholds were set. Saved as JSON
+    (``model.json``, `diagnosis.checkpoint`): numbers and names only."""
+
+    kind = ENVELOPE
+    file_name = "model.json"
+    weights_key = "thresholds"
+    distributed = False
+
+    def __init__(self, meta, model=None, path=None, log: Callable[[str], None] = _stderr):
+        super().__init__(meta, model, path)
+        self.log = log
+
+    @classmethod
+    def analytic(
+        cls,
+        meta: dict,
+        geometry: BearingGeometry,
+        rpm: float,
+        false_alarm: float,
+        harmonics: int = HARMONICS,
+        slip: float = SLIP,
+        speed_search: float | None = SPEED_SEARCH,
+    ) -> EnvelopeClassifier:
+        """The model with analytic thresholds. `meta`: `diagnosis.checkpoint.checkpoint_dict`
+        of it, whose ``input`` (raw windows) sets the window; `rpm`: the reference speed the
+        window's revolutions are counted at; `speed_search`: the front end's (None: every window
+        at its stated speed). Raises ValueError for a false-alarm probability
+        outside (0, 0.5) or a window too short for the lines."""
+        if not 0 < false_alarm < 0.5:
+            raise ValueError(f"false-alarm probability must be in (0, 0.5), got {false_alarm!r}")
+        window, fs, channels = (meta["input"][key] for key in ("window", "fs", "channels"))
+        revolutions = window * rpm / 60 / fs
+        orders = fault_orders(geometry)
+        lines, excluded = fault_lines(orders, revolutions, harmonics, slip)
+        top = max(line["segments"][-1][1] for group in lines.values() for line in group)
+        max_order = top + FLOOR_ORDERS
+        per_test = false_alarm / (len(FAMILIES) * len(channels))
+        config = {
+            "false_alarm": false_alarm,
+            "harmonics": harmonics,
+            "slip": slip,
+            "rpm": rpm,
+            "revolutions": revolutions,
+            "bearing": geometry.name,
+            "orders": orders,
+            "lines": lines,
+            "excluded": excluded,
+            "front_end": {
+                "max_order": max_order,
+                "n_bins": math.ceil(max_order * revolutions * BINS_PER_RESOLUTION) + 1,
+                "speed_search": speed_search,
+            },
+            "threshold": {"method": "analytic", "per_test": per_test, "background": None},
+        }
+        meta = {**meta, "model": {"name": ENVELOPE, "config": config}}
+        meta["label_names"] = list(CLASSES)
+        thresholds = {
+            family: analytic_threshold([line["cells"] for line in lines[family]], per_test)
+            for family in FAMILIES
+        }
+        return cls(meta, thresholds)
+
+    @property
+    def config(self) -> dict:
+        return self.meta["model"]["config"]
+
+    def statistics(self, dataset: WindowDataset) -> np.ndarray:
+        """[M, len(FAMILIES)] family statistics of the windows of `dataset` (raw windows, as
+        `dataset()` gives them); warns (`log`) naming the recordings scored at the stated
+        speed. Raises ValueError naming the file where it has no positive rpm, another
+        bearing, or a window the front end cannot take."""
+        self._check_dataset(dataset)
+        front = self.config["front_end"]
+        order_axis = np.linspace(0.0, front["max_order"], front["n_bins"])
+        search = front["speed_search"]
+        edge = math.inf if search is None else search * (1 - 1 / (SPEED_GRID - 1))
+        stated = []
+        result = np.empty((len(dataset), len(FAMILIES)))
+        for i in range(len(dataset)):
+            window = dataset[i][0].numpy().astype(np.float64)
+            rpm = float(dataset.conditions["rpm"][i])
+            try:
+                spectra, speed, _ = ses_orders(
+                    window,
+                    dataset.fs,
+                    rpm,
+                    max_order=front["max_order"],
+                    n_bins=front["n_bins"],
+                    speed_search=search,
+                )
+            except ValueError as error:
+                raise ValueError(f"{dataset.path}: sample {dataset.samples[i]}: {error}") from None
+            if search is not None and (not speed.found or abs(speed.rpm / rpm - 1) >= edge):
+                if speed.found:  # the comb's best fit at the search's edge: not trusted
+                    spectra, _, _ = ses_orders(
+                        window,
+                        dataset.fs,
+                        rpm,
+                        max_order=front["max_order"],
+                        n_bins=front["n_bins"],
+                        speed_search=None,
+                    )
+                stated.append(i)
+            result[i] = family_statistics(spectra, order_axis, self.config["lines"])
+        if stated:
+            self.log(
+                f"warning: {dataset.path}: {len(stated)} of {len(dataset)} windows scored at the "
+                f"stated speed (no shaft comb within +/- {100 * search:g} %, or at its edge): "
+                f"recordings {_recordings_text(dataset, stated)}"
+            )
+        return result
+
+    def _check_dataset(self, dataset: WindowDataset) -> None:
+        rpm = dataset.conditions.get("rpm")
+        if rpm is None or not np.all(rpm > 0):
+            raise ValueError(
+                f"{dataset.path}: the envelope method needs the condition 'rpm' (> 0, the "
+                "stated shaft speed of every sample)"
+            )
+        orders = fault_orders(read_metadata(dataset.path).bearing)
+        if not np.allclose(list(orders.values()), list(self.config["orders"].values())):
+            raise ValueError(
+                f"{dataset.path}: bearing with fault orders {orders} differs from the model's "
+                f"{self.config['bearing']} ({self.config['orders']})"
+            )
+
+    def with_background(self, dataset: WindowDataset) -> EnvelopeClassifier:
+        """This model with thresholds from the healthy windows of `dataset` (every window
+        taken as healthy): ``empirical`` or ``scaled`` (module docstring). Raises ValueError
+        with fewer than MIN_BACKGROUND windows."""
+        if len(dataset) < MIN_BACKGROUND:
+            raise ValueError(
+                f"--background {dataset.path}: {len(dataset)} healthy window(s), fewer than the "
+                f"{MIN_BACKGROUND} a threshold is set from; give more healthy recordings or a "
+                "shorter --window"
+            )
+        values = self.statistics(dataset)
+        per_family = self.config["false_alarm"] / len(FAMILIES)
+        needed = math.ceil(1 / per_family)
+        thresholds = {}
+        if len(dataset) >= needed:
+            method = "empirical"
+            for f, family in enumerate(FAMILIES):
+                quantile = np.quantile(values[:, f], 1 - per_family, method="higher")
+                thresholds[family] = float(quantile)
+        else:
+            method = "scaled"
+            self.log(
+                f"warning: --background {dataset.path}: {len(dataset)} healthy windows, fewer "
+                f"than the {needed} an empirical (1 - {per_family:.3g}) quantile needs: the "
+                "analytic thresholds scaled by the background's median statistic"
+            )
+            for f, family in enumerate(FAMILIES):
+                cells = [line["cells"] for line in self.config["lines"][family]]
+                scale = max(1.0, float(np.median(values[:, f])) / null_median(cells))
+                thresholds[family] = self.model[family] * scale
+        record = {
+            "file": dataset.path.name,
+            "samples": dataset.samples.tolist(),
+            "windows": len(dataset),
+            "median": dict(zip(FAMILIES, np.median(values, axis=0).tolist(), strict=True)),
+        }
+        config = {**self.config, "threshold": {**self.config["threshold"], "method": method}}
+        config["threshold"]["background"] = record
+        meta = {**self.meta, "model": {"name": ENVELOPE, "config": config}}
+        return type(self)(meta, thresholds, self.path, self.log)
+
+    @classmethod
+    def model_config(cls, config, dataset):
+        raise ValueError(NOT_TRAINED)
+
+    def fit(self, train_set, val_set, config, world, device, log):
+        raise ValueError(NOT_TRAINED)
+
+    @property
+    def torch_threads(self):
+        return None
+
+    def decide(self, statistics: np.ndarray) -> np.ndarray:
+        """[M] class indices into CLASSES of the family `statistics` [M, len(FAMILIES)]."""
+        thresholds = np.array([self.model[family] for family in FAMILIES])
+        ratio = statistics / thresholds
+        faulty = ratio.max(axis=1) > 1
+        families = np.array([CLASSES.index(family) for family in FAMILIES])
+        return np.where(faulty, families[ratio.argmax(axis=1)], CLASSES.index(HEALTHY))
+
+    def predict_proba(self, dataset, *, batch_size=256, device="cpu"):
+        # batch_size and device are a neural model's: the decision is computed window by window
+        decisions = self.decide(self.statistics(dataset))
+        return np.eye(len(CLASSES))[decisions]
+
+    def weights(self):
+        return dict(self.model)
+
+    @classmethod
+    def from_weights(cls, meta, weights, path):
+        """The model of `meta` with thresholds `weights`, once both hold what a model
+        writes: a positive finite threshold per family, a method, lines per family."""
+        try:
+            config = meta["model"]["config"]
+            valid = (
+                isinstance(weights, dict)
+                and set(weights) == set(FAMILIES)
+                and all(
+                    isinstance(value, int | float) and math.isfinite(value) and value > 0
+                    for value in weights.values()
+                )
+                and config["threshold"]["method"] in THRESHOLD_METHODS
+                and all(config["lines"][family] for family in FAMILIES)
+                and meta["label_names"] == list(CLASSES)
+            )
+        except (KeyError, TypeError):
+            valid = False
+        if not valid:
+            raise ValueError(f"not an {ENVELOPE} model (thresholds, lines or classes malformed)")
+        return cls(meta, {family: float(weights[family]) for family in FAMILIES}, path)
+
+
+def envelope_model(
+    data: str | Path,
+    *,
+    window: int,
+    rpm: float,
+    hop: int | None = None,
+    channels: list[str] | None = None,
+    false_alarm: float = 0.01,
+    harmonics: int = HARMONICS,
+    slip: float = SLIP,
+    speed_search: float | None = SPEED_SEARCH,
+    training: dict | None = None,
+) -> EnvelopeClassifier:
+    """The analytic model for the files of `data`'s rig: its bearing, rate and channels, raw
+    windows of `window` points (hop `hop`), revolutions counted at `rpm` (rev/min, the
+    reference speed of `diagnosis.training.resolve_windows`); `false_alarm`, `harmonics`,
+    `slip`, `speed_search` as in `EnvelopeClassifier.analytic`; `training`: the record kept as
+    the checkpoint's ``training`` (the options as given). Raises ValueError naming the file
+    (DatasetError, a window longer than its samples, lines the window cannot resolve)."""
+    from .checkpoint import checkpoint_dict, data_fingerprint  # it imports this module
+
+    dataset = WindowDataset(data, channels=channels, window=window, hop=hop)
+    meta = checkpoint_dict(
+        model_name=ENVELOPE,
+        model_config={},
+        label_names=CLASSES,
+        input_config=dataset.input_config,
+        training=training or {},
+        data=data_fingerprint(data),
+    )
+    geometry = read_metadata(data).bearing
+    try:
+        return EnvelopeClassifier.analytic(
+            meta, geometry, rpm, false_alarm, harmonics, slip, speed_search
+        )
+    except ValueError as error:
+        raise ValueError(f"{data}: {error}") from None
+
+
+def healthy_background(
+    background: str | Path, data: str | Path, recordings=None
+) -> tuple[np.ndarray, bool]:
+    """(the healthy samples of `background` a threshold is set from, whether `background` is
+    `data` itself). `recordings`: healthy recording ids to use (None: all; where `background`
+    is the scored file, the rule of the healthy-baseline mode, `datagen.baseline.
+    choose_segments`: half of its healthy recordings, or the first half in time of a single
+    one, so that healthy windows are left to score; the caller keeps the used samples out).
+    Raises ValueError naming the file (no healthy samples, an unknown recording id)."""
+    meta = read_metadata(background)
+    same = file_sha256(background) == file_sha256(data)
+    n = meta.shape[0]
+    conditions = {name: values for name, (values, _) in meta.conditions.items()}
+    recording = conditions.get("recording", np.arange(n, dtype=np.float64))
+    offset = conditions.get("offset_s", np.zeros(n))
+    where = f"--background {background}"
+    if same:
+        used, *_ = choose_segments(
+            meta.labels, meta.label_names, recording, offset, recordings, where
+        )
+        return np.array(used, dtype=np.int64), True
+    if recordings is None:
+        recordings = [recording_text(value) for value in np.unique(recording)]
+    healthy = meta.label_names.index(HEALTHY) if HEALTHY in meta.label_names else -1
+    wanted = {recording_text(value) for value in recordings}
+    used = [
+        i for i in range(n) if meta.labels[i] == healthy and recording_text(recording[i]) in wanted
+    ]
+    if not used:
+        raise ValueError(f"{where}: no {HEALTHY} samples in recordings {', '.join(sorted(wanted))}")
+    return np.array(used, dtype=np.int64), False
+
+
+def _recordings_text(dataset: WindowDataset, windows: list[int]) -> str:
+    ids = dataset.conditions.get("recording")
+    values = dataset.samples[windows] if ids is None else ids[windows]
+    unique = list(dict.fromkeys(np.asarray(values).tolist()))
+    text = ", ".join(f"{value:g}" for value in unique[:20])
+    if ids is None:
+        text = "(no recording ids) samples " + text
+    return text + (f" and {len(unique) - 20} more" if len(unique) > 20 else "")
