@@ -232,6 +232,18 @@ def _searched(order_axis: np.ndarray, line: dict) -> np.ndarray:
     return inside
 
 
+def check_rpm(dataset: WindowDataset) -> np.ndarray:
+    """The stated speeds of `dataset`'s windows, rpm; ValueError naming the file where it has
+    no condition rpm or a speed that is not > 0."""
+    rpm = dataset.conditions.get("rpm")
+    if rpm is None or not np.all(rpm > 0):
+        raise ValueError(
+            f"{dataset.path}: the envelope method needs the condition 'rpm' (> 0, the stated "
+            "shaft speed of every sample)"
+        )
+    return rpm
+
+
 class EnvelopeClassifier(Classifier):
     """The envelope baseline behind the `Classifier` interface: `model` holds the thresholds
     ({family: T}); its config (``meta["model"]["config"]``) the lines, the front end's
@@ -348,12 +360,7 @@ class EnvelopeClassifier(Classifier):
         return result
 
     def _check_dataset(self, dataset: WindowDataset) -> None:
-        rpm = dataset.conditions.get("rpm")
-        if rpm is None or not np.all(rpm > 0):
-            raise ValueError(
-                f"{dataset.path}: the envelope method needs the condition 'rpm' (> 0, the "
-                "stated shaft speed of every sample)"
-            )
+        check_rpm(dataset)
         orders = fault_orders(read_metadata(dataset.path).bearing)
         if not np.allclose(list(orders.values()), list(self.config["orders"].values())):
             raise ValueError(
@@ -457,7 +464,7 @@ def envelope_model(
     data: str | Path,
     *,
     window: int,
-    rpm: float,
+    rpm: float | None = None,
     hop: int | None = None,
     channels: list[str] | None = None,
     false_alarm: float = 0.01,
@@ -468,13 +475,15 @@ def envelope_model(
 ) -> EnvelopeClassifier:
     """The analytic model for the files of `data`'s rig: its bearing, rate and channels, raw
     windows of `window` points (hop `hop`), revolutions counted at `rpm` (rev/min, the
-    reference speed of `diagnosis.training.resolve_windows`); `false_alarm`, `harmonics`,
-    `slip`, `speed_search` as in `EnvelopeClassifier.analytic`; `training`: the record kept as
-    the checkpoint's ``training`` (the options as given). Raises ValueError naming the file
-    (DatasetError, a window longer than its samples, lines the window cannot resolve)."""
+    reference speed of `diagnosis.training.resolve_windows`; None: the median stated speed);
+    `false_alarm`, `harmonics`, `slip`, `speed_search` as in `EnvelopeClassifier.analytic`;
+    `training`: the record kept as the checkpoint's ``training`` (the options as given).
+    Raises ValueError naming the file (DatasetError, no rpm, a window longer than its
+    samples, lines the window cannot resolve)."""
     from .checkpoint import checkpoint_dict, data_fingerprint  # it imports this module
 
     dataset = WindowDataset(data, channels=channels, window=window, hop=hop)
+    rpm = rpm or float(np.median(check_rpm(dataset)))
     meta = checkpoint_dict(
         model_name=ENVELOPE,
         model_config={},

@@ -1,0 +1,211 @@
+"""The envelope baseline (diagnosis/envelope.py): its false-alarm rate holds on Gaussian noise
+and on simulated healthy machines, it finds BPFO, BPFI and 2xBSF on simulated faults, the
+empirical null holds on held-out healthy windows, the model file round-trips, and bad input is
+refused."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+
+from datagen.config import load_config
+from datagen.dataset import write_range
+from datagen.generator import dataset_spec
+from datagen.geometry import bearing
+from datagen.io import write_dataset
+from diagnosis.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from diagnosis.cli import main
+from diagnosis.envelope import (
+    CLASSES,
+    EnvelopeClassifier,
+    envelope_model,
+    fault_lines,
+    fault_orders,
+)
+
+FS = 12000.0
+RPM = 1650.0
+WINDOW = round(10 * 60 / RPM * FS)  # 10 revolutions
+
+
+def within_binomial_99(alarms: int, windows: int, rate: float) -> bool:
+    low, high = binom.interval(0.99, windows, rate)
+    return low <= alarms <= high
+
+
+def quiet(model):
+    model.log = lambda message: None
+    return model
+
+
+def gaussian_noise(path, n):
+    """`n` one-second samples of Gaussian noise at 1500-1800 rpm (2 windows each), recordings
+    of 10 samples."""
+    rng = np.random.default_rng(0)
+    return write_dataset(
+        path,
+        rng.standard_normal((n, 1, int(FS))),
+        fs=FS,
+        labels=np.zeros(n, dtype=int),
+        label_names=["healthy"],
+        channels=["y"],
+        conditions={
+            "rpm": (rng.uniform(1500, 1800, n), "rpm"),
+            "recording": (np.arange(n) // 10, ""),
+        },
+        config_toml="",
+        bearing=bearing("6205"),
+    )
+
+
+@pytest.fixture(scope="module")
+def noise_file(tmp_path_factory):
+    return gaussian_noise(tmp_path_factory.mktemp("envelope") / "noise.h5", 300)
+
+
+@pytest.fixture(scope="module")
+def noise_statistics(noise_file):
+    model = quiet(envelope_model(noise_file, window=WINDOW, rpm=RPM))
+    return model.statistics(model.dataset(noise_file))
+
+
+def simulated(path, classes, samples, seed, *overrides):
+    sets = [
+        "simulation.duration=1.0",
+        f"simulation.fs={FS}",
+        "simulation.settle=0.1",
+        "simulation.channels=['y']",
+        "randomize.rpm=[1500, 1800]",
+        "randomize.resonance_frequency=[2000, 5000]",
+        "background.enabled=true",
+        "dataset.classes=" + json.dumps(classes),
+        *overrides,
+    ]
+    write_range(
+        dataset_spec(load_config("configs/generic.toml", sets), "--set"), path, seed, 0, samples
+    )
+    return path
+
+
+@pytest.mark.parametrize("false_alarm", [0.05, 0.01])
+def test_the_false_alarm_rate_on_gaussian_noise_is_the_stated_one(
+    noise_file, noise_statistics, false_alarm
+):
+    model = quiet(envelope_model(noise_file, window=WINDOW, rpm=RPM, false_alarm=false_alarm))
+    decisions = model.decide(noise_statistics)
+    alarms = int(np.sum(decisions != CLASSES.index("healthy")))
+    assert within_binomial_99(alarms, decisions.size, false_alarm), (alarms, decisions.size)
+
+
+def test_the_false_alarm_rate_holds_on_simulated_healthy_machines(tmp_path):
+    path = simulated(tmp_path / "healthy.h5", ["healthy"], 60, 4)
+    model = quiet(envelope_model(path, window=WINDOW, rpm=RPM, false_alarm=0.05))
+    proba = model.predict_proba(model.dataset(path))
+    alarms = int(np.sum(proba.argmax(axis=1) != 0))
+    assert within_binomial_99(alarms, len(proba), 0.05), (alarms, len(proba))
+
+
+@pytest.mark.parametrize(
+    "fault, overrides",
+    [
+        ("outer", ["randomize.outer_width=[1.0e-3, 2.0e-3]"]),
+        ("inner", ["randomize.inner_width=[1.0e-3, 2.0e-3]"]),
+        (
+            "ball",
+            [
+                "randomize.ball_diameter=[1.5e-3, 2.0e-3]",
+                "randomize.ball_strike_probability=[1, 1]",
+            ],
+        ),
+    ],
+)
+def test_it_finds_bpfo_bpfi_and_2xbsf_on_simulated_faults(tmp_path, fault, overrides):
+    path = simulated(tmp_path / f"{fault}.h5", [fault], 6, 5, *overrides)
+    model = quiet(envelope_model(path, window=WINDOW, rpm=RPM))
+    decided = np.array(CLASSES)[model.predict_proba(model.dataset(path)).argmax(axis=1)]
+    assert np.mean(decided == fault) >= 0.8, decided
+
+
+def test_the_empirical_null_holds_on_held_out_healthy_windows(noise_file, noise_statistics):
+    model = quiet(envelope_model(noise_file, window=WINDOW, rpm=RPM, false_alarm=0.05))
+    background = np.arange(150)  # 300 windows: more than K / alpha = 60, the empirical quantile
+    fitted = model.with_background(model.dataset(noise_file, samples=background))
+    assert fitted.config["threshold"]["method"] == "empirical"
+    held_out = noise_statistics[2 * background.size :]
+    alarms = int(np.sum(fitted.decide(held_out) != 0))
+    assert within_binomial_99(alarms, len(held_out), 0.05), alarms
+    # few windows: the analytic thresholds, scaled by the background's level, never lowered
+    few = model.with_background(model.dataset(noise_file, samples=np.arange(5)))
+    assert few.config["threshold"]["method"] == "scaled"
+    assert all(few.model[family] >= model.model[family] for family in model.model)
+
+
+def test_lines_shared_between_families_or_near_a_shaft_harmonic_are_excluded():
+    orders = fault_orders(bearing("6205"))
+    lines, excluded = fault_lines(orders, revolutions=10)
+    names = {entry["name"]: entry["near"] for entry in excluded}
+    assert "3xBPFO" in names["2xBPFI"]  # 10.83 and 10.75: 2xBPFI keeps no bin of its own
+    reach = 0.05 + 0.015 * 2 * orders["bpfi"]  # 2xBPFI's interval: half a cell + the slip
+    third = next(line for line in lines["outer"] if line["name"] == "3xBPFO")
+    assert all(high <= 2 * orders["bpfi"] - reach + 1e-9 for _, high in third["segments"])
+    guard = 2 / 10  # SHAFT_GUARD resolution cells around every shaft harmonic
+    for line in (line for group in lines.values() for line in group):
+        for low, high in line["segments"]:
+            assert all(high <= k - guard + 1e-9 or low >= k + guard - 1e-9 for k in range(1, 20))
+    with pytest.raises(ValueError, match="longer window"):
+        fault_lines(fault_orders(bearing("6205")), revolutions=2)
+
+
+def test_the_model_file_round_trips_and_a_tampered_one_is_refused(tmp_path, noise_file):
+    model = quiet(envelope_model(noise_file, window=WINDOW, rpm=RPM))
+    path = save_checkpoint(tmp_path, model)
+    assert path.name == "model.json"
+    loaded = quiet(load_checkpoint(tmp_path))
+    assert isinstance(loaded, EnvelopeClassifier) and loaded.model == model.model
+    dataset = model.dataset(noise_file, samples=np.arange(5))
+    np.testing.assert_array_equal(loaded.predict_proba(dataset), model.predict_proba(dataset))
+    content = json.loads(path.read_text())
+    content["thresholds"]["outer"] = -1.0
+    path.write_text(json.dumps(content))
+    with pytest.raises(CheckpointError, match="malformed"):
+        load_checkpoint(tmp_path)
+    path.write_text("not json")
+    with pytest.raises(CheckpointError, match="not JSON"):
+        load_checkpoint(tmp_path)
+
+
+def test_the_command_writes_a_run_directory_and_refuses_bad_input(tmp_path, capsys):
+    noise_file = gaussian_noise(tmp_path / "noise.h5", 40)
+    out = tmp_path / "run"
+    args = ["envelope", "--data", str(noise_file), "--out", str(out), "--false-alarm", "0.05"]
+    assert main([*args, "--background", str(noise_file)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["threshold"]["method"] == "scaled"  # 40 background windows < K / alpha
+    assert metrics["test"]["samples"] == list(range(20, 40))  # half the recordings held out
+    assert metrics["recordings"]["per_class"]["healthy"]["support"] == 2
+    assert sorted(p.name for p in out.iterdir()) == ["confusion.png", "metrics.json", "model.json"]
+    assert "per recording" in capsys.readouterr().out
+
+    no_rpm = write_dataset(
+        tmp_path / "no_rpm.h5",
+        np.random.default_rng(1).standard_normal((4, 1, int(FS))),
+        fs=FS,
+        labels=[0, 0, 0, 0],
+        label_names=["healthy"],
+        channels=["y"],
+        conditions={},
+        config_toml="",
+        bearing=bearing("6205"),
+    )
+    for bad, message in [
+        (["--data", str(no_rpm), "--window", "4000"], "condition 'rpm'"),
+        (["--data", str(no_rpm)], "condition 'rpm'"),
+        (["--data", str(noise_file), "--window", "2rev"], "longer window"),
+        (["--data", str(noise_file), "--false-alarm", "0.7"], "false-alarm"),
+        (["--data", str(noise_file), "--background", str(no_rpm)], "condition 'rpm'"),
+    ]:
+        target = tmp_path / "bad"
+        assert main(["envelope", *bad, "--out", str(target)]) == 2
+        assert message in capsys.readouterr().err
+        assert not target.exists()
