@@ -26,7 +26,10 @@ model reads windows of the same points and the seeds' models can be averaged.
    is the run-to-run uncertainty of every figure;
 3. runs `diagnosis transfer` (the Python API, `diagnosis.transfer.transfer`) of every method
    and of finetune with each K of `--finetune` on every target, with the same training options;
-   no real label is read for training except finetune's K labelled windows per class;
+   no real label is read for training except finetune's K labelled windows per class; the
+   method `envelope` (`diagnosis envelope`, not trained, once per target) is scored on the
+   same test windows, with its analytic thresholds or, in the healthy-baseline mode, the
+   thresholds of the source's healthy segments;
 4. prints per target and method the balanced accuracy, each class's recall (healthy recall =
    1 - the healthy false-alarm rate), then the accuracy, on the target's test windows; and for
    CWRU the accuracy per grade group (the groups of `--grades`: Y1, Y (= Y1 + Y2), Y2, P1, P
@@ -67,13 +70,19 @@ from common import print_torch_provenance, run, tool  # bench/common.py, beside 
 
 from datagen.baseline import baseline_samples
 from datagen.io import read_dataset
-from diagnosis.checkpoint import load_checkpoint
+from diagnosis.checkpoint import load_checkpoint, save_checkpoint
 from diagnosis.data import WindowDataset
+from diagnosis.envelope import ENVELOPE, envelope_model
 from diagnosis.evaluation import DEFAULT_BANDS, HEALTHY, dataset_report
 from diagnosis.groups import GroupTable, read_groups, recording_groups
 from diagnosis.importers import manifest_table
 from diagnosis.training import TrainConfig, resolve_windows, window_text
-from diagnosis.transfer import FINETUNE_SOURCE_WEIGHT, TransferConfig, transfer
+from diagnosis.transfer import (
+    FINETUNE_SOURCE_WEIGHT,
+    TransferConfig,
+    background_samples,
+    transfer,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 GENERIC_CONFIG = ROOT / "configs" / "generic.toml"
@@ -173,6 +182,24 @@ def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run
     return Run(metrics["report"], seconds, out, metrics["test"]["samples"])
 
 
+def envelope_run(target: Target, source: Path, out: Path) -> Run:
+    """The envelope baseline on the target's test windows: every sample but the healthy
+    segments the source is built on (healthy-baseline mode), which set its thresholds."""
+    start = time.perf_counter()
+    background = background_samples(source, target.real)
+    windows = target.windows
+    model = envelope_model(
+        target.real, window=windows["window_points"], rpm=windows["rpm"], training=windows
+    )
+    if background.size:
+        model = model.with_background(model.dataset(target.real, samples=background))
+    out.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, model)
+    samples = read_dataset(target.real, load_signals=False).shape[0]
+    test = np.setdiff1d(np.arange(samples), background).tolist()
+    return Run(score(out, target, test), time.perf_counter() - start, out, test)
+
+
 def _with_ensembles(rows: dict, targets: dict[str, Target], work: Path) -> dict:
     """`rows` with, after each run of several seeds that share their test windows (every method
     but finetune without `--label-seed`, whose labelled windows depend on the seed), a row
@@ -182,7 +209,7 @@ def _with_ensembles(rows: dict, targets: dict[str, Target], work: Path) -> dict:
     for (name, stem), runs in rows.items():
         combined[(name, stem)] = runs
         samples = runs[0].test_samples
-        if any(other.test_samples != samples for other in runs):
+        if len(runs) < 2 or any(other.test_samples != samples for other in runs):
             continue
         out = work / f"run_{targets[name].prefix}_{stem}_ensemble"
         start = time.perf_counter()
@@ -405,6 +432,10 @@ def _bench(args, work: Path, grades: GroupTable | None) -> int:
             for method, k in jobs:
                 stem = method if k is None else f"{method}{k}"
                 out = work / f"run_{target.prefix}_{stem}_{seed}"
+                if method == ENVELOPE:  # not trained: one run per target
+                    if seed == seeds[0]:
+                        rows[target.name, stem] = [envelope_run(target, source, out)]
+                    continue
                 result = transfer_run(args, target, method, source, out, seed, k)
                 rows.setdefault((target.name, stem), []).append(result)
                 if figures:

@@ -2,7 +2,9 @@
 with added noise.
 
 `benchmark` trains each method with `diagnosis.training.train` (run directory
-``OUT/<method>/``), then scores it on the test file as it is ("clean") and at each SNR level:
+``OUT/<method>/``; ``envelope``, `diagnosis.envelope`, is not trained: its analytic model for
+the test file's bearing and the same windows is written there), then scores it on the test
+file as it is ("clean") and at each SNR level:
 a copy of the test file whose signals got white Gaussian noise at that SNR per channel
 (`datagen.sensor.add_noise`, relative to the power of the stored signal, which may already
 hold the generator's own noise). The noise of sample i is drawn from
@@ -29,7 +31,8 @@ from datagen.io import RESERVED_ATTRS, atomic_output, read_dataset, write_datase
 from datagen.sensor import add_noise
 
 from .baselines import BASELINES
-from .checkpoint import load_checkpoint
+from .checkpoint import load_checkpoint, save_checkpoint
+from .envelope import ENVELOPE, envelope_model
 from .estimators import classifier_class
 from .evaluation import DEFAULT_BANDS, dataset_report, write_json
 from .plots import plot_benchmark
@@ -52,6 +55,8 @@ before train's became the sim-to-real recipe (issue 12), so that a benchmark com
 scores as before; raw windows are the input every method of a benchmark can read (WDCNN
 refuses the order input)."""
 
+BENCHMARK_METHODS = (*METHODS, ENVELOPE)
+"""The methods `benchmark` takes: the trained ones and the envelope baseline."""
 TABLE_FILE, CSV_FILE, PLOT_FILE = "benchmark.md", "benchmark.csv", "benchmark.png"
 """The results directory's own files (each method also gets its run directory there)."""
 
@@ -91,8 +96,25 @@ def _check_test_file(test: Path, train_file: Path, methods: Sequence[str], base:
     """Fail before any training when the test file cannot feed a method."""
     sized, window_record = resolve_windows(base, train_file)  # as train will
     for method in methods:
-        config = replace(_method_config(sized, method), fs=window_record["fs"])
-        classifier_class(method).check_input(window_dataset(test, config))
+        if method != ENVELOPE:
+            config = replace(_method_config(sized, method), fs=window_record["fs"])
+            classifier_class(method).check_input(window_dataset(test, config))
+
+
+def _envelope(test: Path, train_file: Path, base: TrainConfig):
+    """The envelope baseline's analytic model of `test` on the windows `base` sizes against
+    `train_file`, as the trained methods read them."""
+    sized, record = resolve_windows(base, train_file)
+    given = {"window": base.window, "hop": base.hop}
+    return envelope_model(
+        test,
+        window=sized.window,
+        hop=sized.hop,
+        rpm=record["rpm"],
+        channels=base.channels,
+        fs=record["fs"],
+        training=given,
+    )
 
 
 def _method_config(base: TrainConfig, method: str) -> TrainConfig:
@@ -117,9 +139,9 @@ def benchmark(
     clean and at each of `snr_levels` dB (module docstring). Returns the rows of
     ``benchmark.csv`` as dicts."""
     train_file, test_file, out = Path(train_file), Path(test_file), Path(out)
-    unknown = [method for method in methods if method not in METHODS]
+    unknown = [method for method in methods if method not in BENCHMARK_METHODS]
     if unknown or not methods:
-        raise ValueError(f"methods {list(methods)}: allowed {', '.join(METHODS)}")
+        raise ValueError(f"methods {list(methods)}: allowed {', '.join(BENCHMARK_METHODS)}")
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods {list(methods)}: each method once")
     if not snr_levels:
@@ -128,6 +150,7 @@ def benchmark(
         raise ValueError(f"--out {str(out)!r} is a file, not a directory")
     device = resolve_device(base.device)
     _check_test_file(test_file, train_file, methods, base)
+    envelope = _envelope(test_file, train_file, base) if ENVELOPE in methods else None
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix=".noisy-", dir=out) as scratch:
@@ -136,8 +159,13 @@ def benchmark(
             for k, snr in enumerate(snr_levels)
         ]
         for method in methods:
-            train(train_file, out / method, _method_config(base, method), log)
-            trained = load_checkpoint(out / method)
+            if method == ENVELOPE:
+                (out / method).mkdir(exist_ok=True)
+                save_checkpoint(out / method, envelope)
+                trained = envelope
+            else:
+                train(train_file, out / method, _method_config(base, method), log)
+                trained = load_checkpoint(out / method)
             reports = []
             for level, path in levels:
                 dataset = trained.dataset(path)

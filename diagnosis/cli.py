@@ -44,6 +44,7 @@ from datagen.io import atomic_output
 from . import importers
 from .benchmark import (
     BENCHMARK_DEFAULTS,
+    BENCHMARK_METHODS,
     CSV_FILE,
     PLOT_FILE,
     TABLE_FILE,
@@ -190,10 +191,11 @@ def _input_option(text: str) -> tuple[str, object]:
 
 def _method_list(text: str) -> list[str]:
     methods = _names(text)
-    unknown = [method for method in methods if method not in METHODS]
+    unknown = [method for method in methods if method not in BENCHMARK_METHODS]
     if unknown or not methods:
         raise argparse.ArgumentTypeError(
-            f"unknown method(s) {', '.join(unknown) or repr(text)}; allowed: {', '.join(METHODS)}"
+            f"unknown method(s) {', '.join(unknown) or repr(text)}; allowed: "
+            f"{', '.join(BENCHMARK_METHODS)}"
         )
     return methods
 
@@ -538,7 +540,7 @@ def _add_benchmark(commands) -> None:
         "--methods",
         type=_method_list,
         required=True,
-        help=f"comma-separated, from {', '.join(METHODS)}",
+        help=f"comma-separated, from {', '.join(BENCHMARK_METHODS)} (envelope: not trained)",
     )
     parser.add_argument(
         "--snr",
@@ -553,7 +555,8 @@ def _add_benchmark(commands) -> None:
 
 def _benchmark(args: argparse.Namespace) -> int:
     # the shared hyper-parameters, valid for a neural model when there is one (--input)
-    model = next((name for name in args.methods if name in MODELS), args.methods[0])
+    trained = [name for name in args.methods if name != ENVELOPE] or [DEFAULTS["model"]]
+    model = next((name for name in trained if name in MODELS), trained[0])
     written = [TABLE_FILE, CSV_FILE, PLOT_FILE, *args.methods]  # a run directory per method
     check_run_directory(args.out, written, [("--train", args.train), ("--test", args.test)])
     with _input_errors():

@@ -467,22 +467,24 @@ def envelope_model(
     rpm: float | None = None,
     hop: int | None = None,
     channels: list[str] | None = None,
+    fs: float | None = None,
     false_alarm: float = 0.01,
     harmonics: int = HARMONICS,
     slip: float = SLIP,
     speed_search: float | None = SPEED_SEARCH,
     training: dict | None = None,
 ) -> EnvelopeClassifier:
-    """The analytic model for the files of `data`'s rig: its bearing, rate and channels, raw
-    windows of `window` points (hop `hop`), revolutions counted at `rpm` (rev/min, the
-    reference speed of `diagnosis.training.resolve_windows`; None: the median stated speed);
+    """The analytic model for the files of `data`'s rig: its bearing and channels, raw
+    windows of `window` points (hop `hop`) at `fs` Hz (None: the file's rate), revolutions
+    counted at `rpm` (rev/min, the reference speed of `diagnosis.training.resolve_windows`;
+    None: the median stated speed);
     `false_alarm`, `harmonics`, `slip`, `speed_search` as in `EnvelopeClassifier.analytic`;
     `training`: the record kept as the checkpoint's ``training`` (the options as given).
     Raises ValueError naming the file (DatasetError, no rpm, a window longer than its
     samples, lines the window cannot resolve)."""
     from .checkpoint import checkpoint_dict, data_fingerprint  # it imports this module
 
-    dataset = WindowDataset(data, channels=channels, window=window, hop=hop)
+    dataset = WindowDataset(data, channels=channels, window=window, hop=hop, fs=fs)
     rpm = rpm or float(np.median(check_rpm(dataset)))
     meta = checkpoint_dict(
         model_name=ENVELOPE,

@@ -209,3 +209,17 @@ def test_the_command_writes_a_run_directory_and_refuses_bad_input(tmp_path, caps
         assert main(["envelope", *bad, "--out", str(target)]) == 2
         assert message in capsys.readouterr().err
         assert not target.exists()
+
+
+def test_diagnosis_benchmark_scores_the_envelope_beside_the_trained_methods(tmp_path, capsys):
+    noise_file = gaussian_noise(tmp_path / "noise.h5", 20)
+    out = tmp_path / "results"
+    argv = ["benchmark", "--train", str(noise_file), "--test", str(noise_file)]
+    argv += ["--methods", "envelope", "--snr", "0", "--window", "10rev", "--out", str(out)]
+    assert main(argv) == 0
+    assert sorted(p.name for p in (out / "envelope").iterdir()) == ["model.json", "reports.json"]
+    rows = (out / "benchmark.csv").read_text().splitlines()
+    assert [row.split(",")[:2] for row in rows[1:]] == [["envelope", "clean"], ["envelope", "0.0"]]
+    # healthy noise plus white noise is still healthy noise: the stated rate holds
+    assert all(float(row.split(",")[2]) >= 0.85 for row in rows[1:])
+    assert "| envelope |" in capsys.readouterr().out
