@@ -38,7 +38,6 @@ from datagen.cliutil import (
     overwrite_option,
     run_command,
 )
-from datagen.frontend import SPEED_SEARCH
 from datagen.io import atomic_output
 
 from . import importers
@@ -60,7 +59,14 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .data import SPLIT_METHODS, read_metadata
-from .envelope import ENVELOPE, HARMONICS, EnvelopeClassifier, envelope_model, healthy_background
+from .envelope import (
+    ENVELOPE,
+    HARMONICS,
+    SPEED_SEARCH,
+    EnvelopeClassifier,
+    envelope_model,
+    healthy_background,
+)
 from .evaluation import (
     DEFAULT_BANDS,
     dataset_report,

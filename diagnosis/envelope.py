@@ -38,8 +38,9 @@ T / threshold. `predict_proba` is that decision one-hot, so a recording's mean o
 windows is the share of its windows per decision and its argmax the majority vote (a tie goes
 to healthy, the first class).
 
-A window whose shaft comb is not found, or found at the edge of the speed search (the speed
-may lie outside it), is scored at the stated speed, and a warning names its recording: the
+The speed is searched within +/- SPEED_SEARCH of the stated one. A window whose shaft comb is
+not found there, or found at the search's edge (the speed may lie outside it), is scored at
+the stated speed, and a warning names its recording: the
 documented fallback of the front end, never silent.
 
 References
@@ -65,7 +66,7 @@ from scipy.ndimage import median_filter
 from scipy.signal import fftconvolve
 
 from datagen.baseline import HEALTHY, choose_segments, recording_text
-from datagen.frontend import SPEED_GRID, SPEED_SEARCH, ses_orders
+from datagen.frontend import SPEED_GRID, ses_orders
 from datagen.geometry import BearingGeometry, characteristic_frequencies
 from datagen.match import file_sha256
 
@@ -93,6 +94,10 @@ revolutions; at 1.13 the rate of T above its 0.1 ... 0.001 quantile is 0.74-1.17
 stated one): the squared envelope spectrum's tail is a little heavier than a Rayleigh
 magnitude's, its floor being a median of a few dozen correlated bins and its band the
 kurtogram's most impulsive one."""
+SPEED_SEARCH = 0.02
+"""Default half-width of the speed search, a fraction of the stated speed: narrower than the
+front end's 8 %, within which a strong fault's own comb of harmonics can win (MFPT: BPFI / 5
+and BPFO / 3 at 94 % and 107 % of the speed; inner recall 2 % at 8 %, 48 % at 2 %)."""
 MIN_BACKGROUND = 3
 """Fewest healthy background windows a threshold is set from (the median of three)."""
 NULL_STEP = 0.01
