@@ -418,7 +418,54 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = (_add_simulate, _add_generate, _add_inspect, _add_paper)
+def _add_compare(commands) -> None:
+    parser = commands.add_parser(
+        "compare",
+        help="compare a simulated dataset with a real one, class by class",
+        description="Set a simulated dataset file beside a real one, class by class, on the "
+        "signature features of their windows (squared envelope spectrum at the characteristic "
+        "orders, kurtosis, crest factor, octave power shares, spectral shape): which features "
+        "of the simulated class lie outside the real range, and one energy distance per class "
+        "with a bootstrap interval over the real recordings (docs/compare.md). Prints the "
+        "table; --out also writes compare.json, compare.txt and compare_<class>.png.",
+    )
+    parser.add_argument("sim", type=Path, metavar="SIM.h5", help="simulated dataset file")
+    parser.add_argument("real", type=Path, metavar="REAL.h5", help="real dataset file")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="write the report here (created if needed; its other files are left alone)",
+    )
+    overwrite_option(parser)
+    parser.set_defaults(run=_compare)
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from . import compare
+    from .io import DatasetError
+
+    try:
+        if args.out is not None and args.out.exists() and not args.out.is_dir():
+            raise UsageError(f"--out {str(args.out)!r} is a file, not a directory")
+        if args.out is not None and args.out.is_dir():  # refuse earlier outputs before the work
+            classes = compare.common_classes(args.sim, args.real)
+            check_outputs(
+                [("--out", args.out / name) for name in compare.output_names(classes)],
+                [("SIM.h5", args.sim), ("REAL.h5", args.real)],
+                args.overwrite,
+            )
+        report, orders, spectra = compare.compare(args.sim, args.real)
+    except (DatasetError, compare.CompareError) as error:
+        raise UsageError(str(error)) from None
+    print(compare.report_text(report), end="")
+    if args.out is not None:
+        for path in compare.write_report(report, orders, spectra, args.out):
+            print(f"wrote {path}")
+    return 0
+
+
+COMMANDS = (_add_simulate, _add_generate, _add_inspect, _add_paper, _add_compare)
 
 
 def build_parser() -> argparse.ArgumentParser:
