@@ -178,12 +178,12 @@ def bootstrap_bound(real: np.ndarray, groups: np.ndarray, rng: np.random.Generat
     member = np.eye(names.size)[index]  # [m, groups]
     sums = member.T @ cdist(real, real) @ member  # summed distances between groups
     sizes = member.sum(axis=0)
-    draws = rng.integers(names.size, size=(REPLICATES, names.size))
-    counts = np.stack([np.bincount(row, minlength=names.size) for row in draws])
+    # how often each group is drawn when drawing as many groups as there are, with replacement
+    counts = rng.multinomial(names.size, np.full(names.size, 1 / names.size), size=REPLICATES)
     drawn = counts @ sizes  # windows in each resample
     across = (sums.sum(axis=0) @ counts.T) / (real.shape[0] * drawn)
     within_real = sums.sum() / real.shape[0] ** 2
-    within_drawn = np.einsum("rg,gh,rh->r", counts, sums, counts) / drawn**2
+    within_drawn = ((counts @ sums) * counts).sum(axis=1) / drawn**2
     distances = np.sqrt(np.maximum(2 * across - within_real - within_drawn, 0.0))
     return float(np.quantile(distances, INTERVAL))
 
@@ -230,8 +230,11 @@ def compare(sim_path: str | Path, real_path: str | Path) -> tuple[dict, np.ndarr
     [windows, C, B] for the figures.
 
     Raises CompareError (`check_pair`) or io.DatasetError, naming the files."""
+    channels, common = check_pair(
+        *(read_dataset(path, load_signals=False) for path in (sim_path, real_path)),
+        _pair(sim_path, real_path),
+    )
     sim, real = (read_dataset(path) for path in (sim_path, real_path))
-    channels, common = check_pair(sim, real, _pair(sim_path, real_path))
     points = window_points(sim, real)
     ours, theirs = (file_signatures(data, channels, points) for data in (sim, real))
     names = feature_names(real.bearing, real.fs)
