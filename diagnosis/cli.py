@@ -726,8 +726,8 @@ def _add_transfer(commands) -> None:
         "transfer",
         help="train on a simulated source file, adapt to and score on a real target file",
         description="Train on the labelled --source (split and early stopping as in train), "
-        "adapt by --method (none, adabn, coral, mmd, dann: unlabelled target windows, "
-        "transductive; finetune: --target-labels K labelled target windows per class from "
+        "adapt by --method (none, adabn, coral, mmd, dann, selftrain: unlabelled target "
+        "windows, transductive; finetune: --target-labels K labelled target windows per class from "
         "whole recordings held out of the test set) and score on the --target, classes "
         "matched by name (with --groups, also per group of recordings). Writes model.pt, "
         "metrics.json, confusion.png and embedding.png into --out.",
@@ -789,6 +789,13 @@ def _add_transfer(commands) -> None:
         "--seed values with one --label-seed share their labels and test windows",
     )
     parser.add_argument(
+        "--evidence-false-alarm",
+        type=float,
+        default=TransferConfig.evidence_false_alarm,
+        help="selftrain: false-alarm probability of the envelope line check that a "
+        f"pseudo-label must pass (default {TransferConfig.evidence_false_alarm:g})",
+    )
+    parser.add_argument(
         "--members",
         type=int,
         default=TransferConfig.members,
@@ -814,6 +821,7 @@ def _transfer(args: argparse.Namespace) -> int:
             label_recordings=args.label_recordings,
             label_seed=args.label_seed,
             members=args.members,
+            evidence_false_alarm=args.evidence_false_alarm,
         )
         groups = None if args.groups is None else read_groups(args.groups)
         metrics = transfer(args.source, args.target, args.out, config, groups=groups)

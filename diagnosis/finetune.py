@@ -27,23 +27,21 @@ FINETUNE_OFFSETS = 16
 window // FINETUNE_OFFSETS points, each a labelled window of its sample's class."""
 
 
-class _Relabelled(torch.utils.data.Dataset):
-    """Windows `positions` of `dataset` with labels mapped to the model's class indices."""
+class Relabelled(torch.utils.data.Dataset):
+    """Windows `positions` of `dataset` with `labels`, the model's class index of each (the
+    file's labels mapped to the model's, or pseudo-labels); `labels` is read without reading a
+    signal."""
 
-    def __init__(self, dataset: WindowDataset, positions: np.ndarray, to_model: np.ndarray):
-        self.dataset, self.positions, self.to_model = dataset, positions, to_model
+    def __init__(self, dataset: WindowDataset, positions: np.ndarray, labels: np.ndarray):
+        self.dataset, self.positions = dataset, positions
+        self.labels = np.asarray(labels, dtype=np.int64)
 
     def __len__(self) -> int:
         return self.positions.size
 
-    @property
-    def labels(self) -> np.ndarray:
-        """The model's class index of each window (no signal read)."""
-        return self.to_model[self.dataset.labels[self.positions]]
-
     def __getitem__(self, index):
-        x, label = self.dataset[int(self.positions[index])]
-        return x, torch.tensor(self.to_model[int(label)])
+        x, _ = self.dataset[int(self.positions[index])]
+        return x, torch.tensor(self.labels[index])
 
 
 def target_recordings(target: Path) -> np.ndarray:
@@ -113,8 +111,8 @@ def offset_windows(
     shifted = WindowDataset(target_set.path, samples=samples, **input_config)
     return ConcatDataset(
         [
-            _Relabelled(target_set, labelled, to_model),
-            _Relabelled(shifted, np.arange(len(shifted)), to_model),
+            Relabelled(target_set, labelled, to_model[target_set.labels[labelled]]),
+            Relabelled(shifted, np.arange(len(shifted)), to_model[shifted.labels]),
         ]
     )
 

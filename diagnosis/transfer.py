@@ -19,6 +19,10 @@ Methods (`TRANSFER_METHODS`):
 - ``dann``: a domain classifier on `features()` behind a gradient reversal layer, its
   coefficient ramped 2 / (1 + exp(-10 p)) - 1 over the share p of training done (Ganin et
   al., "Domain-Adversarial Training of Neural Networks", JMLR 17(59), 2016);
+- ``selftrain``: AdaBN, then fine-tuning on the target windows whose predicted class the
+  squared envelope spectrum supports (`diagnosis.selftrain`: pseudo-labels checked by the
+  envelope method's line statistics at a false-alarm probability `evidence_false_alarm`),
+  next to source windows, as finetune does with labelled ones;
 - ``finetune``: the source-only model fine-tuned on `target_labels` labelled target windows
   per class, drawn from whole recordings held out of the test set (`finetune_split`), by
   `finetune_network`: the whole network, a fixed number of Adam steps, each on a class-balanced
@@ -66,6 +70,7 @@ from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
+from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
     TrainConfig,
@@ -79,7 +84,7 @@ from .training import (
     window_text,
 )
 
-UNSUPERVISED_METHODS = ("adabn", *FEATURE_ALIGNMENT_METHODS)
+UNSUPERVISED_METHODS = ("adabn", *FEATURE_ALIGNMENT_METHODS, "selftrain")
 TRANSFER_METHODS = ("none", *UNSUPERVISED_METHODS, "finetune")
 CONFUSION_FILE = "confusion.png"
 EMBEDDING_FILE = "embedding.png"
@@ -94,6 +99,8 @@ the two disagree, and overfit the labelled recordings sooner; on CWRU no weight 
 better at every K and label protocol (docs/diagnosis.md)."""
 LABEL_RECORDINGS = ("fewest", "spread")
 """How `finetune_split` picks the recordings that give a class's labelled windows."""
+EVIDENCE_FALSE_ALARM = 0.01
+"""selftrain's false-alarm probability of the envelope line check, per window."""
 TRANSDUCTIVE = (
     "transductive: the unlabelled target windows used for adaptation are the target windows "
     "evaluated (their labels are not read)"
@@ -133,6 +140,8 @@ class TransferConfig:
         The seed of that draw (None: training.seed), so that runs at several training seeds
         can share their labelled windows and test windows (and be averaged with
         ``diagnosis ensemble``).
+    evidence_false_alarm : float
+        ``selftrain``: the false-alarm probability of its envelope line check.
     members : int
         Models trained and adapted at the training seeds seed, seed + 1, ...; more than one
         are averaged into one model (a seed ensemble, `diagnosis.checkpoint.
@@ -166,6 +175,7 @@ class TransferConfig:
     label_recordings: str = "fewest"
     label_seed: int | None = None
     members: int = 1
+    evidence_false_alarm: float = EVIDENCE_FALSE_ALARM
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -197,6 +207,10 @@ class TransferConfig:
             raise ValueError(
                 f"finetune_source_weight must be >= 0, got {self.finetune_source_weight}"
             )
+        if not 0 < self.evidence_false_alarm < 0.5:
+            raise ValueError(
+                f"evidence_false_alarm must be in (0, 0.5), got {self.evidence_false_alarm}"
+            )
         if self.members < 1:
             raise ValueError(f"members must be >= 1, got {self.members}")
         if self.label_recordings not in LABEL_RECORDINGS:
@@ -219,6 +233,14 @@ class TransferConfig:
             if self.method == "dann":
                 parameters.update(domain_hidden=DOMAIN_HIDDEN, ramp="2/(1+exp(-10p))-1")
             return parameters
+        if self.method == "selftrain":
+            return {
+                "evidence_false_alarm": self.evidence_false_alarm,
+                "lr": self.finetune_lr or FINETUNE_LR_FACTOR * self.training.lr,
+                "steps": self.finetune_steps,
+                "source_weight": self.finetune_source_weight,
+                "batch_norm": "AdaBN statistics of the target (eval mode)",
+            }
         if self.method == "finetune":
             lr = self.finetune_lr or FINETUNE_LR_FACTOR * self.training.lr
             return {
@@ -390,6 +412,11 @@ def transfer(
         f"{list(train_set.item_shape)}, device {device}{thread_text()}"
     )
 
+    evidence, evidence_record = None, None
+    if config.method == "selftrain":
+        evidence, evidence_record = line_evidence(
+            target_set, window_record["rpm"], config.evidence_false_alarm, log
+        )
     runs = [
         _train_and_adapt(
             config,
@@ -400,6 +427,7 @@ def transfer(
             target_set,
             to_model,
             labelled,
+            evidence,
             device,
             log,
         )
@@ -418,6 +446,8 @@ def transfer(
         source_only.best_epoch_ = [run[0].best_epoch_ for run in runs]
     if config.method == "finetune":
         adaptation.update(held_recordings=held_recordings, held_samples=held_out.tolist())
+    if evidence_record is not None:
+        adaptation["evidence"] = evidence_record
 
     report = _report(adapted, test_set, device, target_groups)
     baseline = (
@@ -486,17 +516,54 @@ def transfer(
 
 
 def _train_and_adapt(
-    config, training, meta, train_set, val_set, target_set, to_model, labelled, device, log
+    config,
+    training,
+    meta,
+    train_set,
+    val_set,
+    target_set,
+    to_model,
+    labelled,
+    evidence,
+    device,
+    log,
 ) -> tuple[NeuralClassifier, NeuralClassifier, dict]:
-    """(source-only model, adapted model, adaptation record) of one training seed."""
+    """(source-only model, adapted model, adaptation record) of one training seed; `labelled`:
+    finetune's labelled windows, `evidence`: selftrain's line evidence (`line_evidence`)."""
     meta = {**meta, "training": {**meta["training"], "seed": training.seed}}
     fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
     source_only = NeuralClassifier(meta).fit(train_set, **fit)
-    if config.method == "adabn":
+    if config.method in ("adabn", "selftrain"):
         model = adapt_batch_norm(
             copy.deepcopy(source_only.model), target_set, training.batch_size, device
         )
-        return source_only, NeuralClassifier(meta, model), {}
+        adapted = NeuralClassifier(meta, model)
+        if config.method == "adabn":
+            return source_only, adapted, {}
+        predicted = adapted.predict_proba(target_set, device=device).argmax(axis=1)
+        kept = physics_pseudo_labels(predicted, evidence, adapted.label_names)
+        counts = {
+            name: int(np.count_nonzero(predicted[kept] == k))
+            for k, name in enumerate(adapted.label_names)
+        }
+        log(f"selftrain: {kept.size} of {len(target_set)} target windows kept, {counts}")
+        record = {"kept_windows": int(kept.size), "kept_per_class": counts}
+        if kept.size == 0:
+            log("selftrain: no window's prediction has the envelope's support: AdaBN alone")
+            return source_only, adapted, record
+        parameters = config.parameters()
+        tuned, history = finetune_network(
+            model,
+            pseudo_labelled(target_set, kept, predicted[kept]),
+            train_set,
+            training,
+            parameters["lr"],
+            parameters["steps"],
+            device,
+            log,
+            source_weight=config.finetune_source_weight,
+        )
+        return source_only, NeuralClassifier(meta, tuned), {**record, "history": history}
     if config.method in FEATURE_ALIGNMENT_METHODS:
         objective = alignment_objective(
             config.method, source_only.model.feature_dim, target_set, config.adapt_weight, training

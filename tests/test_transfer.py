@@ -457,3 +457,40 @@ def test_input_errors_are_one_line_with_status_2_and_write_nothing(
     assert stderr.count("\n") == 1 and stderr.startswith("diagnosis: error: "), stderr
     assert message in stderr
     assert not out.exists() and stdout == ""
+
+
+def test_physics_pseudo_labels_keep_what_the_envelope_supports():
+    from diagnosis.selftrain import physics_pseudo_labels
+
+    labels = ["healthy", "inner", "outer", "ball", "compound"]
+    #                       inner  outer  ball   (FAMILIES order)
+    present = np.array(
+        [
+            [False, False, False],  # 0: predicted healthy, no line: kept
+            [True, False, False],  # 1: predicted healthy, an inner line: dropped
+            [True, False, False],  # 2: predicted inner with its line: kept
+            [False, True, False],  # 3: predicted inner, only an outer line: dropped
+            [True, True, False],  # 4: predicted outer with outer and inner lines: kept
+            [False, False, True],  # 5: predicted ball with its line: kept
+            [False, True, True],  # 6: predicted compound: never kept
+        ]
+    )
+    predicted = np.array([0, 0, 1, 1, 2, 3, 4])
+    assert physics_pseudo_labels(predicted, present, labels).tolist() == [0, 2, 4, 5]
+
+
+def test_selftrain_fine_tunes_on_the_windows_the_envelope_supports(
+    train_file, shifted_target, tmp_path
+):
+    out = tmp_path / "selftrain"
+    argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method"]
+    argv += ["selftrain", "--finetune-steps", 10, "--out", out, *QUICK, *WDCNN]
+    status, _, stderr = run([*argv, "--window", 3600])  # whole samples: lines the envelope resolves
+    assert status == 0, stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    adaptation = metrics["adaptation"]
+    assert metrics["protocol"].startswith("transductive")
+    assert 0 < adaptation["kept_windows"] <= metrics["test"]["windows"]
+    assert sum(adaptation["kept_per_class"].values()) == adaptation["kept_windows"]
+    assert adaptation["evidence"]["false_alarm"] == 0.01
+    assert f"{adaptation['kept_windows']} of {metrics['test']['windows']}" in stderr

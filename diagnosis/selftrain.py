@@ -1,0 +1,80 @@
+"""Self-training checked by physics (`diagnosis transfer --method selftrain`).
+
+The source-only model, its batch-norm statistics first adapted to the target (AdaBN,
+`diagnosis.adaptation.adapt_batch_norm`), labels the unlabelled target windows; a window keeps
+its pseudo-label only where the squared envelope spectrum agrees (`physics_pseudo_labels`): a
+fault class only where its family's line statistic passes the envelope method's threshold
+(`diagnosis.envelope`, a stated false-alarm probability), healthy only where no family's does.
+The model is then fine-tuned on the kept windows next to source windows (`diagnosis.finetune.
+finetune_network`: class-balanced batches, batch norm at the adapted statistics), as with
+labelled target windows, so the checks, not the network's confidence, decide what the target
+teaches. Transductive, like the other unsupervised methods: the windows pseudo-labelled are the
+windows scored; their labels are never read.
+
+The pseudo-labelling with a physical consistency check follows the self-training of
+unsupervised domain adaptation (Zou, Yu, Kumar & Wang, "Unsupervised Domain Adaptation for
+Semantic Segmentation via Class-Balanced Self-Training", ECCV 2018: class-balanced
+pseudo-labels), with the envelope analysis of Randall & Antoni (MSSP 25, 2011) as the check.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from torch.utils.data import ConcatDataset
+
+from .data import WindowDataset
+from .envelope import FAMILIES, envelope_model
+from .finetune import Relabelled
+
+HEALTHY = "healthy"
+
+
+def line_evidence(
+    target_set: WindowDataset, rpm: float, false_alarm: float, log
+) -> tuple[np.ndarray, dict]:
+    """(present [M, len(FAMILIES)]: whether each family's lines pass the analytic threshold of
+    the envelope method in each window of `target_set`, the envelope model's threshold record).
+    The envelope method reads the same windows (samples, window, hop, rate, channels) raw."""
+    model = envelope_model(
+        target_set.path,
+        window=target_set.window,
+        hop=target_set.hop,
+        channels=target_set.channels,
+        fs=target_set.fs,
+        rpm=rpm,
+        false_alarm=false_alarm,
+    )
+    model.log = log
+    raw = model.dataset(target_set.path, samples=np.unique(target_set.samples))
+    if not (
+        np.array_equal(raw.samples, target_set.samples)
+        and np.array_equal(raw.starts, target_set.starts)
+    ):
+        raise ValueError(f"{target_set.path}: the envelope windows do not align with the model's")
+    thresholds = np.array([model.model[family] for family in FAMILIES])
+    return model.statistics(raw) > thresholds, {
+        "false_alarm": false_alarm,
+        "thresholds": dict(model.model),
+    }
+
+
+def physics_pseudo_labels(
+    predicted: np.ndarray, present: np.ndarray, model_labels: list[str]
+) -> np.ndarray:
+    """The windows whose predicted class (indices into `model_labels`, [M]) the line evidence
+    `present` [M, len(FAMILIES)] supports: healthy with no family present, a fault family with
+    its own present (other families may be present too: a compound or a line shared by
+    chance). A class that is neither healthy nor a family is never kept. Returns positions."""
+    keep = np.zeros(predicted.size, dtype=bool)
+    for index, name in enumerate(model_labels):
+        mine = predicted == index
+        if name == HEALTHY:
+            keep |= mine & ~present.any(axis=1)
+        elif name in FAMILIES:
+            keep |= mine & present[:, FAMILIES.index(name)]
+    return np.flatnonzero(keep)
+
+
+def pseudo_labelled(target_set: WindowDataset, positions: np.ndarray, labels: np.ndarray):
+    """The kept windows with their pseudo-labels (model class indices), for `finetune_network`."""
+    return ConcatDataset([Relabelled(target_set, positions, labels)])
