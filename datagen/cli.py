@@ -33,6 +33,7 @@ from .cliutil import (
     compression_option,
     overwrite_option,
     run_command,
+    stopped_by,
 )
 from .config import (
     CHANNELS,
@@ -46,6 +47,8 @@ from .faults import FAULTS, SIZE_KEYS, class_defects
 from .integrator import SimulationError, simulate
 from .io import (
     ResumeError,
+    busy_message,
+    lock_holder,
     partial_path,
     partial_progress,
     write_dataset,
@@ -328,8 +331,10 @@ def _generate(args: argparse.Namespace) -> int:
     from .dataset import generate_dataset
 
     inputs = [("--config", args.config), ("--match", args.match), ("--background", args.background)]
-    check_outputs([("--out", args.out)], inputs, args.overwrite)
     partial = partial_path(args.out)
+    if (pid := lock_holder(partial)) is not None:  # neither --resume nor --overwrite helps
+        raise UsageError(f"--out {str(args.out)!r}: {busy_message(partial, pid)}")
+    check_outputs([("--out", args.out)], inputs, args.overwrite)
     if partial.exists() and not args.resume and not args.overwrite:
         raise UsageError(
             f"--out {str(args.out)!r}: an interrupted run left {partial}; continue it with "
@@ -376,8 +381,8 @@ def _generate(args: argparse.Namespace) -> int:
         if args.scheduler or args.dask or kept is None:
             raise
         raise Interrupted(
-            f"interrupted: {kept[0]} of {kept[1]} samples kept in {partial}; continue with the "
-            "same command and --resume"
+            f"{stopped_by()}: {kept[0]} of {kept[1]} samples kept in {partial}; continue with "
+            "the same command and --resume"
         ) from None
     finally:
         progress.close()

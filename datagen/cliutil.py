@@ -9,8 +9,8 @@ output paths and the way a command's errors end it.
   that is a directory is refused);
 - `overwrite_option`, `compression_option`: the options of the commands that write files;
 - `run_command`: runs a command and turns its errors into one line on stderr and the exit
-  status: input errors 2, the command's failures 1, Ctrl-C 130, a closed stdout pipe a quiet
-  141.
+  status: input errors 2, the command's failures 1, Ctrl-C 130, SIGTERM 143, a closed stdout
+  pipe a quiet 141.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .io import COMPRESSIONS, DEFAULT_COMPRESSION
+from .io import COMPRESSIONS, DEFAULT_COMPRESSION, NAME_MAX, OutputBusyError
 
 
 class UsageError(Exception):
@@ -45,8 +45,19 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _check_directory_exists(path: Path, option: str) -> None:
-    if not path.resolve().parent.is_dir():
+    """Refuse, before any work, an output the command could not create: its directory
+    missing or not writable, or its name too long (the companions it writes first, partial
+    and temporary files, always fit: `datagen.io.hidden_name`)."""
+    directory = path.resolve().parent
+    if not directory.is_dir():
         raise UsageError(f"{option} {str(path)!r}: directory {str(path.parent)!r} does not exist")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise UsageError(f"{option} {str(path)!r}: directory {str(directory)!r} is not writable")
+    if len(os.fsencode(path.name)) > NAME_MAX:
+        raise UsageError(
+            f"{option}: the file name is {len(os.fsencode(path.name))} bytes long; at most "
+            f"{NAME_MAX} are allowed"
+        )
 
 
 Paths = Iterable[tuple[str, Path | None]]
@@ -159,7 +170,16 @@ def report_error(prog: str, error: Exception, status: int) -> int:
 
 
 INTERRUPT = threading.Event()
-"""Set by Ctrl-C while a command runs (`_interrupts`); long loops check it between steps."""
+"""Set by Ctrl-C or SIGTERM while a command runs (`_interrupts`); long loops check it between
+steps."""
+_STOPPED_BY = [signal.SIGINT]
+"""The signal that set INTERRUPT last."""
+
+
+def stopped_by() -> str:
+    """How the command was stopped, for its last line: 'interrupted' (Ctrl-C) or
+    'terminated (SIGTERM)'."""
+    return "terminated (SIGTERM)" if _STOPPED_BY[0] == signal.SIGTERM else "interrupted"
 
 
 @contextmanager
@@ -167,8 +187,11 @@ def _interrupts() -> Iterator[None]:
     """Ctrl-C raises KeyboardInterrupt as usual and also sets INTERRUPT: Python drops a
     KeyboardInterrupt raised while a weakref callback or __del__ runs (printing "Exception
     ignored in ..." and carrying on), and the flag lets the next checkpoint stop instead.
-    Those dropped reports are silenced: the command's own line says it was interrupted."""
+    Those dropped reports are silenced: the command's own line says it was interrupted.
+    SIGTERM (kill, a batch system's time limit) is taken the same way, so that it too ends
+    with the line saying what was kept, and status 143 (`run_command`)."""
     INTERRUPT.clear()
+    _STOPPED_BY[0] = signal.SIGINT
     if (
         threading.current_thread() is not threading.main_thread()
         or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
@@ -176,7 +199,8 @@ def _interrupts() -> Iterator[None]:
         yield
         return
 
-    def on_sigint(signum, frame):
+    def on_signal(signum, frame):
+        _STOPPED_BY[0] = signum
         INTERRUPT.set()
         signal.default_int_handler(signum, frame)
 
@@ -185,12 +209,16 @@ def _interrupts() -> Iterator[None]:
             hook(report)
 
     hook = sys.unraisablehook
-    signal.signal(signal.SIGINT, on_sigint)
+    terminate = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGINT, on_signal)
+    if terminate is signal.SIG_DFL:  # a handler set by the caller stays
+        signal.signal(signal.SIGTERM, on_signal)
     sys.unraisablehook = unraisable
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, terminate)
         sys.unraisablehook = hook
 
 
@@ -209,16 +237,16 @@ def run_command(prog: str, command: Callable[[], int], failures: tuple[type, ...
     Returns
     -------
     int
-        The command's status, or UsageError 2, `failures` 1, Ctrl-C 130 (an `Interrupted`
-        says what was kept); a reader that closed stdout (``| head``) ends the command
-        quietly with 141 (128 + SIGPIPE).
+        The command's status, or UsageError (and OutputBusyError) 2, `failures` 1, Ctrl-C
+        130 and SIGTERM 143 (an `Interrupted` says what was kept); a reader that closed
+        stdout (``| head``) ends the command quietly with 141 (128 + SIGPIPE).
     """
     try:
         with _interrupts():
             status = command()
         sys.stdout.flush()  # a closed pipe shows here, not at exit
         return status
-    except UsageError as error:
+    except (UsageError, OutputBusyError) as error:
         return report_error(prog, error, 2)
     except BrokenPipeError:
         # nothing more can be shown; the interpreter's own flush at exit must not complain
@@ -226,7 +254,7 @@ def run_command(prog: str, command: Callable[[], int], failures: tuple[type, ...
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     except KeyboardInterrupt as interrupt:
-        print(f"{prog}: {str(interrupt) or 'interrupted'}", file=sys.stderr)
-        return 130
+        print(f"{prog}: {str(interrupt) or stopped_by()}", file=sys.stderr)
+        return 128 + _STOPPED_BY[0]
     except failures as error:
         return report_error(prog, error, 1)

@@ -117,6 +117,8 @@ def write_range(
 
     pool = ThreadPoolExecutor(max_workers=workers)
     try:
+        for index in writer.damaged:  # a resumed file's samples that failed their check
+            _write_batch(writer, index, [generate_sample(spec, seed, first + index)])
         if progress is not None:
             progress(writer.completed, count)
         pending = submit(pool, writer.completed) if writer.completed < count else None

@@ -11,14 +11,22 @@ Layout (schema version 1; docs/schema.md):
   or a non-finite signal value into a DatasetError naming the file and the sample.
 - root attributes: ``schema_version``, ``generator``, ``config`` (resolved config, TOML),
   ``seed`` (absent when None), ``bearing`` (geometry, JSON), ``created`` (ISO 8601 UTC),
-  ``label_names`` and any extra attributes of the writer.
+  ``label_names``, ``metadata_sha256`` (`metadata_digest`: HDF5 attributes have no checksum
+  of their own; absent in files of earlier versions, which are still read) and any extra
+  attributes of the writer.
+
+A writer holds an exclusive flock on its partial file for the whole run (`lock_holder` finds
+the process), so a second run on the same output is refused instead of taking it over.
 """
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import json
 import os
 import secrets
+import time
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -35,7 +43,16 @@ from .geometry import BearingGeometry
 
 SCHEMA_VERSION = 1
 SIGNAL_UNITS = "m/s^2"
-RESERVED_ATTRS = ("schema_version", "generator", "config", "seed", "bearing", "created")
+METADATA_ATTR = "metadata_sha256"
+RESERVED_ATTRS = (
+    "schema_version",
+    "generator",
+    "config",
+    "seed",
+    "bearing",
+    "created",
+    METADATA_ATTR,
+)
 _REQUIRED_ROOT_ATTRS = ("generator", "config", "bearing", "created", "label_names")
 COMPRESSIONS = ("gzip", "lzf")
 """Signal compression: gzip (HDF5's deflate: every HDF5 tool reads it) or lzf (faster to
@@ -55,20 +72,112 @@ class ResumeError(ValueError):
     """A partial file to resume was started by another run (config, seed or shape)."""
 
 
+class OutputBusyError(ValueError):
+    """Another live process is writing the same output (it holds the partial file's lock)."""
+
+
+NAME_MAX = 255
+"""Bytes in a file name (Linux, macOS and Windows file systems alike)."""
+
+
+def hidden_name(path: str | Path, suffix: str) -> Path:
+    """``.<name><suffix>`` next to `path` (hidden, so globs skip it), shortened where that
+    exceeds NAME_MAX bytes: any name that fits gets a companion that fits too, the digest of
+    the whole name keeping shortened companions apart."""
+    path = Path(path)
+    name = f".{path.name}{suffix}"
+    if len(os.fsencode(name)) <= NAME_MAX:
+        return path.with_name(name)
+    digest = hashlib.sha256(os.fsencode(path.name)).hexdigest()[:16]
+    keep = NAME_MAX - len(os.fsencode(f"..{digest}{suffix}"))
+    stem = os.fsencode(path.name)[:keep].decode("utf-8", "ignore")  # whole characters only
+    return path.with_name(f".{stem}.{digest}{suffix}")
+
+
 def partial_path(path: str | Path) -> Path:
     """The partial file `DatasetWriter` fills before it renames it to `path`."""
-    path = Path(path)
-    return path.with_name(f".{path.name}.partial")
+    return hidden_name(path, ".partial")
 
 
 def partial_progress(partial: str | Path) -> tuple[int, int] | None:
     """(samples written, samples in all) of a partial file, None where it is no readable
-    partial file (e.g. truncated by a kill mid-write)."""
+    partial file (e.g. truncated by a kill mid-write, or held by a run writing it)."""
     try:
         with h5py.File(partial, "r") as file:
             return int(file.attrs["completed_samples"]), int(file["signals"].shape[0])
     except (OSError, KeyError):
         return None
+
+
+def _proc_locks_pid(fd: int) -> int:
+    """The process holding a flock on the file of `fd`, from Linux's /proc/locks (0 where
+    it cannot be seen there)."""
+    status = os.fstat(fd)
+    device = f"{os.major(status.st_dev):02x}:{os.minor(status.st_dev):02x}:{status.st_ino}"
+    try:
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return 0
+    found = {}  # inode field -> pid; the device may read differently on an overlay
+    for fields in (line.split() for line in lines):
+        if len(fields) >= 6 and fields[1] == "FLOCK" and fields[4].isdigit():
+            found.setdefault(fields[5], int(fields[4]))
+    if device in found:
+        return found[device]
+    same_inode = [pid for key, pid in found.items() if key.endswith(f":{status.st_ino}")]
+    return same_inode[0] if len(same_inode) == 1 else 0
+
+
+def lock_holder(path: str | Path) -> int | None:
+    """The id of the process whose writer holds `path` (a partial file) now, 0 where that
+    process cannot be named; None where no live process holds it."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # released by the close below
+    except BlockingIOError:
+        return _proc_locks_pid(fd)
+    finally:
+        os.close(fd)
+    return None
+
+
+def busy_message(partial: str | Path, pid: int) -> str:
+    """What a run refused on an output another run is writing is told."""
+    holder = f"process {pid}" if pid else "another process"
+    return (
+        f"{partial} is in use by {holder}, a run writing the same output now: wait for it to "
+        "end (or stop it, then continue it with --resume), or choose another --out"
+    )
+
+
+LOCK_WAIT = 1.0
+"""Seconds a writer retries a lock held briefly (`lock_holder` takes one for an instant)."""
+
+
+def _open_locked(partial: Path) -> int:
+    """A descriptor of `partial` (created empty where missing) under an exclusive flock,
+    held until it is closed. Raises OutputBusyError naming the process that holds it."""
+    deadline = time.monotonic() + LOCK_WAIT
+    while True:
+        fd = os.open(partial, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = _proc_locks_pid(fd)
+            os.close(fd)
+            if time.monotonic() > deadline:
+                raise OutputBusyError(busy_message(partial, pid)) from None
+            time.sleep(0.05)
+            continue
+        try:  # the holder before us may have renamed or removed it: lock the file named now
+            if os.stat(partial).st_ino == os.fstat(fd).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
 
 
 def _incomplete(where: str, progress: tuple[int, int]) -> str:
@@ -178,9 +287,9 @@ class Dataset:
 def atomic_output(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path next to `path`; it replaces `path` when the block succeeds and
     is removed when it fails, so no half-written file ever carries the final name."""
+    # Same directory, so os.replace is an atomic rename.
     path = Path(path)
-    # Same directory, so os.replace is an atomic rename; hidden so globs skip it.
-    temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    temporary = hidden_name(path, f".{secrets.token_hex(4)}.tmp")
     try:
         yield temporary
         os.replace(temporary, path)
@@ -298,13 +407,16 @@ class DatasetWriter:
         identity = {"config": config_toml, "seed": -1 if seed is None else int(seed)}
         self.file = None
         self.restarted = False
-        if resume and self.partial.exists():
-            self.file = self._reopen(identity, n_samples, len(channels), length)
-        if self.file is None:
-            filters = signal_filters(compression)  # a bad name fails before any file is made
-            self.partial.unlink(missing_ok=True)
-            self.file = h5py.File(self.partial, "w")
-            try:
+        self.damaged: list[int] = []
+        """Samples of a resumed partial file that failed their check: write them again."""
+        filters = signal_filters(compression)  # a bad name fails before any file is touched
+        self._lock = _open_locked(self.partial)  # held until the run ends
+        try:
+            if resume and os.fstat(self._lock).st_size > 0:
+                self.file = self._reopen(identity, n_samples, len(channels), length)
+            if self.file is None:
+                # truncated in place: the file locked stays the file named
+                self.file = h5py.File(self.partial, "w", locking=False)
                 self._create(
                     n_samples,
                     list(channels),
@@ -318,12 +430,15 @@ class DatasetWriter:
                     extra_attrs or {},
                     filters,
                 )
-            except BaseException:
-                self.discard()
-                raise
-            self.file.attrs["completed_samples"] = 0
-            self.file.attrs["run_seed"] = identity["seed"]
-            self.file.flush()
+                self.file.attrs["completed_samples"] = 0
+                self.file.attrs["run_seed"] = identity["seed"]
+                self.file.flush()
+        except ResumeError:  # another run's partial file: left as it is
+            os.close(self._lock)
+            raise
+        except BaseException:
+            self.discard()
+            raise
 
     @property
     def completed(self) -> int:
@@ -331,10 +446,12 @@ class DatasetWriter:
         return int(self.file.attrs["completed_samples"])
 
     def _reopen(self, identity: dict, n_samples: int, n_channels: int, length: int):
-        """The partial file if it belongs to this run; None where it cannot be opened (it will
-        be replaced); ResumeError where it belongs to another run."""
+        """The partial file if it belongs to this run, its written samples checked (those
+        that fail go to `damaged`); None where it cannot be opened or its labels or
+        conditions are damaged (it will be replaced); ResumeError where it belongs to another
+        run. HDF5's own file lock is off: this writer's flock stands for it."""
         try:
-            file = h5py.File(self.partial, "r+")
+            file = h5py.File(self.partial, "r+", locking=False)
         except OSError:  # truncated by a kill mid-write: start afresh
             self.restarted = True
             return None
@@ -351,6 +468,12 @@ class DatasetWriter:
             return None
         wanted = (identity["config"], identity["seed"], (n_samples, n_channels, length))
         if stored == wanted:
+            try:
+                self.damaged = _damaged_rows(file)
+            except OSError:  # labels or conditions unreadable: their rows are unknown
+                file.close()
+                self.restarted = True
+                return None
             return file
         file.close()
         differences = config_differences(stored[0], wanted[0])
@@ -406,8 +529,10 @@ class DatasetWriter:
             _set_attr(file.attrs, name, value)
 
     def write(self, start: int, signals, labels, conditions: dict[str, np.ndarray]) -> None:
-        """Rows start..start + B: signals [B, C, L], labels [B], conditions name -> [B]."""
-        if start != self.completed:
+        """Rows start..start + B: signals [B, C, L], labels [B], conditions name -> [B]. Rows
+        are appended in order (start = `completed`), or written again (start < `completed`:
+        the `damaged` samples of a resumed file)."""
+        if start > self.completed:
             raise ValueError(
                 f"rows must be written in order: expected {self.completed}, got {start}"
             )
@@ -423,27 +548,76 @@ class DatasetWriter:
         self.file["labels"][start:stop] = np.asarray(labels, dtype=np.int32)
         for name, values in conditions.items():
             self.file["conditions"][name][start:stop] = values
-        self.file.attrs["completed_samples"] = stop
+        self.file.attrs["completed_samples"] = max(stop, self.completed)
         self.file.flush()
 
     def finish(self) -> Path:
-        """Mark the file complete and give it its final name."""
+        """Mark the file complete (its metadata checksummed) and give it its final name."""
         if self.completed != self.n_samples:
             raise ValueError(f"{self.completed} of {self.n_samples} samples written")
         del self.file.attrs["completed_samples"]
         del self.file.attrs["run_seed"]
+        self.file.attrs[METADATA_ATTR] = metadata_digest(self.file)
         self.file.close()
-        os.replace(self.partial, self.path)
+        os.replace(self.partial, self.path)  # still locked: no other run takes the name over
+        os.close(self._lock)
         return self.path
 
     def close(self) -> None:
         """Close without finishing: the partial file stays for a later resume."""
         self.file.close()
+        os.close(self._lock)
 
     def discard(self) -> None:
         """Close and delete the partial file."""
-        self.file.close()
+        if self.file is not None:
+            self.file.close()
         self.partial.unlink(missing_ok=True)
+        os.close(self._lock)
+
+
+def _damaged_rows(file: h5py.File) -> list[int]:
+    """The written samples (rows 0..completed_samples - 1) of a partial file whose signals
+    fail their checksum or hold a non-finite value. Raises OSError where the labels or the
+    conditions cannot be read."""
+    file["labels"][()]
+    for node in file["conditions"].values():
+        node[()]
+    signals = file["signals"]
+    damaged = []
+    for index in range(int(file.attrs["completed_samples"])):
+        try:
+            finite = np.isfinite(signals[index]).all()
+        except OSError:
+            finite = False
+        if not finite:
+            damaged.append(index)
+    return damaged
+
+
+def metadata_digest(file: h5py.File) -> str:
+    """SHA-256 of what gives a dataset file's values their meaning: the schema version, the
+    label names and the labels, the signals' rate, units and channels, the conditions'
+    units, the bearing, the config and the seed (not the creation time, nor extra
+    attributes)."""
+    signals = file["signals"]
+    record = {
+        "schema_version": _plain(file.attrs.get("schema_version")),
+        "label_names": _plain(file.attrs.get("label_names")),
+        "labels": hashlib.sha256(
+            np.ascontiguousarray(file["labels"][()], dtype="<i4").tobytes()
+        ).hexdigest(),
+        "fs": _plain(signals.attrs.get("fs")),
+        "units": _plain(signals.attrs.get("units")),
+        "channels": _plain(signals.attrs.get("channels")),
+        "conditions": {
+            name: _plain(node.attrs.get("units")) for name, node in file["conditions"].items()
+        },
+        "bearing": _plain(file.attrs.get("bearing")),
+        "config": _plain(file.attrs.get("config")),
+        "seed": _plain(file.attrs.get("seed")),
+    }
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
 
 def config_differences(stored: str, wanted: str) -> list[str]:
@@ -520,9 +694,12 @@ def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
     """
     where = str(path)
     partial = partial_path(path)
-    if not os.path.lexists(path) and (progress := partial_progress(partial)) is not None:
-        left = _incomplete(str(partial), progress)
-        raise DatasetError(f"{where}: no such file; an interrupted run left {left}")
+    if not os.path.lexists(path):
+        if (pid := lock_holder(partial)) is not None:
+            raise DatasetError(f"{where}: no such file yet: {busy_message(partial, pid)}")
+        if (progress := partial_progress(partial)) is not None:
+            left = _incomplete(str(partial), progress)
+            raise DatasetError(f"{where}: no such file; an interrupted run left {left}")
     try:
         file = h5py.File(path, "r")
     except OSError as error:
@@ -587,6 +764,12 @@ def _read_open(file: h5py.File, where: str, load_signals: bool) -> Dataset:
         geometry = BearingGeometry(**json.loads(attrs["bearing"]))
     except (TypeError, ValueError) as error:
         raise DatasetError(f"{where}: attribute 'bearing' is not a bearing: {error}") from None
+    if METADATA_ATTR in attrs and attrs[METADATA_ATTR] != metadata_digest(file):
+        raise DatasetError(
+            f"{where}: metadata checksum mismatch: an attribute that gives the values their "
+            "meaning (fs, units, channels, label_names, labels, bearing, config, seed) is "
+            "damaged; regenerate or re-import the file"
+        )
     loaded = None
     if load_signals:
         loaded = np.empty(signals.shape, dtype=signals.dtype)
@@ -666,4 +849,8 @@ def verify(path: str | Path) -> str:
             f"every value readable and finite; no checksums in {', '.join(unchecked)}, so "
             "damage that decodes cleanly cannot be detected there"
         )
+    if METADATA_ATTR in data.attrs:  # read_dataset compared it
+        checks += "; the metadata checksum matched"
+    else:  # a file of an earlier version
+        checks += "; no metadata checksum, so damaged attributes cannot be detected"
     return f"{path}: OK, {data.shape[0]} samples: {checks}"

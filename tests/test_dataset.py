@@ -264,6 +264,7 @@ def test_file_layout(spec, reference):
         "bearing",
         "created",
         "label_names",
+        "metadata_sha256",
     }  # the writer's bookkeeping (completed_samples, run_seed) is gone
     assert attrs["schema_version"] == 1 and attrs["generator"] == f"bearingsim {__version__}"
     assert attrs["seed"] == SEED

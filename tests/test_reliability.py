@@ -213,7 +213,8 @@ def test_non_finite_values_are_named(tiny, tmp_path, capsys):
 def test_verify_reports_ok_and_says_when_a_file_has_no_checksums(tiny, tmp_path, capsys):
     assert datagen(["inspect", "--verify", str(tiny)]) == 0
     assert capsys.readouterr().out.strip() == (
-        f"{tiny}: OK, 8 samples: every chunk's checksum matched, every signal value finite"
+        f"{tiny}: OK, 8 samples: every chunk's checksum matched, every signal value finite; "
+        "the metadata checksum matched"
     )
     assert datagen(["inspect", str(tiny)]) == 0
     assert "gzip level 1, fletcher32 checksums" in capsys.readouterr().out
@@ -224,8 +225,10 @@ def test_verify_reports_ok_and_says_when_a_file_has_no_checksums(tiny, tmp_path,
         del file["signals"]
         node = file.create_dataset("signals", data=signals, chunks=(1, 2, 1200), compression="lzf")
         node.attrs.update(attrs)
+        del file.attrs["metadata_sha256"]  # and before the metadata checksum
     assert datagen(["inspect", "--verify", str(old)]) == 0
-    assert "no checksums in /signals" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "no checksums in /signals" in out and "no metadata checksum" in out
 
 
 def test_writer_refuses_non_finite_signals(tmp_path):

@@ -1,0 +1,232 @@
+"""The twelve failures a new user's probes found (issue 21), each reproduced: an input written
+over, two runs on one output, a damaged model or attribute used, outputs that cannot fit,
+tracebacks, fault labels without a fault, a damaged partial file published, a legal name
+refused late, and the smaller ones. docs/reliability.md lists them with what was observed."""
+
+import os
+import re
+import signal
+import struct
+import subprocess
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from datagen.cli import main as datagen
+from datagen.config import load_config
+from datagen.dataset import write_range
+from datagen.generator import dataset_spec
+from datagen.io import (
+    DatasetError,
+    DatasetWriter,
+    OutputBusyError,
+    partial_path,
+    partial_progress,
+    read_dataset,
+)
+
+from .test_dataset import content
+from .test_reliability import (
+    KILL_RUN,
+    KILL_SAMPLES,
+    TINY,
+    assert_same_dataset,
+    chunk_spans,
+    corrupted_copy,
+    generate_command,
+    interrupted_partial,
+    refused,
+    rows_written,
+    started_writing,
+)
+
+# --- 2, 10: two runs on one --out; SIGTERM ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The KILL_RUN dataset written in one go."""
+    path = tmp_path_factory.mktemp("uninterrupted") / "data.h5"
+    return write_range(dataset_spec(load_config(None, KILL_RUN)), path, 0, 0, KILL_SAMPLES)
+
+
+def test_a_second_run_on_a_busy_output_is_refused_naming_the_process(
+    uninterrupted, tmp_path, capsys
+):
+    """Before: the second run took the first's locked partial file for one killed mid-write,
+    deleted it and wrote its own seed, and the first then renamed that to the final name."""
+    out, partial = tmp_path / "k.h5", partial_path(tmp_path / "k.h5")
+    first = subprocess.Popen(
+        generate_command(out, "--resume"), stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert started_writing(first, partial) and rows_written(first, partial)
+    for options in (["--seed", "6", "--resume"], ["--seed", "6", "--overwrite"], []):
+        argv = [*generate_command(out)[3:], *options]
+        message = refused(datagen, argv, capsys, f"{partial} is in use by process {first.pid}")
+        assert "pass --overwrite" not in message  # no option helps while the run lasts
+    _, stderr = first.communicate(timeout=120)
+    assert first.returncode == 0, stderr
+    assert_same_dataset(out, uninterrupted)  # seed 0, the first run's own
+
+
+def test_the_writer_itself_refuses_a_partial_file_another_writer_holds(tmp_path):
+    """The lock, not only the command's check: a run that passed the check a moment before
+    another started is refused too."""
+    spec = dataset_spec(load_config(None, TINY), "--set")
+    out = tmp_path / "data.h5"
+    options = dict(
+        n_samples=8,
+        channels=["x"],
+        length=10,
+        fs=1000.0,
+        label_names=["healthy"],
+        condition_units={},
+        config_toml="",
+        bearing=spec.nominal.geometry,
+    )
+    holder = DatasetWriter(out, **options)
+    with pytest.raises(OutputBusyError, match=f"in use by process {os.getpid()}"):
+        DatasetWriter(out, resume=True, **options)
+    holder.write(0, np.ones((8, 1, 10)), np.zeros(8, dtype=int), {})
+    holder.finish()
+    assert read_dataset(out).shape == (8, 1, 10)
+
+
+def test_sigterm_says_what_was_kept_and_that_resume_continues(uninterrupted, tmp_path, capsys):
+    """Before: SIGTERM ended generate with no word (status -15)."""
+    out, partial = tmp_path / "data.h5", partial_path(tmp_path / "data.h5")
+    process = subprocess.Popen(
+        generate_command(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert started_writing(process, partial) and rows_written(process, partial)
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 143, stderr
+    match = re.fullmatch(
+        rf"datagen: terminated \(SIGTERM\): (\d+) of {KILL_SAMPLES} samples kept in \S+; "
+        r"continue with the same command and --resume\n",
+        stderr,
+    )
+    assert match, stderr
+    assert partial_progress(partial) == (int(match[1]), KILL_SAMPLES)
+    assert datagen(generate_command(out, "--resume")[3:]) == 0
+    assert_same_dataset(out, uninterrupted)
+
+
+# --- 4: the attributes that give the values their meaning -----------------------------------
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("small") / "small.h5"
+    assert datagen(["generate", *[f"--set={o}" for o in TINY], "--out", str(out)]) == 0
+    return out
+
+
+def replaced_copy(path: Path, old: bytes, new: bytes, occurrence: int, target: Path) -> Path:
+    """A copy of `path` whose `occurrence`-th `old` bytes are `new` (as long)."""
+    data = bytearray(path.read_bytes())
+    offset = -1
+    for _ in range(occurrence + 1):
+        offset = data.index(old, offset + 1)
+    data[offset : offset + len(old)] = new
+    target.write_bytes(bytes(data))
+    return target
+
+
+def damaged_attributes(path: Path, folder: Path) -> list[Path]:
+    """Copies of `path` with one byte of the `fs` attribute changed (12000 -> 12032 Hz) or a
+    letter of a class name (in label_names, and in the config)."""
+    copies = [
+        replaced_copy(
+            path, struct.pack("<d", 12000.0), struct.pack("<d", 12032.0), 0, folder / "fs.h5"
+        )
+    ]
+    for occurrence in range(path.read_bytes().count(b"healthy")):
+        copies.append(
+            replaced_copy(
+                path, b"healthy", b"hea1thy", occurrence, folder / f"label{occurrence}.h5"
+            )
+        )
+    return copies
+
+
+def test_a_changed_attribute_byte_is_detected_on_every_read(small, tmp_path, capsys):
+    """Before: `inspect --verify` reported OK for fs 25664 Hz or a class 'kompound'."""
+    copies = damaged_attributes(small, tmp_path)
+    assert len(copies) >= 3  # fs, label_names, the config's classes
+    for copy in copies:
+        with pytest.raises(DatasetError, match=f"{copy}: metadata checksum mismatch"):
+            read_dataset(copy, load_signals=False)
+        for argv in (["inspect", copy], ["inspect", "--verify", copy]):
+            refused(datagen, argv, capsys, f"{copy}: metadata checksum mismatch")
+
+
+# --- 8: --resume verifies what the partial file holds ----------------------------------------
+
+
+def test_resume_re_simulates_a_sample_damaged_in_the_partial_file(small, tmp_path, capsys):
+    """Before: --resume exited 0 and renamed the damaged partial file to the final name."""
+    out = tmp_path / "data.h5"
+    partial = interrupted_partial(out)
+    offset, size = chunk_spans(partial)[1]
+    damaged = corrupted_copy(partial, offset + size // 2, tmp_path / "copy")
+    os.replace(damaged, partial)
+    argv = ["generate", *[f"--set={o}" for o in TINY], "--out", str(out), "--resume"]
+    assert datagen(argv) == 0
+    assert "resumed after 2, " in capsys.readouterr().out
+    assert_same_dataset(out, small)
+
+
+def test_resume_starts_afresh_where_the_labels_of_the_partial_are_damaged(small, tmp_path):
+    out = tmp_path / "data.h5"
+    partial = interrupted_partial(out)
+    with h5py.File(partial, "r") as file:
+        info = file["labels"].id.get_chunk_info(0)
+    os.replace(corrupted_copy(partial, info.byte_offset, tmp_path / "copy"), partial)
+    spec = dataset_spec(load_config(None, TINY), "--set")
+    write_range(spec, out, 0, 0, 8, resume=True)
+    assert content(out) == content(small)
+
+
+# --- 9: a legal name is never refused late ---------------------------------------------------
+
+
+@pytest.mark.parametrize("length", [246, 247, 251, 255])
+def test_an_output_name_of_up_to_255_bytes_is_written(length, tmp_path, capsys):
+    """Before: names of 247-255 bytes failed after all the work, at the partial file."""
+    name = "é" * ((length - 3) // 2) + "x" * ((length - 3) % 2) + ".h5"
+    assert len(name.encode()) == length
+    out = tmp_path / name
+    argv = ["generate", *[f"--set={o}" for o in TINY], "--samples", "2", "--out", str(out)]
+    assert datagen(argv) == 0, capsys.readouterr().err
+    assert read_dataset(out).shape[0] == 2 and sorted(tmp_path.iterdir()) == [out]
+    assert len(os.fsencode(partial_path(out).name)) <= 255
+    assert partial_path(out) != partial_path(tmp_path / ("y" + name[1:]))
+
+
+def test_a_name_too_long_or_an_unwritable_folder_is_refused_before_any_work(tmp_path, capsys):
+    argv = ["generate", *[f"--set={o}" for o in TINY], "--samples", "100000", "--out"]
+    refused(datagen, [*argv, tmp_path / ("x" * 253 + ".h5")], capsys, "at most 255 are allowed")
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):  # root writes anywhere
+            pytest.skip("this user may write into a read-only folder")
+        refused(datagen, [*argv, locked / "out.h5"], capsys, "is not writable")
+    finally:
+        locked.chmod(0o700)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["locked"]
+
+
+def test_a_temporary_output_name_fits_too(tmp_path):
+    from datagen.io import atomic_output
+
+    out = tmp_path / ("r" * 250 + ".csv")
+    with atomic_output(out) as temporary:
+        assert len(os.fsencode(temporary.name)) <= 255
+        temporary.write_text("done")
+    assert out.read_text() == "done"
