@@ -13,6 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import torch
 
 from datagen.cli import main as datagen
 from datagen.config import load_config
@@ -26,6 +27,8 @@ from datagen.io import (
     partial_progress,
     read_dataset,
 )
+from diagnosis.checkpoint import TORCH_FILE, CheckpointError, load_checkpoint
+from diagnosis.cli import main as diagnosis
 
 from .test_dataset import content
 from .test_reliability import (
@@ -40,6 +43,7 @@ from .test_reliability import (
     refused,
     rows_written,
     started_writing,
+    train_model,
 )
 
 # --- 2, 10: two runs on one --out; SIGTERM ---------------------------------------------------
@@ -230,3 +234,46 @@ def test_a_temporary_output_name_fits_too(tmp_path):
         assert len(os.fsencode(temporary.name)) <= 255
         temporary.write_text("done")
     assert out.read_text() == "done"
+
+
+# --- 3, 6: a damaged model file ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def network(small, tmp_path_factory):
+    """A small neural model of the small file: its run directory."""
+    run = tmp_path_factory.mktemp("network") / "run"
+    options = ["--model", "wdcnn", "--epochs", "1", "--threads", "1"]
+    assert train_model(small, run, *options) == 0
+    return run
+
+
+def test_one_flipped_weight_byte_is_refused_naming_the_file(network, small, tmp_path, capsys):
+    """Before: 80 of 80 predictions changed, exit 0, a normal report."""
+    state = torch.load(network / TORCH_FILE, weights_only=True)["state_dict"]
+    largest = max(state.values(), key=lambda tensor: tensor.numel())
+    stored = largest.contiguous().reshape(-1).view(torch.uint8).numpy().tobytes()
+    model = tmp_path / TORCH_FILE
+    offset = (network / TORCH_FILE).read_bytes().index(stored) + len(stored) // 2
+    corrupted_copy(network / TORCH_FILE, offset, model)
+    for command in ("evaluate", "predict"):
+        argv = [command, "--model", model, "--data", small]
+        refused(diagnosis, argv, capsys, f"{model}: the weights do not match their checksum")
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_checkpoint(model)
+
+
+def test_a_model_file_without_a_weights_checksum_is_still_loaded(network, tmp_path):
+    content = torch.load(network / TORCH_FILE, weights_only=True)
+    del content["weights_sha256"]  # as written before the checksum
+    torch.save(content, tmp_path / TORCH_FILE)
+    assert load_checkpoint(tmp_path).meta == load_checkpoint(network).meta
+
+
+def test_a_truncated_model_file_is_refused_naming_the_file(network, small, tmp_path, capsys):
+    """Before: [Errno 22] Invalid argument, naming no file, exit 1."""
+    model = tmp_path / TORCH_FILE
+    whole = (network / TORCH_FILE).read_bytes()
+    for size in (20000, len(whole) // 2, 100):
+        model.write_bytes(whole[:size])
+        refused(diagnosis, ["evaluate", "--model", model, "--data", small], capsys, f"{model}: ")
