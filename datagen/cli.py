@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .budget import check_budget
 from .cliutil import (
     INTERRUPT,
     Interrupted,
@@ -151,6 +152,7 @@ def _simulate(args: argparse.Namespace) -> int:
         sections = load_config(args.config, overrides)
         spec = build_spec(sections, args.fault, source)
         channels = output_channels(sections, source)
+        check_budget(args.out, spec, 1, len(channels), 1)
         simulation = simulate(spec)
     rows = [CHANNELS.index(name) for name in channels]
     signals = simulation.acceleration[rows]

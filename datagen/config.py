@@ -19,7 +19,7 @@ import tomli_w
 
 from .defects import BallDefect, Defect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
 from .faults import FAULTS, class_defects
-from .geometry import BearingGeometry, bearing
+from .geometry import BearingGeometry, bearing, characteristic_frequencies, rpm_to_hz
 from .spec import OperatingPoint, SimulationSpec, SystemParameters
 
 
@@ -348,8 +348,10 @@ def load_config(path: str | Path | None = None, overrides=()) -> dict[str, dict]
     source = str(path) if path is not None else "defaults"
     sections: dict[str, dict] = {}
     if path is not None:
-        try:
-            text = Path(path).read_text()
+        try:  # TOML is UTF-8; a byte order mark (Windows editors write one) is skipped
+            text = Path(path).read_text(encoding="utf-8-sig")
+        except UnicodeDecodeError as error:
+            raise ConfigError(f"{source}: not UTF-8 text: {error}") from None
         except OSError as error:
             raise ConfigError(f"{source}: cannot read config: {error.strerror}") from None
         try:
@@ -431,6 +433,13 @@ def build_spec(sections: dict[str, dict], fault: str, source: str = "config") ->
             duration = sim["length"] / sim["fs"]
         else:
             duration = sim["duration"]
+        if duration > 0 and sim["fs"] > 0 and round(duration * sim["fs"]) < 1:
+            raise ValueError(
+                f"simulation.duration {duration:g} s at simulation.fs {sim['fs']:g} Hz holds no "
+                f"sample point; at least {1 / sim['fs']:.3g} s are needed"
+            )
+        if op["rpm"] > 0:  # (the spec refuses a speed <= 0)
+            check_defect_passes(kinds, geometry, op["rpm"], duration, "operating.rpm")
         return SimulationSpec(
             geometry,
             OperatingPoint(
@@ -452,6 +461,39 @@ def build_spec(sections: dict[str, dict], fault: str, source: str = "config") ->
         )
     except ValueError as error:
         raise ConfigError(f"{source}: {error}") from None
+
+
+MIN_DEFECT_PASSES = 2
+"""Periods of a class's slowest defect frequency a record must hold. A record of k periods
+holds at least k impacts whatever its phase: one impact cannot be told from any other
+transient, two give the period that makes it a fault (the envelope spectrum's line); below
+that a record, e.g. --fault outer at 1 rpm, may hold no impact at all, the signal of a
+healthy bearing under a fault's label."""
+DEFECT_FREQUENCIES = {"outer": "bpfo", "inner": "bpfi", "ball": "ball"}
+"""The impact rate of each defect kind (a key of `characteristic_frequencies`): a race
+spall is struck at the ball pass frequency of its race, a ball pit at twice the ball spin
+frequency (it strikes both races)."""
+
+
+def check_defect_passes(
+    kinds: Collection[str], geometry: BearingGeometry, rpm: float, duration: float, key: str
+) -> None:
+    """ValueError where a record of `duration` s at `rpm` holds fewer than MIN_DEFECT_PASSES
+    periods of the slowest impact rate of the defect kinds `kinds`; `key` names the speed's
+    config key in the message, which gives the speed and the duration that would do."""
+    if not kinds:
+        return
+    rates = characteristic_frequencies(geometry, rpm_to_hz(rpm))
+    kind = min(kinds, key=lambda name: rates[DEFECT_FREQUENCIES[name]])
+    rate = rates[DEFECT_FREQUENCIES[kind]]
+    if rate * duration < MIN_DEFECT_PASSES:
+        raise ValueError(
+            f"{key} {rpm:g} with simulation.duration {duration:g} s: the {kind} defect is struck "
+            f"at {rate:.4g} Hz, {rate * duration:.3g} times in the record; a fault's record "
+            f"needs at least {MIN_DEFECT_PASSES} impacts to hold the fault: raise the speed to "
+            f"{rpm * MIN_DEFECT_PASSES / (rate * duration):.4g} rpm or the duration to "
+            f"{MIN_DEFECT_PASSES / rate:.4g} s"
+        )
 
 
 def output_channels(sections: dict[str, dict], source: str = "config") -> tuple[str, ...]:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .baseline import BASELINE_ATTR, load_healthy_baseline
+from .budget import check_budget
 from .config import load_config, parse_override, to_toml
 from .generator import (
     CONDITION_UNITS,
@@ -274,9 +275,11 @@ def generate_dataset(
     Raises
     ------
     ValueError
-        (`datagen.config.ConfigError`, `datagen.io.ResumeError`, ...) for a bad config,
-        override, matched or background file, or a partial file of another run, naming the
-        source and key, before any sample is written.
+        (`datagen.config.ConfigError`, `datagen.io.ResumeError`, `datagen.budget.BudgetError`,
+        `datagen.io.OutputBusyError`, ...) for a bad config, override, matched or background
+        file, a partial file of another run or one that a live run writes, or an output the
+        free disk or memory cannot hold, naming the source and key, before any sample is
+        written.
     """
     if resume and dask is not None:
         raise ValueError("--resume continues a local run; it cannot be combined with Dask")
@@ -314,6 +317,9 @@ def generate_dataset(
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     out, seed = Path(out), spec.sections["dataset"]["seed"]
+    check_budget(
+        out, spec.nominal, spec.sections["dataset"]["samples"], len(spec.channels), workers
+    )
     if dask is None:
         write_range(
             spec,

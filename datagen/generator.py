@@ -23,7 +23,15 @@ import numpy as np
 from .background import COMPONENTS as BACKGROUND_COMPONENTS
 from .background import background_conditions, draw_background, machine_background, uniform_draw
 from .baseline import HealthyBaseline, apply_path
-from .config import CHANNELS, SCHEMA, ConfigError, build_defects, build_spec, output_channels
+from .config import (
+    CHANNELS,
+    SCHEMA,
+    ConfigError,
+    build_defects,
+    build_spec,
+    check_defect_passes,
+    output_channels,
+)
 from .defects import check_profile, clock_to_angle
 from .faults import DEFECT_KINDS, SIZE_KEYS, class_defects
 from .geometry import bsf, cage_frequency, rpm_to_hz
@@ -210,13 +218,23 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
                 f"dataset.class_weights must be {len(classes)} finite numbers >= 0, not all 0, "
                 f"got {dataset.get('class_weights')!r}"
             )
-        if not dataset["seed"] >= 0:
-            raise ValueError(f"dataset.seed must be >= 0, got {dataset['seed']!r}")
+        if not 0 <= dataset["seed"] < 2**64:  # NumPy's seeds and HDF5's integers: 64 bits
+            raise ValueError(f"dataset.seed must be in [0, 2**64 - 1], got {dataset['seed']!r}")
         if not dataset["samples"] > 0:
             raise ValueError(f"dataset.samples must be > 0, got {dataset['samples']!r}")
         if not dataset["batch"] > 0:
             raise ValueError(f"dataset.batch must be > 0, got {dataset['batch']!r}")
         randomize = _validated_ranges(sections["randomize"], nominal)
+        if dataset["randomize"]:  # the slowest speed drawn (nominal mode: build_spec checks)
+            slowest = randomize["rpm"][0]
+            for name in classes:
+                check_defect_passes(
+                    class_defects(name),
+                    nominal.geometry,
+                    slowest,
+                    nominal.duration,
+                    f"class {name!r}: randomize.rpm low",
+                )
         background = _validated_background(sections["background"], nominal)
     except ValueError as error:
         if isinstance(error, ConfigError):

@@ -157,7 +157,7 @@ def test_a_compound_sizes_its_spall_from_its_pit_within_the_ranges():
                 "randomize.compound_size_ratio=[0.5, 1.25]",
                 "randomize.outer_width=[0.2e-3, 1.0e-3]",
                 "randomize.ball_diameter=[0.1e-3, 1.5e-3]",
-                "simulation.duration=0.02",
+                "simulation.duration=0.04",  # 2 impacts of the outer race at 1500 rpm
                 "simulation.settle=0.01",
             ],
         )

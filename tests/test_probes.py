@@ -16,9 +16,10 @@ import pytest
 import torch
 
 from datagen.cli import main as datagen
-from datagen.config import load_config
+from datagen.config import MIN_DEFECT_PASSES, ConfigError, build_spec, load_config
 from datagen.dataset import write_range
 from datagen.generator import dataset_spec
+from datagen.geometry import bearing, characteristic_frequencies
 from datagen.io import (
     DatasetError,
     DatasetWriter,
@@ -27,6 +28,7 @@ from datagen.io import (
     partial_progress,
     read_dataset,
 )
+from datagen.resources import bundled_config_names, config_path
 from diagnosis.checkpoint import TORCH_FILE, CheckpointError, load_checkpoint
 from diagnosis.cli import main as diagnosis
 
@@ -277,3 +279,107 @@ def test_a_truncated_model_file_is_refused_naming_the_file(network, small, tmp_p
     for size in (20000, len(whole) // 2, 100):
         model.write_bytes(whole[:size])
         refused(diagnosis, ["evaluate", "--model", model, "--data", small], capsys, f"{model}: ")
+
+
+# --- 5: outputs that cannot fit --------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("options", "expected"),
+    [
+        (["--samples", "1000000000000"], "needs about 205 PB on disk"),
+        (["--set", "simulation.fs=1e9"], "needs about 800 GB on disk"),
+        (["--set", "simulation.fs=1e9", "--samples", "1"], "of memory while it is simulated"),
+        (["--set", "simulation.duration=1e5", "--samples", "1"], "of memory while it is"),
+    ],
+)
+def test_a_run_that_cannot_fit_is_refused_with_the_estimate_before_any_work(
+    options, expected, tmp_path, capsys, monkeypatch
+):
+    """Before: a 200 PB file was started with 76 GB free; fs 1e9 failed after 26 s with a
+    traceback and a partial file that blocked the next run."""
+    monkeypatch.setattr("datagen.budget.free_disk", lambda _: 76 * 10**9)
+    monkeypatch.setattr("datagen.budget.free_memory", lambda: 16 * 10**9)
+    argv = ["generate", *options, "--workers", "1", "--out", tmp_path / "k.h5"]
+    message = refused(datagen, argv, capsys, f"{tmp_path / 'k.h5'}: ", expected)
+    assert " are free" in message or " are available" in message
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_checks_the_memory_of_its_run_too(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("datagen.budget.free_memory", lambda: 16 * 10**9)
+    argv = ["simulate", "--fault", "healthy", "--fs", "1e9", "--out", tmp_path / "s.h5"]
+    refused(datagen, argv, capsys, "of memory while it is simulated", "16 GB are available")
+    assert list(tmp_path.iterdir()) == []
+
+
+# --- 6: tracebacks ---------------------------------------------------------------------------
+
+
+def test_a_record_of_no_point_is_an_input_error_naming_the_key(tmp_path, capsys):
+    """Before: simulate raised a ValueError (a traceback), generate gave h5py's message."""
+    for command in (["simulate", "--fault", "healthy"], ["generate"]):
+        argv = [*command, "--set", "simulation.duration=1e-6", "--out", tmp_path / "x.h5"]
+        refused(datagen, argv, capsys, "simulation.duration 1e-06 s", "holds no sample point")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("seed", [2**64, 1180591620717411303424, -1])
+def test_a_seed_outside_64_bits_is_an_input_error_naming_the_key(seed, tmp_path, capsys):
+    """Before: any seed >= 2**64 was a TypeError from h5py."""
+    argv = ["generate", "--set", f"dataset.seed={seed}", "--out", tmp_path / "x.h5"]
+    refused(datagen, argv, capsys, "dataset.seed must be in [0, 2**64 - 1]", str(seed))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_largest_seed_is_written_and_read_back(tmp_path):
+    out = tmp_path / "x.h5"
+    argv = ["generate", *[f"--set={o}" for o in TINY], "--samples", "2", "--out", out]
+    assert datagen([*map(str, argv), "--seed", str(2**64 - 1)]) == 0
+    assert read_dataset(out).seed == 2**64 - 1
+
+
+# --- 7: a fault label needs the fault's impacts in the record ---------------------------------
+
+
+def test_a_fault_whose_record_holds_no_impact_is_refused_with_the_reason(tmp_path, capsys):
+    """Before: --fault outer at 1 rpm was bit-identical to --fault healthy, and generate
+    with randomize.rpm = [1, 2] labelled such samples as faults."""
+    out = tmp_path / "x.h5"
+    argv = ["simulate", "--fault", "outer", "--rpm", "1", "--duration", "1", "--out", out]
+    refused(datagen, argv, capsys, "operating.rpm 1", "the outer defect is struck at", "2 impacts")
+    argv = ["generate", "--set", "randomize.rpm=[1, 2]", "--out", out]
+    refused(datagen, argv, capsys, "randomize.rpm low 1", "at least 2 impacts")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_fewest_impacts_accepted_are_two_of_the_slowest_defect():
+    geometry = bearing("ER-16K")
+    rates = characteristic_frequencies(geometry, 1500 / 60)
+    duration = MIN_DEFECT_PASSES / rates["bpfo"]  # outer is slower than the ball's 2 BSF here
+    for fault in ("outer", "compound"):
+        sections = load_config(None, ["operating.rpm=1500", f"simulation.duration={duration}"])
+        build_spec(sections, fault)
+        sections["simulation"]["duration"] = duration * 0.99
+        with pytest.raises(ConfigError, match="the outer defect is struck"):
+            build_spec(sections, fault)
+    build_spec(sections, "healthy")  # no defect, no minimum
+    build_spec(sections, "ball")  # struck at 2 BSF, faster
+
+
+def test_the_shipped_configs_hold_the_impacts_of_every_class():
+    for name in bundled_config_names():
+        dataset_spec(load_config(config_path(name)), name)
+
+
+# --- 10: a TOML file with a byte order mark ---------------------------------------------------
+
+
+def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path):
+    """Before: 'Invalid statement at line 1, column 1'."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes("\ufeff[operating]\nrpm = 1600.0\n".encode())
+    assert load_config(path)["operating"]["rpm"] == 1600.0
+    path.write_bytes(b"[operating]\nrpm = \xff\n")
+    with pytest.raises(ConfigError, match=f"{path}: not UTF-8 text"):
+        load_config(path)
