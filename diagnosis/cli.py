@@ -819,6 +819,8 @@ def _add_import_manifest(sources) -> None:
 
 
 def _import_manifest(args: argparse.Namespace) -> int:
+    with _input_errors():  # every file it lists is an input too
+        listed = importers.manifest_files(args.manifest)
     return _import_done(
         args,
         lambda: importers.import_manifest(
@@ -828,7 +830,7 @@ def _import_manifest(args: argparse.Namespace) -> int:
             bearing_name=args.bearing,
             compression=args.compression,
         ),
-        [("FILE.csv", args.manifest)],
+        [("FILE.csv", args.manifest), *((f"FILE.csv row {n}", path) for n, path in listed)],
     )
 
 

@@ -729,13 +729,27 @@ def _check_varies(path: Path, signal: np.ndarray, what: str) -> None:
         )
 
 
+def _row_path(row: dict, directory: Path) -> Path | None:
+    """The file of a manifest row (its path cell, relative to the manifest's `directory`)."""
+    name = _cell(row, "path")
+    return None if name is None else directory / name
+
+
+def manifest_files(manifest: str | Path) -> list[tuple[int, Path]]:
+    """(row number, file) of every row of a manifest that names a file: the import's inputs
+    besides the manifest. Raises ImportFileError as `manifest_table`."""
+    manifest = Path(manifest)
+    rows = enumerate(manifest_table(manifest), start=1)
+    return [(number, path) for number, row in rows if (path := _row_path(row, manifest.parent))]
+
+
 def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
     """One manifest row (a dict of lower-case column names); paths are relative to
     `directory`. Raises ValueError (ImportFileError for the data file)."""
     name = _cell(row, "path")
     if name is None:
         raise ValueError("no 'path' given")
-    path = directory / name
+    path = _row_path(row, directory)
     suffix = path.suffix.lower()
     label = manifest_label(_cell(row, "label") or "")
     fs, rpm = _number(row, "fs"), _number(row, "rpm")

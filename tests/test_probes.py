@@ -383,3 +383,36 @@ def test_a_toml_file_with_a_byte_order_mark_is_read(tmp_path):
     path.write_bytes(b"[operating]\nrpm = \xff\n")
     with pytest.raises(ConfigError, match=f"{path}: not UTF-8 text"):
         load_config(path)
+
+
+# --- 1: no command writes over a file a manifest lists ---------------------------------------
+
+
+def test_import_manifest_never_writes_over_a_recording_it_lists(tmp_path, capsys, monkeypatch):
+    """Before: `import manifest m.csv --out KATData0_label1.npy --overwrite` exited 0 and the
+    recording became an HDF5 file; only the CSV was protected."""
+    recordings = tmp_path / "recordings"
+    recordings.mkdir()
+    for label in (0, 1):
+        np.save(recordings / f"KATData0_label{label}.npy", np.sin(np.arange(4000) / (3.0 + label)))
+    (recordings / "m.csv").write_text(
+        "path,label,fs,rpm,bearing\n"
+        "KATData0_label0.npy,healthy,2000,1500,6205\n"
+        "KATData0_label1.npy,outer,2000,1500,6205\n"
+    )
+    os.link(recordings / "KATData0_label0.npy", tmp_path / "hard.npy")
+    os.symlink(recordings / "KATData0_label1.npy", tmp_path / "soft.npy")
+    before = {path: path.read_bytes() for path in recordings.iterdir()}
+    monkeypatch.chdir(recordings)
+    for out, row in (
+        ("KATData0_label1.npy", 2),  # relative to the working folder, as typed
+        (recordings / "KATData0_label0.npy", 1),
+        (tmp_path / "hard.npy", 1),  # the same inode
+        (tmp_path / "soft.npy", 2),  # the same file through a link
+    ):
+        argv = ["import", "manifest", "m.csv", "--out", out, "--overwrite"]
+        refused(diagnosis, argv, capsys, "is the input FILE.csv row", f"row {row} ")
+    assert {path: path.read_bytes() for path in recordings.iterdir()} == before
+    argv = ["import", "manifest", "m.csv", "--out", tmp_path / "data.h5", "--length", "1000"]
+    assert diagnosis([str(arg) for arg in argv]) == 0
+    assert read_dataset(tmp_path / "data.h5").shape == (8, 1, 1000)
