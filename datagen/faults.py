@@ -8,6 +8,8 @@ dataset files all use these names.
 
 from __future__ import annotations
 
+import re
+
 DEFECT_KINDS = ("inner", "outer", "ball")
 """The defect kinds: the names of the [defects.KIND] config sections and of the defects'
 conditions (`outer_width`, ...)."""
@@ -33,3 +35,36 @@ def class_defects(name: str) -> tuple[str, ...]:
             f"{', '.join(DEFECT_KINDS)} or distinct kinds joined by '+' (e.g. 'inner+outer')"
         )
     return kinds
+
+
+LABEL_ALIASES = {
+    "healthy": "healthy",
+    "normal": "healthy",
+    "baseline": "healthy",
+    "inner": "inner",
+    "inner race": "inner",
+    "inner ring": "inner",
+    "ir": "inner",
+    "outer": "outer",
+    "outer race": "outer",
+    "outer ring": "outer",
+    "or": "outer",
+    "ball": "ball",
+    "b": "ball",
+    "roller": "ball",
+    "rolling element": "ball",
+}
+"""Label names people write (case, '_', '-' and repeated spaces ignored) -> class name: what
+``diagnosis import manifest`` accepts and how ``diagnosis evaluate`` matches the classes of a
+file and of a model."""
+
+
+def alias_class(text: str) -> str | None:
+    """The class name `LABEL_ALIASES` gives `text`, None where it gives none."""
+    return LABEL_ALIASES.get(" ".join(re.sub(r"[_\-]", " ", text).lower().split()))
+
+
+def canonical_label(name: str) -> str:
+    """`name` as a class name: an alias's class ('Outer', 'IR' -> 'outer', 'inner'), any
+    other name (compound, 'inner+outer', a class of the user's) unchanged."""
+    return alias_class(name) or name

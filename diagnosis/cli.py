@@ -55,7 +55,7 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from .data import SPLIT_METHODS
+from .data import SPLIT_METHODS, missing_band, read_metadata
 from .evaluation import (
     DEFAULT_BANDS,
     evaluate,
@@ -351,12 +351,17 @@ def _model_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _loaded_model(args: argparse.Namespace):
-    """(trained model, device) of --model and --device."""
+    """(trained model, device) of --model and --device; warns on stderr where --data lacks
+    a band of the model's input (`missing_band`)."""
     if args.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     with _input_errors():
         device = resolve_device(args.device)
-        return load_checkpoint(args.model), device
+        trained = load_checkpoint(args.model)
+        warning = missing_band(args.data, read_metadata(args.data).fs, trained.input_config["fs"])
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    return trained, device
 
 
 def _add_evaluate(commands) -> None:

@@ -58,6 +58,19 @@ def resample(x: np.ndarray, fs_in: float, fs_out: float) -> np.ndarray:
     return resample_poly(x, up, down, axis=-1)
 
 
+def missing_band(path: str | Path, fs: float, model_fs: float) -> str | None:
+    """A warning where a file sampled at `fs` Hz is read by a model of the higher rate
+    `model_fs`: upsampled, its windows hold nothing between the two Nyquist frequencies,
+    a band the model saw signal in when it was trained. None where nothing is missing."""
+    if not fs < model_fs:
+        return None
+    return (
+        f"warning: {path} is sampled at {fs:g} Hz, the model at {model_fs:g} Hz: the file holds "
+        f"nothing from {fs / 2:g} to {model_fs / 2:g} Hz, a band the model was trained on; its "
+        "figures here may not hold for data recorded at the model's rate"
+    )
+
+
 def read_metadata(path: str | Path) -> Dataset:
     """Labels, conditions and layout of a dataset file, without its signals."""
     if not Path(path).is_file():

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support, recall_score
 
+from datagen.faults import canonical_label
 from datagen.io import atomic_output
 
 from .checkpoint import load_checkpoint
@@ -154,7 +155,10 @@ def classification_report(
     bands per condition; groups: group name -> recording ids (`diagnosis.groups.
     recording_groups`), the windows' recordings being ``conditions["recording"]``.
     JSON-serializable (undefined ratios are None)."""
-    data_labels, model_labels = list(data_labels), list(model_labels)
+    # one vocabulary with the importer: 'Outer' or 'IR' in a file is the class outer or inner
+    data_labels, model_labels = (
+        [canonical_label(n) for n in names] for names in (data_labels, model_labels)
+    )
     conditions = conditions or {}
     if bands < 1:
         raise ValueError(f"bands must be >= 1, got {bands}")

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from datagen.faults import LABEL_ALIASES, alias_class
 from datagen.geometry import BearingGeometry, bearing
 from datagen.io import DEFAULT_COMPRESSION, read_dataset, write_dataset
 
@@ -472,38 +473,20 @@ MANIFEST_OPTIONAL = ("variable", "column", "channel", "recording", "bearing", "u
 """Further columns a manifest may have (an empty cell means "not given")."""
 MANIFEST_FORMATS = (".mat", ".npy", ".csv", ".wav")
 MANIFEST_SOURCE = "user recordings listed in a manifest"
-LABEL_ALIASES = {
-    "healthy": "healthy",
-    "normal": "healthy",
-    "baseline": "healthy",
-    "inner": "inner",
-    "inner race": "inner",
-    "inner ring": "inner",
-    "ir": "inner",
-    "outer": "outer",
-    "outer race": "outer",
-    "outer ring": "outer",
-    "or": "outer",
-    "ball": "ball",
-    "b": "ball",
-    "roller": "ball",
-    "rolling element": "ball",
-}
-"""Label names a manifest may use (case, '_', '-' and repeated spaces ignored) -> class name."""
 UNIT_SCALES = {"": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "m/s**2": 1.0, "g": STANDARD_GRAVITY}
 """`units` cell (lower case) -> factor to m/s^2; an absent or empty cell means m/s^2."""
 
 
 def manifest_label(text: str) -> str:
-    """The class name of a manifest label (`LABEL_ALIASES`), or ValueError naming the allowed
-    names."""
-    key = " ".join(re.sub(r"[_\-]", " ", text).lower().split())
-    if key not in LABEL_ALIASES:
+    """The class name of a manifest label (`datagen.faults.LABEL_ALIASES`), or ValueError
+    naming the allowed names."""
+    name = alias_class(text)
+    if name is None:
         raise ValueError(
             f"unknown label {text!r}; allowed: {', '.join(LABEL_NAMES)} "
             f"(or {', '.join(repr(a) for a in LABEL_ALIASES if a not in LABEL_NAMES)})"
         )
-    return LABEL_ALIASES[key]
+    return name
 
 
 def _pick_channel(path: Path, array: np.ndarray, channel: int | None, what: str) -> np.ndarray:

@@ -27,6 +27,7 @@ from datagen.io import (
     partial_path,
     partial_progress,
     read_dataset,
+    write_dataset,
 )
 from datagen.resources import bundled_config_names, config_path
 from diagnosis.checkpoint import TORCH_FILE, CheckpointError, load_checkpoint
@@ -416,3 +417,53 @@ def test_import_manifest_never_writes_over_a_recording_it_lists(tmp_path, capsys
     argv = ["import", "manifest", "m.csv", "--out", tmp_path / "data.h5", "--length", "1000"]
     assert diagnosis([str(arg) for arg in argv]) == 0
     assert read_dataset(tmp_path / "data.h5").shape == (8, 1, 1000)
+
+
+# --- 10: one label vocabulary; a model's band the data lacks ---------------------------------
+
+
+@pytest.fixture(scope="module")
+def forest(small, tmp_path_factory):
+    run = tmp_path_factory.mktemp("forest") / "rf"
+    assert train_model(small, run) == 0
+    return run
+
+
+def test_evaluate_reads_the_label_aliases_the_importer_accepts(small, forest, tmp_path, capsys):
+    """Before: a file labelled 'Normal' / 'OR' was scored as two classes unknown to the model."""
+    data = read_dataset(small)
+    renamed = tmp_path / "renamed.h5"
+    write_dataset(
+        renamed,
+        data.signals,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=["Normal", "OR"],  # healthy, outer
+        channels=data.channels,
+        conditions=data.conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+    reports = []
+    for path in (small, renamed):
+        assert diagnosis(["evaluate", "--model", str(forest), "--data", str(path)]) == 0
+        reports.append(capsys.readouterr().out)
+    assert "unknown to the model" not in reports[1] and reports[1] == reports[0]
+
+
+def test_a_model_of_a_higher_rate_warns_of_the_band_the_data_lacks(small, tmp_path, capsys):
+    """Before: a 48 kHz model applied to 12 kHz data said nothing of the empty upper band."""
+    fast = tmp_path / "fast.h5"
+    options = [f"--set={o}" for o in TINY] + ["--set=simulation.fs=24000"]
+    assert datagen(["generate", *options, "--out", str(fast)]) == 0
+    assert train_model(fast, tmp_path / "run") == 0
+    capsys.readouterr()
+    for command in ("evaluate", "predict"):
+        argv = [command, "--model", str(tmp_path / "run"), "--data", str(small)]
+        assert diagnosis(argv) == 0
+        assert (
+            f"warning: {small} is sampled at 12000 Hz, the model at 24000 Hz: the file holds "
+            "nothing from 6000 to 12000 Hz"
+        ) in capsys.readouterr().err
+    assert diagnosis(["predict", "--model", str(tmp_path / "run"), "--data", str(fast)]) == 0
+    assert "warning" not in capsys.readouterr().err
