@@ -597,9 +597,9 @@ def _damaged_rows(file: h5py.File) -> list[int]:
 
 def metadata_digest(file: h5py.File) -> str:
     """SHA-256 of what gives a dataset file's values their meaning: the schema version, the
-    label names and the labels, the signals' rate, units and channels, the conditions'
-    units, the bearing, the config and the seed (not the creation time, nor extra
-    attributes)."""
+    label names and the labels, the signals' type, shape, rate, units and channels, the
+    conditions' names and units, the bearing, the config and the seed (not the creation
+    time, nor extra attributes)."""
     signals = file["signals"]
     record = {
         "schema_version": _plain(file.attrs.get("schema_version")),
@@ -607,6 +607,7 @@ def metadata_digest(file: h5py.File) -> str:
         "labels": hashlib.sha256(
             np.ascontiguousarray(file["labels"][()], dtype="<i4").tobytes()
         ).hexdigest(),
+        "signals": [signals.dtype.str, list(signals.shape)],
         "fs": _plain(signals.attrs.get("fs")),
         "units": _plain(signals.attrs.get("units")),
         "channels": _plain(signals.attrs.get("channels")),

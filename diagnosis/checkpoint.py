@@ -24,9 +24,10 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
 - ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict), the
   window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
 - ``data``: the training file's fingerprint (`data_fingerprint`);
-- ``weights_sha256`` (``model.pt``): `weights_digest` of the state_dict, compared on every load
-  (a flipped byte in a weight changes predictions and nothing else shows it; a skops file is a
-  zip whose members carry a CRC). A file without it (written before) is loaded.
+- ``checkpoint_sha256`` (``model.pt``): `checkpoint_digest` of the rest and the state_dict,
+  compared on every load (a flipped byte in a weight or a label name changes predictions and
+  nothing else shows it; a skops file is a zip whose members carry a CRC). A file without it
+  (written before) is loaded.
 
 `save_checkpoint` writes a `diagnosis.estimators.Classifier` of either kind;
 `load_checkpoint` takes a run directory or a model file and rebuilds it; a file of another
@@ -41,6 +42,7 @@ lists the members' models; every command that reads a model reads it.
 from __future__ import annotations
 
 import hashlib
+import json
 import pickle
 from collections.abc import Sequence
 from pathlib import Path
@@ -92,15 +94,16 @@ def data_fingerprint(path: str | Path) -> dict:
     return {"file": Path(path).name, "sha256": digest.hexdigest(), "samples": meta.shape[0]}
 
 
-WEIGHTS_CHECKSUM = "weights_sha256"
+CHECKSUM = "checkpoint_sha256"
 
 
-def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
-    """SHA-256 over a state_dict: each tensor's name, dtype, shape and bytes, by name."""
-    digest = hashlib.sha256()
+def checkpoint_digest(meta: dict, state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over a checkpoint: its metadata (as JSON) and each tensor's name, dtype, shape
+    and bytes, by name."""
+    digest = hashlib.sha256(json.dumps(meta, sort_keys=True, default=repr).encode())
     for name in sorted(state_dict):
         tensor = state_dict[name].detach().cpu().contiguous()
-        digest.update(f"{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
+        digest.update(f"|{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
         digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
     return digest.hexdigest()
 
@@ -148,7 +151,7 @@ def save_checkpoint(directory: str | Path, trained: Classifier) -> Path:
     path = Path(directory) / trained.file_name
     content = {**trained.meta, trained.weights_key: trained.weights()}
     if path.suffix == ".pt":
-        content[WEIGHTS_CHECKSUM] = weights_digest(content[trained.weights_key])
+        content[CHECKSUM] = checkpoint_digest(trained.meta, content[trained.weights_key])
     with atomic_output(path) as temporary:
         _WRITERS[path.suffix](content, temporary)
     for stale in set(MODEL_FILES) - {path.name}:  # a run directory holds one model
@@ -271,21 +274,22 @@ def _read_torch(path: Path) -> object:
             f"{path}: not a {FORMAT} file (torch.load(weights_only=True) failed: "
             f"{type(error).__name__})"
         ) from None
-    except OSError as error:  # a truncated zip archive: [Errno 22] from its reader
+    except Exception as error:  # any failure on damaged bytes: [Errno 22] of a truncated zip
+        detail = f": {error.strerror}" if isinstance(error, OSError) and error.strerror else ""
         raise CheckpointError(
-            f"{path}: damaged or truncated, cannot be read ({error.strerror or error}); "
+            f"{path}: damaged or truncated, cannot be read ({type(error).__name__}{detail}); "
             "retrain or restore it"
         ) from None
 
 
-def _stored_digest(weights) -> str | None:
-    """`weights_digest` of a stored state_dict; None where it is none (a malformed file,
-    refused when the model is rebuilt)."""
+def _stored_digest(meta: dict, weights) -> str | None:
+    """`checkpoint_digest` of a stored checkpoint; None where its state_dict is none (a
+    malformed file)."""
     if not isinstance(weights, dict) or not all(
         isinstance(key, str) and isinstance(value, torch.Tensor) for key, value in weights.items()
     ):
         return None
-    return weights_digest(weights)
+    return checkpoint_digest(meta, weights)
 
 
 _READERS = {".pt": _read_torch, ".skops": _read_skops}
@@ -329,17 +333,13 @@ def load_checkpoint(path: str | Path) -> Classifier:
     kind = _KINDS[path.suffix]
     if kind.weights_key not in content:
         raise CheckpointError(f"{path}: no {kind.weights_key!r} in the {kind.kind} model file")
-    checksum = content.get(WEIGHTS_CHECKSUM)
-    if checksum is not None and checksum != _stored_digest(content[kind.weights_key]):
+    meta = {key: value for key, value in content.items() if key not in (kind.weights_key, CHECKSUM)}
+    checksum = content.get(CHECKSUM)
+    if checksum is not None and checksum != _stored_digest(meta, content[kind.weights_key]):
         raise CheckpointError(
-            f"{path}: the weights do not match their checksum: the file is damaged; retrain "
-            "or restore it"
+            f"{path}: the model does not match its checksum: the file is damaged; retrain or "
+            "restore it"
         )
-    meta = {
-        key: value
-        for key, value in content.items()
-        if key not in (kind.weights_key, WEIGHTS_CHECKSUM)
-    }
     try:
         return kind.from_weights(meta, content[kind.weights_key], path)
     except ValueError as error:

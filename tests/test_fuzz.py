@@ -22,18 +22,24 @@ from collections import Counter
 from pathlib import Path
 from unittest import mock
 
+import h5py
 import numpy as np
 import pytest
+import torch
 from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
+from datagen import budget
 from datagen.cli import main as datagen
 from datagen.config import DEFAULTS, SCHEMA, ConfigError, load_config, to_toml
 from datagen.faults import FAULTS
 from datagen.generator import MAX_RESONANCES, dataset_spec
-from datagen.io import read_dataset
+from datagen.io import DatasetError, read_dataset
+from diagnosis.checkpoint import CheckpointError, checkpoint_dict, load_checkpoint, save_checkpoint
 from diagnosis.cli import main as diagnosis
+from diagnosis.estimators import NeuralClassifier
 from diagnosis.importers import LABEL_ALIASES, manifest_label
+from diagnosis.models import build_model
 
 FUZZ = settings(
     max_examples=int(os.environ.get("FUZZ_EXAMPLES", 100)),  # per property; more for a deep run
@@ -178,13 +184,14 @@ def sorted_pair(low: float, high: float):
 
 
 VALID_SETTINGS = {
-    ("dataset", "samples"): st.integers(1, 10**6),
+    ("dataset", "samples"): st.integers(1, 1000),  # at most 2 GB: fits the free disk
     ("dataset", "seed"): st.integers(0, 2**63 - 1),
     ("dataset", "batch"): st.integers(1, 1000),
     ("dataset", "randomize"): st.booleans(),
     ("dataset", "classes"): st.lists(st.sampled_from(FAULTS), min_size=1, unique=True),
     ("simulation", "channels"): st.lists(st.sampled_from(["x", "y"]), min_size=1, unique=True),
-    ("simulation", "duration"): st.floats(0.01, 10),
+    # >= 2 impacts of the slowest defect at the slowest speed below (60 rpm: BPFO 3.6 Hz)
+    ("simulation", "duration"): st.floats(0.6, 10),
     ("operating", "rpm"): st.floats(60, 6000),
     ("operating", "load"): st.floats(1, 1000),
     ("randomize", "rpm"): sorted_pair(60, 6000),
@@ -351,6 +358,163 @@ def test_any_set_value_is_accepted_or_refused_cleanly(scratch, key, value):
         assert len(calls) == 1 and left == []  # the recorder writes nothing
     event("accepted" if status == 0 else "refused")
     CASES["--set", "accepted" if status == 0 else "refused"] += 1
+
+
+# --- (b2) the checks of issue 21: seeds, size estimates --------------------------------------
+
+
+@FUZZ
+@given(
+    seed=st.integers(-(2**70), 2**70) | st.sampled_from([-1, 0, 2**63 - 1, 2**63, 2**64 - 1, 2**64])
+)
+def test_a_seed_is_accepted_exactly_when_it_has_64_bits(scratch, seed):
+    status, stderr, calls, left = generate_with([f"dataset.seed={seed}"], scratch)
+    accepted = 0 <= seed < 2**64
+    assert status == (0 if accepted else 2), (seed, stderr)
+    if accepted:
+        assert calls[0].sections["dataset"]["seed"] == seed
+    else:
+        assert one_line(stderr, "datagen: error: ") and "dataset.seed" in stderr, stderr
+        assert calls == [] and left == []
+    CASES["seed", "accepted" if accepted else "refused"] += 1
+
+
+@FUZZ
+@given(
+    samples=st.integers(1, 100) | st.integers(1, 10**13),  # some that fit, most that do not
+    duration=st.floats(0.6, 2) | st.floats(0.6, 1e5),
+    fs=st.floats(12000, 50000) | st.floats(12000, 1e9),
+    disk=st.integers(10**6, 10**15),
+    memory=st.integers(10**6, 10**12),
+)
+def test_a_run_is_refused_exactly_when_its_estimate_exceeds_what_is_free(
+    scratch, samples, duration, fs, disk, memory
+):
+    """Free disk and memory as drawn: refused (exit 2, one line with the estimate and what is
+    free, nothing written) where the stored signals (samples x 2 channels x points, float32)
+    or one sample in simulation outgrow them, else accepted."""
+    settings = [f"dataset.samples={samples}", f"simulation.duration={duration!r}"]
+    settings.append(f"simulation.fs={fs!r}")
+    spec = dataset_spec(load_config(None, settings))
+    stored = samples * 2 * spec.length * 4
+    working = budget.sample_memory(spec.nominal, 2)
+    assert working > spec.length * 2 * 8  # at least the record, in float64
+    with (
+        mock.patch("datagen.budget.free_disk", lambda _: disk),
+        mock.patch("datagen.budget.free_memory", lambda: memory),
+    ):
+        status, stderr, calls, left = generate_with(settings, scratch)
+    refused = stored > disk or working > memory
+    assert status == (2 if refused else 0), (settings, disk, memory, stderr)
+    assert left == []
+    if refused:
+        assert one_line(stderr, "datagen: error: ") and calls == [], stderr
+        free = budget.size_text(disk if stored > disk else memory)
+        assert f"{free} are " in stderr, stderr
+    CASES["size", "refused" if refused else "accepted"] += 1
+
+
+# --- (b3) damaged bytes of model and dataset files ------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory) -> Path:
+    """A small neural model's file (untrained: the bytes matter, not the skill)."""
+    model = build_model("wdcnn", {"in_channels": 1, "n_classes": 2}, seed=0).eval()
+    meta = checkpoint_dict(
+        model_name="wdcnn",
+        model_config=model.config,
+        label_names=["healthy", "outer"],
+        input_config={"channels": ["y"], "window": 2048, "hop": 2048, "fs": 12000.0},
+        training={"seed": 0},
+        data={"file": "train.h5", "sha256": "0" * 64, "samples": 8},
+    )
+    return save_checkpoint(tmp_path_factory.mktemp("model"), NeuralClassifier(meta, model))
+
+
+def flipped(path: Path, offset: int, mask: int, folder: Path) -> Path:
+    data = bytearray(path.read_bytes())
+    data[offset] ^= mask
+    target = Path(tempfile.mkdtemp(dir=folder)) / path.name
+    target.write_bytes(bytes(data))
+    return target
+
+
+@FUZZ
+@given(data=st.data(), mask=st.integers(1, 255))
+def test_a_flipped_byte_of_a_model_file_is_refused_or_changes_nothing(
+    model_file, scratch, data, mask
+):
+    """Anywhere in model.pt (the zip's headers, the pickled metadata, the weights): a
+    CheckpointError naming the file, or the same model (metadata and weights) as before."""
+    offset = data.draw(st.integers(0, model_file.stat().st_size - 1))
+    damaged = flipped(model_file, offset, mask, scratch)
+    original = load_checkpoint(model_file)
+    try:
+        loaded = load_checkpoint(damaged)
+    except CheckpointError as error:
+        assert str(error).startswith(f"{damaged}: ") and "\n" not in str(error), error
+        CASES["model byte", "refused"] += 1
+        return
+    assert loaded.meta == original.meta, offset
+    for name, value in original.model.state_dict().items():
+        assert torch.equal(loaded.model.state_dict()[name], value), (offset, name)
+    CASES["model byte", "harmless"] += 1
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("dataset") / "small.h5"
+    settings = ["simulation.duration=0.05", "simulation.fs=12000", "simulation.settle=0.02"]
+    settings += ['dataset.classes=["healthy", "outer"]', "dataset.samples=3"]
+    argv = ["generate", *[f"--set={text}" for text in settings], "--out", str(out)]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert datagen(argv) == 0
+    return out
+
+
+def meaning(path: Path) -> tuple:
+    """What a file's values mean, and the values (not its creation time nor provenance)."""
+    data = read_dataset(path)
+    return (
+        data.signals.dtype.str,
+        data.signals.tobytes(),
+        data.labels.tolist(),
+        data.label_names,
+        data.fs,
+        data.channels,
+        {name: (values.tobytes(), units) for name, (values, units) in data.conditions.items()},
+        data.config,
+        data.bearing,
+        data.seed,
+    )
+
+
+@FUZZ
+@given(data=st.data(), mask=st.integers(1, 255))
+def test_a_flipped_metadata_byte_of_a_dataset_is_detected_or_harmless(
+    small_dataset, scratch, data, mask
+):
+    """Any byte outside the signals' chunks (those have their checksums, tested in
+    tests/test_reliability.py): the header, the attributes, the labels and conditions, the
+    B-trees and heaps. read_dataset raises a DatasetError naming the file, or reads the same
+    meaning and values as before."""
+    with h5py.File(small_dataset, "r") as file:
+        node = file["signals"]
+        chunks = [node.id.get_chunk_info(i) for i in range(node.id.get_num_chunks())]
+    inside = {o for c in chunks for o in range(c.byte_offset, c.byte_offset + c.size)}
+    offset = data.draw(
+        st.integers(0, small_dataset.stat().st_size - 1).filter(lambda o: o not in inside)
+    )
+    damaged = flipped(small_dataset, offset, mask, scratch)
+    try:
+        found = meaning(damaged)
+    except DatasetError as error:
+        assert str(error).startswith(f"{damaged}: ") and "\n" not in str(error), error
+        CASES["dataset byte", "refused"] += 1
+        return
+    assert found == meaning(small_dataset), offset
+    CASES["dataset byte", "harmless"] += 1
 
 
 # --- (c) manifest rows ----------------------------------------------------------------------

@@ -261,14 +261,14 @@ def test_one_flipped_weight_byte_is_refused_naming_the_file(network, small, tmp_
     corrupted_copy(network / TORCH_FILE, offset, model)
     for command in ("evaluate", "predict"):
         argv = [command, "--model", model, "--data", small]
-        refused(diagnosis, argv, capsys, f"{model}: the weights do not match their checksum")
+        refused(diagnosis, argv, capsys, f"{model}: the model does not match its checksum")
     with pytest.raises(CheckpointError, match="damaged"):
         load_checkpoint(model)
 
 
 def test_a_model_file_without_a_weights_checksum_is_still_loaded(network, tmp_path):
     content = torch.load(network / TORCH_FILE, weights_only=True)
-    del content["weights_sha256"]  # as written before the checksum
+    del content["checkpoint_sha256"]  # as written before the checksum
     torch.save(content, tmp_path / TORCH_FILE)
     assert load_checkpoint(tmp_path).meta == load_checkpoint(network).meta
 
