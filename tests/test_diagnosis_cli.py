@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from datagen.io import read_dataset, write_dataset
+from diagnosis.checkpoint import CHECKSUM, checkpoint_digest
 from diagnosis.cli import main
 
 from .conftest import CLASSES, REPORT_KEYS, WINDOW
@@ -181,10 +182,14 @@ def test_ensemble_predicts_the_mean_of_its_members_probabilities(
 
 
 def _changed_checkpoint(run_dir, out, **changes) -> None:
-    """A copy of `run_dir`'s model file in `out`, with `changes` to its metadata."""
-    content = torch.load(run_dir / "model.pt", weights_only=True)
+    """A copy of `run_dir`'s model file in `out`, with `changes` to its metadata and its
+    checksum made anew (the changed metadata is what is tested, not the checksum)."""
+    content = {**torch.load(run_dir / "model.pt", weights_only=True), **changes}
+    weights = content.pop("state_dict")
+    content.pop(CHECKSUM)
     out.mkdir()
-    torch.save({**content, **changes}, out / "model.pt")
+    content.update({"state_dict": weights, CHECKSUM: checkpoint_digest(content, weights)})
+    torch.save(content, out / "model.pt")
 
 
 def test_ensemble_refuses_members_that_do_not_match(run_dir, train_file, tmp_path):

@@ -266,7 +266,7 @@ def test_one_flipped_weight_byte_is_refused_naming_the_file(network, small, tmp_
         load_checkpoint(model)
 
 
-def test_a_model_file_without_a_weights_checksum_is_still_loaded(network, tmp_path):
+def test_a_model_file_without_a_checksum_is_still_loaded(network, tmp_path):
     content = torch.load(network / TORCH_FILE, weights_only=True)
     del content["checkpoint_sha256"]  # as written before the checksum
     torch.save(content, tmp_path / TORCH_FILE)
