@@ -417,7 +417,7 @@ def test_a_bad_set_is_named_as_the_set_even_when_another_option_replaces_it(tmp_
         ('dataset.classes=[["inner"]]', ["dataset.classes", "names"]),
         ('dataset.class_weights=["a", 1, 1, 1, 1]', ["dataset.class_weights", "numbers"]),
         ("dataset.class_weights=[1, 1]", ["dataset.class_weights", "5"]),
-        ("dataset.seed=-1", ["dataset.seed", ">= 0"]),
+        ("dataset.seed=-1", ["dataset.seed", "[0, 2**64 - 1]"]),
         ("randomize.profile=round", ["randomize.profile", "rectangular", "smoothed"]),
         ("randomize.speed_fluctuation_frequency=[0, 0]", ["speed_fluctuation_frequency", "> 0"]),
         ("randomize.resonance_frequency=[1000, 7000]", ["resonance_frequency", "6000"]),
