@@ -25,7 +25,11 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
   config): ``WindowDataset(path, **input)`` prepares any file for the model;
 - ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict), the
   window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
-- ``data``: the training file's fingerprint (`data_fingerprint`).
+- ``data``: the training file's fingerprint (`data_fingerprint`);
+- ``checkpoint_sha256`` (``model.pt``): `checkpoint_digest` of the rest and the state_dict,
+  compared on every load (a flipped byte in a weight or a label name changes predictions and
+  nothing else shows it; a skops file is a zip whose members carry a CRC). A file without it
+  (written before) is loaded.
 
 `save_checkpoint` writes a `diagnosis.estimators.Classifier` of either kind;
 `load_checkpoint` takes a run directory or a model file and rebuilds it; a file of another
@@ -95,6 +99,20 @@ def data_fingerprint(path: str | Path) -> dict:
     return {"file": Path(path).name, "sha256": digest.hexdigest(), "samples": meta.shape[0]}
 
 
+CHECKSUM = "checkpoint_sha256"
+
+
+def checkpoint_digest(meta: dict, state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over a checkpoint: its metadata (as JSON) and each tensor's name, dtype, shape
+    and bytes, by name."""
+    digest = hashlib.sha256(json.dumps(meta, sort_keys=True, default=repr).encode())
+    for name in sorted(state_dict):
+        tensor = state_dict[name].detach().cpu().contiguous()
+        digest.update(f"|{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return digest.hexdigest()
+
+
 def checkpoint_dict(
     *,
     model_name: str,
@@ -136,8 +154,11 @@ def save_checkpoint(directory: str | Path, trained: Classifier) -> Path:
         removed, so that the directory loads as this model.
     """
     path = Path(directory) / trained.file_name
+    content = {**trained.meta, trained.weights_key: trained.weights()}
+    if path.suffix == ".pt":
+        content[CHECKSUM] = checkpoint_digest(trained.meta, content[trained.weights_key])
     with atomic_output(path) as temporary:
-        _WRITERS[path.suffix]({**trained.meta, trained.weights_key: trained.weights()}, temporary)
+        _WRITERS[path.suffix](content, temporary)
     for stale in set(MODEL_FILES) - {path.name}:  # a run directory holds one model
         (path.parent / stale).unlink(missing_ok=True)
     return path
@@ -264,6 +285,22 @@ def _read_torch(path: Path) -> object:
             f"{path}: not a {FORMAT} file (torch.load(weights_only=True) failed: "
             f"{type(error).__name__})"
         ) from None
+    except Exception as error:  # any failure on damaged bytes: [Errno 22] of a truncated zip
+        detail = f": {error.strerror}" if isinstance(error, OSError) and error.strerror else ""
+        raise CheckpointError(
+            f"{path}: damaged or truncated, cannot be read ({type(error).__name__}{detail}); "
+            "retrain or restore it"
+        ) from None
+
+
+def _stored_digest(meta: dict, weights) -> str | None:
+    """`checkpoint_digest` of a stored checkpoint; None where its state_dict is none (a
+    malformed file)."""
+    if not isinstance(weights, dict) or not all(
+        isinstance(key, str) and isinstance(value, torch.Tensor) for key, value in weights.items()
+    ):
+        return None
+    return checkpoint_digest(meta, weights)
 
 
 def _read_json(path: Path) -> object:
@@ -315,7 +352,13 @@ def load_checkpoint(path: str | Path) -> Classifier:
     kind = _KINDS[path.suffix]
     if kind.weights_key not in content:
         raise CheckpointError(f"{path}: no {kind.weights_key!r} in the {kind.kind} model file")
-    meta = {key: value for key, value in content.items() if key != kind.weights_key}
+    meta = {key: value for key, value in content.items() if key not in (kind.weights_key, CHECKSUM)}
+    checksum = content.get(CHECKSUM)
+    if checksum is not None and checksum != _stored_digest(meta, content[kind.weights_key]):
+        raise CheckpointError(
+            f"{path}: the model does not match its checksum: the file is damaged; retrain or "
+            "restore it"
+        )
     try:
         return kind.from_weights(meta, content[kind.weights_key], path)
     except ValueError as error:

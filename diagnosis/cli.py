@@ -58,7 +58,7 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from .data import SPLIT_METHODS, read_metadata
+from .data import SPLIT_METHODS, missing_band, read_metadata
 from .envelope import (
     ENVELOPE,
     HARMONICS,
@@ -392,12 +392,17 @@ def _model_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _loaded_model(args: argparse.Namespace):
-    """(trained model, device) of --model and --device."""
+    """(trained model, device) of --model and --device; warns on stderr where --data lacks
+    a band of the model's input (`missing_band`)."""
     if args.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     with _input_errors():
         device = resolve_device(args.device)
-        return load_checkpoint(args.model), device
+        trained = load_checkpoint(args.model)
+        warning = missing_band(args.data, read_metadata(args.data).fs, trained.input_config["fs"])
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    return trained, device
 
 
 def _add_evaluate(commands) -> None:
@@ -1021,6 +1026,8 @@ def _add_import_manifest(sources) -> None:
 
 
 def _import_manifest(args: argparse.Namespace) -> int:
+    with _input_errors():  # every file it lists is an input too
+        listed = importers.manifest_files(args.manifest)
     return _import_done(
         args,
         lambda: importers.import_manifest(
@@ -1030,7 +1037,7 @@ def _import_manifest(args: argparse.Namespace) -> int:
             bearing_name=args.bearing,
             compression=args.compression,
         ),
-        [("FILE.csv", args.manifest)],
+        [("FILE.csv", args.manifest), *((f"FILE.csv row {n}", path) for n, path in listed)],
     )
 
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from datagen.faults import LABEL_ALIASES, alias_class
 from datagen.geometry import BearingGeometry, bearing
 from datagen.io import DEFAULT_COMPRESSION, read_dataset, write_dataset
 
@@ -472,38 +473,20 @@ MANIFEST_OPTIONAL = ("variable", "column", "channel", "recording", "bearing", "u
 """Further columns a manifest may have (an empty cell means "not given")."""
 MANIFEST_FORMATS = (".mat", ".npy", ".csv", ".wav")
 MANIFEST_SOURCE = "user recordings listed in a manifest"
-LABEL_ALIASES = {
-    "healthy": "healthy",
-    "normal": "healthy",
-    "baseline": "healthy",
-    "inner": "inner",
-    "inner race": "inner",
-    "inner ring": "inner",
-    "ir": "inner",
-    "outer": "outer",
-    "outer race": "outer",
-    "outer ring": "outer",
-    "or": "outer",
-    "ball": "ball",
-    "b": "ball",
-    "roller": "ball",
-    "rolling element": "ball",
-}
-"""Label names a manifest may use (case, '_', '-' and repeated spaces ignored) -> class name."""
 UNIT_SCALES = {"": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "m/s**2": 1.0, "g": STANDARD_GRAVITY}
 """`units` cell (lower case) -> factor to m/s^2; an absent or empty cell means m/s^2."""
 
 
 def manifest_label(text: str) -> str:
-    """The class name of a manifest label (`LABEL_ALIASES`), or ValueError naming the allowed
-    names."""
-    key = " ".join(re.sub(r"[_\-]", " ", text).lower().split())
-    if key not in LABEL_ALIASES:
+    """The class name of a manifest label (`datagen.faults.LABEL_ALIASES`), or ValueError
+    naming the allowed names."""
+    name = alias_class(text)
+    if name is None:
         raise ValueError(
             f"unknown label {text!r}; allowed: {', '.join(LABEL_NAMES)} "
             f"(or {', '.join(repr(a) for a in LABEL_ALIASES if a not in LABEL_NAMES)})"
         )
-    return LABEL_ALIASES[key]
+    return name
 
 
 def _pick_channel(path: Path, array: np.ndarray, channel: int | None, what: str) -> np.ndarray:
@@ -729,13 +712,27 @@ def _check_varies(path: Path, signal: np.ndarray, what: str) -> None:
         )
 
 
+def _row_path(row: dict, directory: Path) -> Path | None:
+    """The file of a manifest row (its path cell, relative to the manifest's `directory`)."""
+    name = _cell(row, "path")
+    return None if name is None else directory / name
+
+
+def manifest_files(manifest: str | Path) -> list[tuple[int, Path]]:
+    """(row number, file) of every row of a manifest that names a file: the import's inputs
+    besides the manifest. Raises ImportFileError as `manifest_table`."""
+    manifest = Path(manifest)
+    rows = enumerate(manifest_table(manifest), start=1)
+    return [(number, path) for number, row in rows if (path := _row_path(row, manifest.parent))]
+
+
 def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
     """One manifest row (a dict of lower-case column names); paths are relative to
     `directory`. Raises ValueError (ImportFileError for the data file)."""
     name = _cell(row, "path")
     if name is None:
         raise ValueError("no 'path' given")
-    path = directory / name
+    path = _row_path(row, directory)
     suffix = path.suffix.lower()
     label = manifest_label(_cell(row, "label") or "")
     fs, rpm = _number(row, "fs"), _number(row, "rpm")

@@ -157,7 +157,7 @@ def test_a_compound_sizes_its_spall_from_its_pit_within_the_ranges():
                 "randomize.compound_size_ratio=[0.5, 1.25]",
                 "randomize.outer_width=[0.2e-3, 1.0e-3]",
                 "randomize.ball_diameter=[0.1e-3, 1.5e-3]",
-                "simulation.duration=0.02",
+                "simulation.duration=0.04",  # 2 impacts of the outer race at 1500 rpm
                 "simulation.settle=0.01",
             ],
         )
@@ -417,7 +417,7 @@ def test_a_bad_set_is_named_as_the_set_even_when_another_option_replaces_it(tmp_
         ('dataset.classes=[["inner"]]', ["dataset.classes", "names"]),
         ('dataset.class_weights=["a", 1, 1, 1, 1]', ["dataset.class_weights", "numbers"]),
         ("dataset.class_weights=[1, 1]", ["dataset.class_weights", "5"]),
-        ("dataset.seed=-1", ["dataset.seed", ">= 0"]),
+        ("dataset.seed=-1", ["dataset.seed", "[0, 2**64 - 1]"]),
         ("randomize.profile=round", ["randomize.profile", "rectangular", "smoothed"]),
         ("randomize.speed_fluctuation_frequency=[0, 0]", ["speed_fluctuation_frequency", "> 0"]),
         ("randomize.resonance_frequency=[1000, 7000]", ["resonance_frequency", "6000"]),
