@@ -175,10 +175,6 @@ def classification_report(
     bands per condition; groups: group name -> recording ids (`diagnosis.groups.
     recording_groups`), the windows' recordings being ``conditions["recording"]``.
     JSON-serializable (undefined ratios are None)."""
-    # one vocabulary with the importer: 'Outer' or 'IR' in a file is the class outer or inner
-    data_labels, model_labels = (
-        [canonical_label(n) for n in names] for names in (data_labels, model_labels)
-    )
     conditions = conditions or {}
     if bands < 1:
         raise ValueError(f"bands must be >= 1, got {bands}")
@@ -187,7 +183,7 @@ def classification_report(
     labels, true_index, predicted_index = _matched(true, data_labels, predicted, model_labels)
     correct = true_index == predicted_index
     return {
-        **_scores(labels, true_index, predicted_index, list(model_labels)),
+        **_scores(labels, true_index, predicted_index, labels[: len(model_labels)]),
         "by_condition": _by_condition(correct, conditions, condition_units or {}, bands),
         "by_group": None
         if groups is None
@@ -201,8 +197,11 @@ def _matched(
     true, data_labels, predicted, model_labels
 ) -> tuple[list[str], np.ndarray, np.ndarray]:
     """(the report's labels: the model's, then the file's it lacks; `true` and `predicted` as
-    indices into them)."""
-    data_labels, model_labels = list(data_labels), list(model_labels)
+    indices into them). One vocabulary with the importer: 'Outer' or 'IR' is the class outer or
+    inner."""
+    data_labels, model_labels = (
+        [canonical_label(name) for name in names] for names in (data_labels, model_labels)
+    )
     labels = model_labels + [name for name in data_labels if name not in model_labels]
     true_index = np.array([labels.index(name) for name in data_labels])[np.asarray(true)]
     predicted_index = np.asarray(predicted, dtype=np.int64)  # model labels lead `labels`
@@ -302,7 +301,7 @@ def _recording_report(
         decisions.labels, dataset.label_names, decisions.proba.argmax(axis=1), model_labels
     )
     return {
-        **_scores(*matched, list(model_labels)),
+        **_scores(*matched, matched[0][: len(model_labels)]),
         "identified_by": decisions.key,
         "count": int(decisions.ids.size),
         "windows": {"min": int(decisions.windows.min()), "max": int(decisions.windows.max())},
