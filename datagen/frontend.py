@@ -240,13 +240,17 @@ def squared_envelope_spectrum(
     band: tuple[float, float] | None,
     max_order: float,
     n_bins: int,
+    units: str = "median",
 ) -> np.ndarray:
     """The squared envelope spectrum of `x` [..., W] in orders, [..., n_bins] at orders
-    linspace(0, max_order, n_bins) of `shaft_hz`, in units of its median over those orders
-    (the DC bin of the mean-removed, Hann-tapered squared envelope reads about 0).
+    linspace(0, max_order, n_bins) of `shaft_hz` (the DC bin of the mean-removed,
+    Hann-tapered squared envelope reads about 0).
 
     band: (low, high) Hz, the demodulation band (complex envelope from its rfft bins); None:
-    the whole spectrum (the analytic signal's squared magnitude)."""
+    the whole spectrum (the analytic signal's squared magnitude). units: "median", in units of
+    the spectrum's median over those orders (its noise floor); "mean", single-sided peak
+    amplitudes in units of the squared envelope's mean (a modulation depth: a squared envelope
+    1 + cos reads 1 at its rate), which keeps how strongly the band is modulated."""
     x = np.asarray(x, dtype=np.float64)
     n = x.shape[-1]
     spectrum = np.fft.rfft(x - x.mean(axis=-1, keepdims=True), axis=-1)
@@ -268,8 +272,13 @@ def squared_envelope_spectrum(
     taper = np.hanning(squared.shape[-1])
     tapered = (squared - squared.mean(axis=-1, keepdims=True)) * taper
     lines = np.abs(zoom_fft(tapered, [0.0, top], m=n_bins, fs=rate, endpoint=True, axis=-1))
-    floor = np.median(lines[..., 1:], axis=-1, keepdims=True)
-    return lines / np.where(floor > 0, floor, 1.0)
+    if units == "mean":
+        scale = taper.sum() / 2 * squared.mean(axis=-1, keepdims=True)
+    elif units == "median":
+        scale = np.median(lines[..., 1:], axis=-1, keepdims=True)
+    else:
+        raise ValueError(f"squared envelope: units must be 'median' or 'mean', got {units!r}")
+    return lines / np.where(scale > 0, scale, 1.0)
 
 
 def min_band_hz(max_order: float, shaft_hz: float) -> float:
@@ -288,11 +297,13 @@ def ses_orders(
     speed_search: float | None = SPEED_SEARCH,
     whiten: bool = True,
     band: str | tuple[float, float] | None = "kurtogram",
+    units: str = "median",
 ) -> tuple[np.ndarray, SpeedEstimate, list[tuple[float, float] | None]]:
     """The front end on one window `x` [C, W] (module docstring): the refined speed
     (`speed_search` None: the nominal one), cepstral pre-whitening (`whiten`), the band
     ("kurtogram": per channel by `kurtogram_band`; (low, high) Hz; None: the whole band) and
-    the squared envelope spectrum in orders [C, n_bins] (units of its median).
+    the squared envelope spectrum in orders [C, n_bins] (`units`: of its median or of the
+    squared envelope's mean, `squared_envelope_spectrum`).
 
     Returns (spectrum, speed estimate, each channel's band)."""
     x = np.atleast_2d(np.asarray(x, dtype=np.float64))
@@ -309,7 +320,7 @@ def ses_orders(
         bands = [None if band is None else tuple(band)] * signal.shape[0]
     spectra = np.stack(
         [
-            squared_envelope_spectrum(channel, fs, shaft_hz, chosen, max_order, n_bins)
+            squared_envelope_spectrum(channel, fs, shaft_hz, chosen, max_order, n_bins, units)
             for channel, chosen in zip(signal, bands, strict=True)
         ]
     )

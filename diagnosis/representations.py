@@ -42,7 +42,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.signal import zoom_fft
 
-from datagen.frontend import SPEED_SEARCH, ses_orders
+from datagen.frontend import SPEED_SEARCH, prewhiten, ses_orders
 from datagen.signals import amplitude_spectrum, envelope, envelope_spectrum
 
 SCALES = ("log", "linear")
@@ -179,6 +179,8 @@ class OrderSpectrum(_Enveloped):
     needs_rpm: ClassVar[bool] = True
     max_order: float = 10.0
     n_bins: int = 201
+    whiten: bool = False
+    """Cepstral pre-whitening of the window first (`datagen.frontend.prewhiten`)."""
 
     def __post_init__(self):
         super().__post_init__()
@@ -204,7 +206,7 @@ class OrderSpectrum(_Enveloped):
             )
 
     def __call__(self, window, fs, rpm=None):
-        env = envelope(zscore(window), fs, self.band)
+        env = envelope(zscore(prewhiten(window) if self.whiten else window), fs, self.band)
         taper = np.hanning(env.shape[-1])
         tapered = (env - env.mean(axis=-1, keepdims=True)) * taper
         top = self.max_order * rpm / 60
@@ -212,6 +214,9 @@ class OrderSpectrum(_Enveloped):
         return self._scaled(np.abs(transform) * 2 / taper.sum())
 
 
+SES_UNITS = ("median", "mean")
+"""``ses`` amplitudes: in units of the spectrum's median (its floor) or of the squared
+envelope's mean (a modulation depth, `datagen.frontend.squared_envelope_spectrum`)."""
 DEMODULATIONS = ("kurtogram", "full")
 """``ses`` demodulation bands: the kurtogram's per window and channel, or the whole band."""
 
@@ -231,6 +236,7 @@ class SquaredEnvelopeOrders(_Spectral):
     speed_search: float | None = SPEED_SEARCH
     whiten: bool = True
     demodulation: str = "kurtogram"
+    units: str = "median"
 
     def __post_init__(self):
         super().__post_init__()
@@ -242,6 +248,8 @@ class SquaredEnvelopeOrders(_Spectral):
             raise ValueError(
                 f"ses: speed_search must be in (0, 0.5) or None, got {self.speed_search!r}"
             )
+        if self.units not in SES_UNITS:
+            raise ValueError(f"ses: units must be one of {SES_UNITS}, got {self.units!r}")
         if self.demodulation not in DEMODULATIONS:
             raise ValueError(
                 f"ses: demodulation must be one of {DEMODULATIONS}, got {self.demodulation!r}"
@@ -273,6 +281,7 @@ class SquaredEnvelopeOrders(_Spectral):
             speed_search=self.speed_search,
             whiten=self.whiten,
             band=band,
+            units=self.units,
         )
         if self.scale == "log":
             return np.log10(spectra + LOG_FLOOR).astype(np.float32)
