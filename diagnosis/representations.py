@@ -42,7 +42,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.signal import zoom_fft
 
-from datagen.frontend import SPEED_SEARCH, prewhiten, ses_orders
+from datagen.frontend import prewhiten, ses_orders
 from datagen.signals import amplitude_spectrum, envelope, envelope_spectrum
 
 SCALES = ("log", "linear")
@@ -225,15 +225,16 @@ DEMODULATIONS = ("kurtogram", "full")
 class SquaredEnvelopeOrders(_Spectral):
     """The front end's squared envelope spectrum in orders, [C, n_bins] at
     linspace(0, max_order, n_bins) (`datagen.frontend.ses_orders`): speed refined within
-    +/- speed_search of the stated rpm (None: the stated rpm), cepstral pre-whitening
-    (`whiten`), the demodulation band "kurtogram" or "full"; amplitudes in units of the
-    spectrum's median."""
+    +/- speed_search of the stated rpm (None, the default: the stated rpm; the per-window
+    estimate is not reliable enough to be on by default, docs/experiments.md), cepstral
+    pre-whitening (`whiten`), the demodulation band "kurtogram" or "full"; amplitudes in
+    units of the spectrum's median or of the squared envelope's mean (`units`)."""
 
     name: ClassVar[str] = "ses"
     needs_rpm: ClassVar[bool] = True
     max_order: float = 10.0
     n_bins: int = 201
-    speed_search: float | None = SPEED_SEARCH
+    speed_search: float | None = None
     whiten: bool = True
     demodulation: str = "kurtogram"
     units: str = "median"

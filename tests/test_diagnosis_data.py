@@ -235,7 +235,7 @@ def test_split_errors(split_file):
 def test_representation_shapes_and_config(small_file, name):
     representation = make_representation(name)
     assert make_representation(json.loads(json.dumps(representation.config))) == representation
-    expected = {"raw": 256, "fft": 129, "envelope": 129, "order": 201}[name]
+    expected = {"raw": 256, "fft": 129, "envelope": 129, "order": 201, "ses": 201}[name]
     assert representation.output_length(256) == expected
     dataset = WindowDataset(small_file, window=256, representation=name)
     features, _ = dataset[7]
