@@ -533,6 +533,22 @@ def _train_and_adapt(
     meta = {**meta, "training": {**meta["training"], "seed": training.seed}}
     fit = dict(val_set=val_set, config=training, world=World(), device=device, log=log)
     source_only = NeuralClassifier(meta).fit(train_set, **fit)
+    parameters = config.parameters()
+
+    def tune(model, windows):
+        """`finetune_network` of `model` on `windows` at the method's lr and steps."""
+        return finetune_network(
+            model,
+            windows,
+            train_set,
+            training,
+            parameters["lr"],
+            parameters["steps"],
+            device,
+            log,
+            source_weight=config.finetune_source_weight,
+        )
+
     if config.method in ("adabn", "selftrain"):
         model = adapt_batch_norm(
             copy.deepcopy(source_only.model), target_set, training.batch_size, device
@@ -551,18 +567,7 @@ def _train_and_adapt(
         if kept.size == 0:
             log("selftrain: no window's prediction has the envelope's support: AdaBN alone")
             return source_only, adapted, record
-        parameters = config.parameters()
-        tuned, history = finetune_network(
-            model,
-            pseudo_labelled(target_set, kept, predicted[kept]),
-            train_set,
-            training,
-            parameters["lr"],
-            parameters["steps"],
-            device,
-            log,
-            source_weight=config.finetune_source_weight,
-        )
+        tuned, history = tune(model, pseudo_labelled(target_set, kept, predicted[kept]))
         return source_only, NeuralClassifier(meta, tuned), {**record, "history": history}
     if config.method in FEATURE_ALIGNMENT_METHODS:
         objective = alignment_objective(
@@ -576,23 +581,12 @@ def _train_and_adapt(
             {"history": adapted.history_, "best_epoch": adapted.best_epoch_},
         )
     if config.method == "finetune":
-        parameters = config.parameters()
         windows = offset_windows(target_set, labelled, to_model)
         log(
             f"fine-tuning on {labelled.size} labelled target windows ({len(windows)} with "
             f"offsets), {parameters['steps']} steps, lr {parameters['lr']:g}"
         )
-        finetuned, finetune_history = finetune_network(
-            copy.deepcopy(source_only.model),
-            windows,
-            train_set,
-            training,
-            parameters["lr"],
-            parameters["steps"],
-            device,
-            log,
-            source_weight=config.finetune_source_weight,
-        )
+        finetuned, finetune_history = tune(copy.deepcopy(source_only.model), windows)
         return (
             source_only,
             NeuralClassifier(meta, finetuned),
