@@ -180,6 +180,7 @@ def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run
         finetune_source_weight=args.finetune_source_weight,
         label_seed=args.label_seed if method == "finetune" else None,
         members=args.members,
+        evidence_false_alarm=args.evidence_false_alarm,
     )
     start = time.perf_counter()
     metrics = transfer(source, target.real, out, config, groups=target.groups)
@@ -316,6 +317,12 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=TransferConfig.members,
         help="models per run, a seed ensemble (diagnosis transfer --members)",
+    )
+    add(
+        "--evidence-false-alarm",
+        type=float,
+        default=TransferConfig.evidence_false_alarm,
+        help="selftrain: false-alarm probability of its line check (diagnosis transfer)",
     )
     add("--seeds", default="0", help="comma-separated seeds of the simulated sets and training")
     add("--threads", type=int, default=1)
@@ -460,7 +467,7 @@ def _bench(args, work: Path, grades: GroupTable | None) -> int:
                 if figures:
                     prefix = "" if target.name == "CWRU" else f"{target.prefix}_"
                     copy_figures(out, args.figures, prefix + stem)
-    if len(seeds) > 1:
+    if len(seeds) > 1 and args.members == 1:  # an ensemble of ensembles is refused
         rows = _with_ensembles(rows, {target.name: target for target in targets}, work)
     _print_tables(args, rows, targets)
     print_torch_provenance("bench/transfer.py", args.threads)
