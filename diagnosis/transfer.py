@@ -145,7 +145,9 @@ class TransferConfig:
     members : int
         Models trained and adapted at the training seeds seed, seed + 1, ...; more than one
         are averaged into one model (a seed ensemble, `diagnosis.checkpoint.
-        ensemble_checkpoint`), which is scored and saved.
+        ensemble_checkpoint`), which is scored and saved. Default 3: on the development rigs
+        it raised the balanced accuracy and the healthy recall over one model
+        (docs/experiments.md, V8).
 
     Raises
     ------
@@ -174,7 +176,7 @@ class TransferConfig:
     finetune_source_weight: float = FINETUNE_SOURCE_WEIGHT
     label_recordings: str = "fewest"
     label_seed: int | None = None
-    members: int = 1
+    members: int = 3
     evidence_false_alarm: float = EVIDENCE_FALSE_ALARM
 
     def __post_init__(self):

@@ -208,7 +208,7 @@ def test_transfer_keeps_the_background_segments_out_of_its_test_set(tmp_path, on
     record = json.loads(read_dataset(source).attrs[BASELINE_ATTR])
     assert record["split"] == "time" and len(record["samples"]) == 2  # 2 of 4 s
     training = TrainConfig(model="resnet1d", input="order", window=2048, epochs=1, batch_size=8)
-    metrics = transfer(source, real, tmp_path / "run", TransferConfig("none", training))
+    metrics = transfer(source, real, tmp_path / "run", TransferConfig("none", training, members=1))
     assert metrics["test"]["background_samples"] == record["samples"]
     assert not set(metrics["test"]["samples"]) & set(record["samples"])
     assert set(record["held_out"]) <= set(metrics["test"]["samples"])

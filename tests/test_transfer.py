@@ -27,7 +27,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 OUTPUTS = ["confusion.png", "embedding.png", "metrics.json", "model.pt"]
 TRAINING = TrainConfig(model="wdcnn", window=WINDOW, epochs=6, batch_size=32, seed=0)
-QUICK = ["--window", WINDOW, "--epochs", 2, "--batch-size", 32, "--threads", 1]
+QUICK = ["--window", WINDOW, "--epochs", 2, "--batch-size", 32, "--threads", 1, "--members", 1]
 WDCNN = ["--model", "wdcnn"]
 """The model of the command-line runs below, as of TRAINING (no longer the default)."""
 SAMPLES_PER_RECORDING = 2
@@ -85,7 +85,7 @@ def shifted_runs(train_file, shifted_target, tmp_path_factory):
                 train_file,
                 shifted_target,
                 root / method,
-                TransferConfig(method=method, training=TRAINING),
+                TransferConfig(method=method, training=TRAINING, members=1),
                 log=quiet,
                 groups=read_groups(root / "groups.csv"),
             ),
@@ -175,7 +175,7 @@ def test_members_train_a_seed_ensemble_whose_first_member_is_the_single_run(
     argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method", "adabn"]
     outs = {name: tmp_path / name for name in ("both", "single")}
     for name, extra in (("both", ["--members", 2]), ("single", [])):
-        status, _, stderr = run([*argv, *extra, "--seed", 4, "--out", outs[name], *QUICK, *WDCNN])
+        status, _, stderr = run([*argv, "--seed", 4, "--out", outs[name], *QUICK, *WDCNN, *extra])
         assert status == 0, stderr
     ensemble, single = load_checkpoint(outs["both"]), load_checkpoint(outs["single"])
     assert ensemble.name == "ensemble"
@@ -185,7 +185,7 @@ def test_members_train_a_seed_ensemble_whose_first_member_is_the_single_run(
     assert not torch.equal(second.head.weight, first.head.weight)
     metrics = json.loads((outs["both"] / "metrics.json").read_text())
     assert len(metrics["adaptation"]["members"]) == 2
-    status, _, stderr = run([*argv, "--members", 0, "--out", tmp_path / "none", *QUICK])
+    status, _, stderr = run([*argv, "--out", tmp_path / "none", *QUICK, "--members", 0])
     assert status == 2 and "members must be >= 1" in stderr
     assert not (tmp_path / "none").exists()
 
@@ -244,7 +244,7 @@ def test_a_label_seed_gives_runs_at_two_seeds_the_same_labels_and_they_average(
 def test_finetune_with_k_labels_beats_the_source_only_model_on_a_shifted_domain(
     train_file, shifted_target, tmp_path
 ):
-    config = TransferConfig(method="finetune", training=TRAINING, target_labels=5)
+    config = TransferConfig(method="finetune", training=TRAINING, target_labels=5, members=1)
     metrics = transfer(train_file, shifted_target, tmp_path / "run", config, log=quiet)
     accuracy, source_only = metrics["report"]["accuracy"], metrics["source_only_accuracy"]
     print(f"finetune K=5: {accuracy:.4f}, source only on the same windows {source_only:.4f}")
@@ -269,7 +269,11 @@ def test_the_source_weight_decides_between_simulated_and_real_labels_where_they_
     accuracy = {}
     for weight in (0.0, 1.0):
         config = TransferConfig(
-            method="finetune", training=TRAINING, target_labels=5, finetune_source_weight=weight
+            method="finetune",
+            training=TRAINING,
+            target_labels=5,
+            finetune_source_weight=weight,
+            members=1,
         )
         metrics = transfer(train_file, target, tmp_path / f"run{weight}", config, log=quiet)
         assert metrics["parameters"]["source_weight"] == weight
@@ -326,7 +330,7 @@ def test_a_prediction_of_a_class_the_target_lacks_is_an_error(train_file, tmp_pa
         label_names=["healthy", "outer"],
         labels=np.ones(inner.size, dtype=np.int64),
     )
-    config = TransferConfig(method="none", training=TRAINING)
+    config = TransferConfig(method="none", training=TRAINING, members=1)
     metrics = transfer(train_file, target, tmp_path / "run", config, log=quiet)
     report = metrics["report"]
     assert metrics["labels"] == {
@@ -362,7 +366,7 @@ def test_a_window_in_revolutions_is_sized_on_the_source_not_the_target(train_fil
     data.conditions["rpm"] = (1.2 * rpm, units)  # the target runs 20 % faster
     target = write_like(tmp_path / "faster.h5", data, np.arange(len(data.labels)))
     training = TrainConfig(model="wdcnn", window="2rev", epochs=1, batch_size=32)
-    config = TransferConfig("none", training)
+    config = TransferConfig("none", training, members=1)
     metrics = transfer(train_file, target, tmp_path / "run", config, log=quiet)
     points = round(2 * 60 / np.median(rpm) * data.fs)  # 966 at the source's median 1491 rpm
     assert metrics["windows"]["window_points"] == points
