@@ -56,6 +56,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from collections.abc import Callable
@@ -333,27 +334,21 @@ class EnvelopeClassifier(Classifier):
         for i in range(len(dataset)):
             window = dataset[i][0].numpy().astype(np.float64)
             rpm = float(dataset.conditions["rpm"][i])
+            spectrum_at = functools.partial(
+                ses_orders,
+                window,
+                dataset.fs,
+                rpm,
+                max_order=front["max_order"],
+                n_bins=front["n_bins"],
+            )
             try:
-                spectra, speed, _ = ses_orders(
-                    window,
-                    dataset.fs,
-                    rpm,
-                    max_order=front["max_order"],
-                    n_bins=front["n_bins"],
-                    speed_search=search,
-                )
+                spectra, speed, _ = spectrum_at(speed_search=search)
             except ValueError as error:
                 raise ValueError(f"{dataset.path}: sample {dataset.samples[i]}: {error}") from None
             if search is not None and (not speed.found or abs(speed.rpm / rpm - 1) >= edge):
                 if speed.found:  # the comb's best fit at the search's edge: not trusted
-                    spectra, _, _ = ses_orders(
-                        window,
-                        dataset.fs,
-                        rpm,
-                        max_order=front["max_order"],
-                        n_bins=front["n_bins"],
-                        speed_search=None,
-                    )
+                    spectra, _, _ = spectrum_at(speed_search=None)
                 stated.append(i)
             result[i] = family_statistics(spectra, order_axis, self.config["lines"])
         if stated:
