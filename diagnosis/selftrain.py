@@ -22,11 +22,11 @@ from __future__ import annotations
 import numpy as np
 from torch.utils.data import ConcatDataset
 
+from datagen.baseline import HEALTHY
+
 from .data import WindowDataset
 from .envelope import FAMILIES, envelope_model
 from .finetune import Relabelled
-
-HEALTHY = "healthy"
 
 
 def line_evidence(
