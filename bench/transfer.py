@@ -8,6 +8,13 @@ every target.
         [--lr 1e-3] [--lr-schedule constant|cosine] [--band LOW,HIGH] [--seeds 0,1,2]
         [--threads 1] [--label-recordings fewest|spread] [--finetune-source-weight W]
         [--label-seed S] [--figures docs/figures | --no-figures] [--set KEY=VALUE ...]
+        [--members 3] [--input-option KEY=JSON ...] [--sources DIR]
+        [--evidence-false-alarm 0.01]
+
+`--members` (default: `diagnosis transfer`'s, 3) is each run's seed ensemble; the cross-seed
+"ensemble" rows below are made only for runs of one member (an ensemble of ensembles is
+refused). `--sources DIR` reuses the simulated sources of an earlier `--work`, so that two
+runs differ in the training options only.
 
 Targets, each optional, at least one: `--cwru DIR` (the CWRU 12 kHz drive-end .mat files),
 `--mfpt DIR` (the MFPT .mat files), `--pu MANIFEST.csv` (Paderborn recordings listed in a

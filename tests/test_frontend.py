@@ -14,6 +14,7 @@ from datagen.frontend import (
     refine_speed,
     ses_orders,
     spectral_kurtosis,
+    squared_envelope_spectrum,
 )
 from datagen.generator import dataset_spec, generate_sample
 from datagen.signals import amplitude_at, amplitude_spectrum
@@ -163,3 +164,19 @@ def test_the_ses_input_checks_its_options_and_reads_the_front_end():
     assert features.shape == (1, 101) and features.dtype == np.float32
     nearest = np.argmin(np.abs(representation.order_axis() - 3.5848))
     assert features[0, nearest - 1 : nearest + 2].max() > np.log10(8)  # log10 of the floor units
+
+
+def test_the_squared_envelope_in_mean_units_is_the_modulation_depth():
+    """x = sqrt(1 + m cos(2 pi fm t)) cos(2 pi fc t): its squared envelope 1 + m cos reads m at
+    fm in units of its mean (`units="mean"`), whatever the carrier's amplitude."""
+    shaft_hz, order, depth = 25.0, 4.0, 0.6
+    t = np.arange(int(FS)) / FS
+    modulation = np.sqrt(1 + depth * np.cos(2 * np.pi * order * shaft_hz * t))
+    for gain in (1.0, 30.0):
+        x = gain * modulation * np.cos(2 * np.pi * 3000.0 * t)
+        spectrum = squared_envelope_spectrum(x, FS, shaft_hz, (2000.0, 4000.0), 10.0, 201, "mean")
+        at = np.linspace(0, 10, 201)
+        assert spectrum[np.argmin(np.abs(at - order))] == pytest.approx(depth, rel=0.02)
+        assert np.max(spectrum[np.abs(at - order) > 0.5]) < 0.02
+    with pytest.raises(ValueError, match="units must be"):
+        squared_envelope_spectrum(x, FS, shaft_hz, None, 10.0, 201, "rms")
