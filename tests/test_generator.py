@@ -303,6 +303,20 @@ def test_fault_lines_stand_out_in_the_envelope_spectra(order_spectra):
     assert prominence(spectra["inner"], orders["bpfo"]) < 3
 
 
+def test_an_inner_race_fault_is_modulated_at_the_shaft_rate(order_spectra):
+    # The spall turns with the shaft through the load zone, whose load distribution scales its
+    # impacts once per revolution: sidebands at BPFI +- 1x in the drawn samples (random spall
+    # position, load, clearance, slip), near the BPFI line's own height. The stationary
+    # outer-race spall meets every ball at one load; only the drawn unbalance modulates it.
+    spectra, spec = order_spectra
+    orders = characteristic_frequencies(spec.nominal.geometry, 1.0)
+    inner, outer = spectra["inner"], spectra["outer"]
+    for side in (-1, 1):
+        # measured: inner 20.3 and 17.4 (BPFI: 21.1); outer 4.1 and 3.0 (BPFO: 37.2)
+        assert prominence(inner, orders["bpfi"] + side) > 0.5 * prominence(inner, orders["bpfi"])
+        assert prominence(outer, orders["bpfo"] + side) < 0.25 * prominence(outer, orders["bpfo"])
+
+
 # --- transmission path and noise --------------------------------------------------------------
 
 
