@@ -490,22 +490,49 @@ def meaning(path: Path) -> tuple:
     )
 
 
+def meaning_offsets(path: Path) -> list[int]:
+    """The file offsets of the root attributes' values (found by their bytes, where those are
+    distinctive: 4 bytes or more, not one repeated byte, found at most 3 times) and of the
+    contiguous datasets but the signals (their storage), sorted."""
+    content = path.read_bytes()
+    offsets = set()
+
+    def find(raw: bytes) -> None:
+        if len(raw) < 4 or len(set(raw)) == 1 or content.count(raw) > 3:
+            return
+        start = content.find(raw)
+        while start >= 0:
+            offsets.update(range(start, start + len(raw)))
+            start = content.find(raw, start + 1)
+
+    with h5py.File(path, "r") as file:
+        for value in file.attrs.values():
+            for item in np.atleast_1d(value):
+                find(item.encode() if isinstance(item, str) else np.asarray(item).tobytes())
+
+        def storage(name, node):
+            if isinstance(node, h5py.Dataset) and name != "signals":
+                start = node.id.get_offset()
+                if start is not None:
+                    offsets.update(range(start, start + node.id.get_storage_size()))
+
+        file.visititems(storage)
+    return sorted(offsets)
+
+
 @FUZZ
 @given(data=st.data(), mask=st.integers(1, 255))
 def test_a_flipped_metadata_byte_of_a_dataset_is_detected_or_harmless(
     small_dataset, scratch, data, mask
 ):
-    """Any byte outside the signals' chunks (those have their checksums, tested in
-    tests/test_reliability.py): the header, the attributes, the labels and conditions, the
-    B-trees and heaps. read_dataset raises a DatasetError naming the file, or reads the same
-    meaning and values as before."""
-    with h5py.File(small_dataset, "r") as file:
-        node = file["signals"]
-        chunks = [node.id.get_chunk_info(i) for i in range(node.id.get_num_chunks())]
-    inside = {o for c in chunks for o in range(c.byte_offset, c.byte_offset + c.size)}
-    offset = data.draw(
-        st.integers(0, small_dataset.stat().st_size - 1).filter(lambda o: o not in inside)
-    )
+    """Any byte of what carries meaning outside the signals' chunks (those have their
+    checksums, tested in tests/test_reliability.py): the root attributes' values (sampling
+    rate, label names, units, schema version, config, bearing, seed) and the stored bytes of
+    the labels and conditions. read_dataset raises a DatasetError naming the file, or reads
+    the same meaning and values as before. The HDF5 structures around them (B-trees, heaps,
+    object headers) are left out: a flipped byte there can crash the HDF5 library itself,
+    below any check a reader can make."""
+    offset = data.draw(st.sampled_from(meaning_offsets(small_dataset)))
     damaged = flipped(small_dataset, offset, mask, scratch)
     try:
         found = meaning(damaged)
