@@ -109,6 +109,22 @@ def write_hand_made(
     )
 
 
+def with_recordings(data, ids, path):
+    """The dataset `data` written to `path` with the condition recording = `ids` [N]."""
+    conditions = {**data.conditions, "recording": (np.asarray(ids, dtype=float), "1")}
+    return write_dataset(
+        path,
+        data.signals,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
     """The hand-made file: RECORDINGS at 1 kHz, their source names in ``recordings``."""
@@ -187,19 +203,8 @@ def forest(train_file, tmp_path_factory):
 def test_recordings(test_file, tmp_path_factory) -> Path:
     """The shared test file with a recording id per 3 consecutive samples (ids 0-9)."""
     data = read_dataset(test_file)
-    conditions = dict(data.conditions)
-    conditions["recording"] = ((np.arange(len(data.labels)) // 3).astype(float), "1")
-    return write_dataset(
-        tmp_path_factory.mktemp("groups-data") / "recorded_test.h5",
-        data.signals,
-        fs=data.fs,
-        labels=data.labels,
-        label_names=data.label_names,
-        channels=data.channels,
-        conditions=conditions,
-        config_toml=data.config,
-        bearing=data.bearing,
-    )
+    ids = np.arange(len(data.labels)) // 3
+    return with_recordings(data, ids, tmp_path_factory.mktemp("groups-data") / "recorded_test.h5")
 
 
 def test_evaluate_reports_by_group_what_predict_gives_per_window(forest, test_recordings, tmp_path):
@@ -362,19 +367,8 @@ def class_recordings(test_file, tmp_path_factory) -> Path:
     rank)."""
     data = read_dataset(test_file)
     rank = np.array([np.count_nonzero(data.labels[:i] == c) for i, c in enumerate(data.labels)])
-    conditions = dict(data.conditions)
-    conditions["recording"] = ((100 * data.labels + rank // 2).astype(float), "1")
-    return write_dataset(
-        tmp_path_factory.mktemp("recordings") / "class_recordings.h5",
-        data.signals,
-        fs=data.fs,
-        labels=data.labels,
-        label_names=data.label_names,
-        channels=data.channels,
-        conditions=conditions,
-        config_toml=data.config,
-        bearing=data.bearing,
-    )
+    ids = 100 * data.labels + rank // 2
+    return with_recordings(data, ids, tmp_path_factory.mktemp("recordings") / "class_recordings.h5")
 
 
 def test_predict_per_recording_gives_the_decisions_evaluate_scores(
