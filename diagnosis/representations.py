@@ -169,8 +169,26 @@ class EnvelopeSpectrum(_Enveloped):
         return self._scaled(envelope_spectrum(zscore(window), fs, self.band)[1])
 
 
+class _OrderAxis:
+    """The order axis of the ``order`` and ``ses`` inputs: fields max_order and n_bins (of the
+    dataclass that mixes this in), the output [C, n_bins] at linspace(0, max_order, n_bins)."""
+
+    def _check_axis(self) -> None:
+        if not self.max_order > 0:
+            raise ValueError(f"{self.name}: max_order must be > 0, got {self.max_order!r}")
+        if int(self.n_bins) != self.n_bins or self.n_bins < 2:
+            raise ValueError(f"{self.name}: n_bins must be an integer >= 2, got {self.n_bins!r}")
+
+    def order_axis(self) -> np.ndarray:
+        """The orders of the output bins, [n_bins] (multiples of the shaft frequency)."""
+        return np.linspace(0.0, self.max_order, self.n_bins)
+
+    def output_length(self, window):
+        return self.n_bins
+
+
 @dataclass(frozen=True)
-class OrderSpectrum(_Enveloped):
+class OrderSpectrum(_OrderAxis, _Enveloped):
     """Envelope spectrum on an order axis, [C, n_bins]: bin k at order k max_order /
     (n_bins - 1), i.e. at k max_order / (n_bins - 1) x rpm / 60 Hz. Same amplitude convention
     as `datagen.signals.amplitude_spectrum` (Hann window, single-sided peak amplitude)."""
@@ -184,17 +202,7 @@ class OrderSpectrum(_Enveloped):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.max_order > 0:
-            raise ValueError(f"order: max_order must be > 0, got {self.max_order!r}")
-        if int(self.n_bins) != self.n_bins or self.n_bins < 2:
-            raise ValueError(f"order: n_bins must be an integer >= 2, got {self.n_bins!r}")
-
-    def order_axis(self) -> np.ndarray:
-        """The orders of the output bins, [n_bins] (multiples of the shaft frequency)."""
-        return np.linspace(0.0, self.max_order, self.n_bins)
-
-    def output_length(self, window):
-        return self.n_bins
+        self._check_axis()
 
     def check(self, fs, rpm=None):
         super().check(fs)
@@ -222,7 +230,7 @@ DEMODULATIONS = ("kurtogram", "full")
 
 
 @dataclass(frozen=True)
-class SquaredEnvelopeOrders(_Spectral):
+class SquaredEnvelopeOrders(_OrderAxis, _Spectral):
     """The front end's squared envelope spectrum in orders, [C, n_bins] at
     linspace(0, max_order, n_bins) (`datagen.frontend.ses_orders`): speed refined within
     +/- speed_search of the stated rpm (None, the default: the stated rpm; the per-window
@@ -241,10 +249,7 @@ class SquaredEnvelopeOrders(_Spectral):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.max_order > 0:
-            raise ValueError(f"ses: max_order must be > 0, got {self.max_order!r}")
-        if int(self.n_bins) != self.n_bins or self.n_bins < 2:
-            raise ValueError(f"ses: n_bins must be an integer >= 2, got {self.n_bins!r}")
+        self._check_axis()
         if self.speed_search is not None and not 0 < self.speed_search < 0.5:
             raise ValueError(
                 f"ses: speed_search must be in (0, 0.5) or None, got {self.speed_search!r}"
@@ -255,13 +260,6 @@ class SquaredEnvelopeOrders(_Spectral):
             raise ValueError(
                 f"ses: demodulation must be one of {DEMODULATIONS}, got {self.demodulation!r}"
             )
-
-    def order_axis(self) -> np.ndarray:
-        """The orders of the output bins, [n_bins] (multiples of the shaft frequency)."""
-        return np.linspace(0.0, self.max_order, self.n_bins)
-
-    def output_length(self, window):
-        return self.n_bins
 
     def check(self, fs, rpm=None):
         top = self.max_order * np.max(rpm) * (1 + (self.speed_search or 0)) / 60
