@@ -1,7 +1,7 @@
 """`datagen compare SIM.h5 REAL.h5`: whether a simulated dataset looks like a real machine's,
 class by class, on the signature features of its windows (datagen/signature.py).
 
-Both files are cut into the same windows: REVOLUTIONS shaft revolutions at the real file's
+Both files are cut into the same windows: WINDOW_REVOLUTIONS shaft revolutions at the real file's
 median speed (the whole sample where that is longer than the shorter file's samples), as many
 as fit in each sample, one after the other. Each window gives one feature vector per channel
 (the channels both files have). Real windows are grouped by recording (the condition
@@ -43,10 +43,14 @@ from scipy.spatial.distance import cdist
 
 from .faults import FAULTS
 from .io import Dataset, atomic_output, read_dataset
-from .signature import feature_names, line_orders, order_axis, window_signature
+from .signature import (
+    WINDOW_REVOLUTIONS,
+    feature_names,
+    line_orders,
+    order_axis,
+    window_signature,
+)
 
-REVOLUTIONS = 10
-"""Shaft revolutions per window (the diagnosis default, docs/diagnosis.md)."""
 RANGE_PERCENTILES = (5.0, 95.0)
 """The real range of a feature: these percentiles of the real class's windows."""
 INTERVAL = 0.9
@@ -131,10 +135,10 @@ def _pair(sim_path, real_path) -> str:
 
 
 def window_points(sim: Dataset, real: Dataset) -> int:
-    """REVOLUTIONS revolutions at the real file's median speed, in points, at most the shorter
-    file's sample length."""
+    """WINDOW_REVOLUTIONS revolutions at the real file's median speed, in points, at most the
+    shorter file's sample length."""
     rpm = float(np.median(_speeds(real, "")))
-    return min(round(REVOLUTIONS * 60 / rpm * real.fs), sim.shape[2], real.shape[2])
+    return min(round(WINDOW_REVOLUTIONS * 60 / rpm * real.fs), sim.shape[2], real.shape[2])
 
 
 def file_signatures(data: Dataset, channels: list[str], points: int) -> Signatures:
@@ -188,16 +192,26 @@ def bootstrap_bound(real: np.ndarray, groups: np.ndarray, rng: np.random.Generat
     return float(np.quantile(distances, INTERVAL))
 
 
+def range_excess(median: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """How far each simulated median lies outside its real range [low, high], in units of the
+    range's width (0 inside; 1: one width beyond the nearer end); a range of width 0 counts in
+    the feature's own units."""
+    width = np.where(high > low, high - low, 1.0)
+    return np.maximum(np.maximum(low - median, median - high), 0.0) / width
+
+
 def class_comparison(
     sim: np.ndarray, real: np.ndarray, groups: np.ndarray, names: list[str], seed: int = SEED
 ) -> dict:
     """The comparison of one class: `sim` [n, F] and `real` [m, F] feature vectors (`groups`
     [m] the real windows' recordings, `names` [F] the features). Returns a JSON-ready dict:
-    the counts, distance, interval, fits, inside / of and each feature's simulated median and
-    real range (module docstring)."""
+    the counts, distance, interval, fits, inside / of, the features outside ranked farthest
+    first (`range_excess`) and each feature's simulated median, real range and excess (module
+    docstring)."""
     low, high = np.percentile(real, RANGE_PERCENTILES, axis=0)
     median = np.median(sim, axis=0)
     inside = (low <= median) & (median <= high)
+    excess = range_excess(median, low, high)
     spread = real.std(axis=0)
     scale = np.where(spread > 0, spread, 1.0)  # a constant real feature: its own units
     distance = energy_distance(sim / scale, real / scale)
@@ -211,13 +225,14 @@ def class_comparison(
         "fits": None if bound is None else bool(distance <= bound),
         "inside": int(inside.sum()),
         "of": len(names),
-        "outside": [name for name, ok in zip(names, inside, strict=True) if not ok],
+        "outside": [names[i] for i in np.argsort(-excess, kind="stable") if not inside[i]],
         "features": {
             name: {
                 "sim_median": float(median[i]),
                 "real_low": float(low[i]),
                 "real_high": float(high[i]),
                 "inside": bool(inside[i]),
+                "excess": float(excess[i]),
             }
             for i, name in enumerate(names)
         },
@@ -297,10 +312,11 @@ def report_text(report: dict) -> str:
         outside = [
             f"{feature} ({row['features'][feature]['sim_median']:.3g}; real "
             f"{row['features'][feature]['real_low']:.3g} .. "
-            f"{row['features'][feature]['real_high']:.3g})"
+            f"{row['features'][feature]['real_high']:.3g}; "
+            f"{row['features'][feature]['excess']:.2g} ranges out)"
             for feature in row["outside"]
         ]
-        lines.append(f"{name} outside: {', '.join(outside) or 'none'}")
+        lines.append(f"{name} outside, farthest first: {', '.join(outside) or 'none'}")
     for side in ("sim", "real"):
         for name in report[f"{side}_only"]:
             lines.append(f"{name}: in the {side} file only, not compared")

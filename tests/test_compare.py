@@ -80,6 +80,22 @@ def test_the_distance_is_zero_for_a_set_against_itself_and_grows_with_a_shift():
     assert np.all(np.diff(distances) > 0)
     assert distances[-1] > itself["interval"][1]
     assert row["outside"] == ["f2"] and not row["fits"]
+    assert row["features"]["f2"]["excess"] > 0 == row["features"]["f0"]["excess"]
+
+
+def test_the_features_outside_are_ranked_farthest_first():
+    rng = np.random.default_rng(3)
+    groups = np.repeat(np.arange(10), 8)
+    real = rng.standard_normal((80, 4))
+    sim = real.copy()
+    sim[:, 1] += 3.0  # beyond the range
+    sim[:, 3] -= 12.0  # far beyond it, on the low side
+    row = class_comparison(sim, real, groups, [f"f{i}" for i in range(4)])
+    assert row["outside"] == ["f3", "f1"]
+    width = np.subtract(*np.percentile(real[:, 3], (95, 5)))
+    low = np.percentile(real[:, 3], 5)
+    expected = (low - np.median(sim[:, 3])) / width
+    assert row["features"]["f3"]["excess"] == pytest.approx(expected)
 
 
 def test_the_bootstrap_needs_two_recordings():
