@@ -29,8 +29,23 @@ from .faults import SIZE_KEYS, class_defects
 from .geometry import rpm_to_hz
 from .integrator import simulate
 from .motion import Motion, drawn_motion
-from .ranges import check_slowest_speed, validated_background, validated_dataset, validated_ranges
-from .sensor import add_noise, transmission_path
+from .ranges import (
+    check_slowest_speed,
+    validated_background,
+    validated_dataset,
+    validated_ranges,
+    validated_rig,
+)
+from .rigpath import (
+    Rig,
+    drawn_kurtosis,
+    drawn_path,
+    filtered,
+    kurtosis,
+    path_response,
+    snr_for_kurtosis,
+)
+from .sensor import add_noise, measurement_noise, transmission_path, with_noise
 from .signals import rms
 from .spec import OperatingPoint, SimulationSpec
 
@@ -58,6 +73,10 @@ class DatasetSpec:
     background : dict or None
         The validated ``[background]`` section where it is enabled (and ``dataset.randomize``
         is on).
+    rig : Rig or None
+        What `--match` read from a real rig's recordings (``[rig]``, datagen/rigpath.py), where
+        set (and ``dataset.randomize`` is on): its transfer path replaces the drawn housing
+        resonances, its windows' kurtosis sets each sample's SNR.
     baseline : HealthyBaseline or None
         Real healthy segments to build the samples on (datagen/baseline.py), or None.
     """
@@ -70,6 +89,7 @@ class DatasetSpec:
     nominal: SimulationSpec
     channels: tuple[str, ...]
     background: dict | None = None
+    rig: Rig | None = None
     baseline: HealthyBaseline | None = None
 
     @property
@@ -114,6 +134,7 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         if sections["dataset"]["randomize"]:  # nominal mode: build_spec checks the speed
             check_slowest_speed(classes, randomize, nominal)
         background = validated_background(sections["background"])
+        rig = validated_rig(sections["rig"], nominal.fs)
     except ValueError as error:
         if isinstance(error, ConfigError):
             raise
@@ -128,6 +149,7 @@ def dataset_spec(sections: dict, source: str = "config") -> DatasetSpec:
         nominal,
         channels,
         background if background["enabled"] and enabled else None,
+        rig if enabled else None,
     )
 
 
@@ -204,10 +226,15 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
             signal = _drawn_path(spec, signal, draw)
         signal, conditions = on_segment(spec.baseline, placement, signal, conditions)
     elif spec.enabled:
-        signal = _drawn_path(spec, signal, draw)
+        rig = spec.rig
+        if rig is None or rig.path is None:
+            signal = _drawn_path(spec, signal, draw)
         signal = signal + _machine_background(spec, seed, index, signal, not kinds, conditions)
-        if noise:
-            signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
+        if rig is None:
+            if noise:
+                signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
+        else:
+            signal = _at_rig(spec, seed, index, signal, rng if noise else None, draw, conditions)
         signal = signal * draw["sensor_gain"]
     return Sample(label, signal.astype(np.float32), conditions)
 
@@ -228,6 +255,61 @@ def _drawn_path(spec: DatasetSpec, signal: np.ndarray, draw: dict) -> np.ndarray
         [draw[f"resonance_damping_{k}"] for k in range(1, n + 1)],
         [draw[f"resonance_gain_{k}"] for k in range(1, n + 1)],
     )
+
+
+RIG_DRAWS = ("path_warp", "path_depth", "path_tilt_db", "path_order", "kurtosis_quantile")
+"""The randomize keys of a sample's variation around the rig (datagen/rigpath.py), in draw
+order; each is also its stored condition."""
+
+
+def _at_rig(
+    spec: DatasetSpec,
+    seed: int,
+    index: int,
+    signal: np.ndarray,
+    rng: np.random.Generator | None,
+    draw: dict,
+    conditions: dict,
+) -> np.ndarray:
+    """`signal` [C, L] (the bearing and the background) as the rig's sensor records it
+    (datagen/rigpath.py): whitened by its own spectral envelope and passed through the rig's
+    path varied per sample (`drawn_path`), where the rig has one; plus the measurement noise
+    from `rng` (None: none), through the same path, at the SNR that gives the kurtosis drawn
+    from the rig's windows (else the drawn ``snr_db``). The variation is drawn from a stream
+    of its own (spawn key (index, 2)), so the rest of the sample is drawn as without a rig;
+    the draws and the SNR go to `conditions`."""
+    rig = spec.rig
+    stream = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 2)))
+    draws = {key: uniform_draw(stream, spec.randomize[key]) for key in RIG_DRAWS}
+    conditions.update(draws)
+    path = None
+    if rig.path is not None:
+        path = drawn_path(
+            rig.path, draws["path_warp"], draws["path_depth"], draws["path_tilt_db"],
+            draws["path_order"],
+        )  # fmt: skip
+        signal = filtered(signal, path_response(signal, spec.fs, path))
+        for name in conditions:  # the drawn resonances are not the path
+            if name == "n_resonances" or name.startswith("resonance_"):
+                conditions[name] = np.nan
+    else:
+        for key in RIG_DRAWS[:4]:
+            conditions[key] = np.nan
+    snr_db = draw["snr_db"]
+    if rig.kurtosis is not None:
+        target = drawn_kurtosis(rig.kurtosis, draws["kurtosis_quantile"])
+        clean = float(np.mean(kurtosis(signal)))
+        snr_db = snr_for_kurtosis(clean, target, spec.randomize["snr_db"])
+        conditions["kurtosis_target"] = target
+    else:
+        conditions["kurtosis_quantile"] = np.nan
+    conditions["snr_db"] = snr_db
+    if rng is None:
+        return signal
+    noise = measurement_noise(rng, signal.shape, draw["noise_colour"])
+    if path is not None:
+        noise = filtered(noise, path_response(noise, spec.fs, path, whiten=False))
+    return with_noise(signal, noise, snr_db)
 
 
 def with_baseline(spec: DatasetSpec, baseline: HealthyBaseline) -> DatasetSpec:

@@ -192,6 +192,11 @@ KEYS: dict[str, dict[str, Key]] = {
         "resonance_gain": Key(list, [0.5, 3.0], "1", NON_NEGATIVE, "resonance_gain"),
         "unbalance_fraction": Key(list, [0.0, 0.2], "1", NON_NEGATIVE),
         "misalignment_fraction": Key(list, [0.0, 0.1], "1", NON_NEGATIVE),
+        "path_warp": Key(list, [-0.05, 0.05], "1", Interval(-0.5, 0.5, "neither"), "path_warp"),
+        "path_depth": Key(list, [0.8, 1.25], "1", POSITIVE, "path_depth"),
+        "path_tilt_db": Key(list, [-3.0, 3.0], "dB", Interval(), "path_tilt_db"),
+        "path_order": Key(list, [0.5, 1.0], "1", Interval(0, 1, "right"), "path_order"),
+        "kurtosis_quantile": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "kurtosis_quantile"),
         "snr_db": Key(list, [-10.0, 30.0], "dB", Interval(), "snr_db"),
         "noise_colour": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "noise_colour"),
         "sensor_gain": Key(list, [0.8, 1.25], "1", POSITIVE, "sensor_gain"),
@@ -217,6 +222,15 @@ KEYS: dict[str, dict[str, Key]] = {
         "modulation": Key(list, [0.0, 0.5], "1", UNIT_INTERVAL),
         "impulse_orders": Key(list, [0.5, 12.0], "orders", POSITIVE),
         "impulse_jitter": Key(float, 0.02, "periods", Interval(0, 0.5, "left")),
+    },
+    # The rig as its recordings show it (datagen/rigpath.py), written by `datagen generate
+    # --match FILE` from the file's signals, without labels: the cepstrum of its spectral
+    # envelope at the rate `fs` (empty: the drawn housing resonances of [randomize] instead)
+    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db).
+    "rig": {
+        "path_cepstrum": Key(list, [], "ln(power)"),
+        "fs": Key(float, NO_DEFAULT, "Hz", POSITIVE),
+        "kurtosis": Key(list, [], "1"),
     },
     # Written by `datagen generate --background FILE` (datagen/baseline.py): the real healthy
     # recordings the samples are built on. A record: the segments are read from the file.

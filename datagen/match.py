@@ -1,10 +1,14 @@
 """`datagen generate --match REAL.h5`: the config values that make a simulation match a real
 dataset file (docs/schema.md, e.g. from `diagnosis import cwru|mfpt|manifest`).
 
-Only what the file states is taken over: the bearing geometry, the sampling rate, the speed
-range, the channels and the classes; the resonance range is kept inside the file's band.
-Nothing is fitted to the signals. The values are `--set` overrides (`as_overrides`), applied
-after the `--config` file and before the user's own `--set` options.
+What the file states is taken over: the bearing geometry, the sampling rate, the speed range,
+the channels and the classes; the resonance range is kept inside the file's band. From the
+signals, without their labels, it reads the rig (datagen/rigpath.py): its transfer path, the
+spectral envelope of all its recordings (``rig.path_cepstrum``, which replaces the drawn
+housing resonances), and the kurtosis of its windows (``rig.kurtosis``, which sets each
+sample's SNR). The values are `--set` overrides (`as_overrides`), applied after the
+`--config` file and before the user's own `--set` options (``--set rig.path_cepstrum=[]
+--set rig.kurtosis=[]`` keeps the drawn resonances and SNR).
 """
 
 from __future__ import annotations
@@ -20,11 +24,15 @@ from .contact import combined_contact_constant
 from .faults import FAULTS, class_defects
 from .geometry import BearingGeometry, bearing
 from .io import DatasetError, file_sha256, read_dataset
+from .rigpath import kurtosis_quantiles, rig_cepstrum
+from .signature import WINDOW_REVOLUTIONS
 
 RPM_MARGIN = 0.02
 """The matched speed range is the file's [min, max] rpm widened by this fraction each side
 (then rounded outwards to whole rpm), so the measured speeds lie inside the training range and
 not on its edge."""
+RIG_DIGITS = 6
+"""Significant digits of the written rig values (far below their estimation error)."""
 RESONANCE_BAND = 0.4
 """Highest resonance frequency, as a fraction of the file's fs: 80 % of Nyquist, below the
 roll-off of a recorder's anti-aliasing filter."""
@@ -104,7 +112,7 @@ def matched(path: str | Path, sections: dict[str, dict] | None = None) -> dict[s
     if not path.is_file():
         raise MatchError(f"{where}: no such file; expected {EXPECTED}")
     try:
-        data = read_dataset(path, load_signals=False)
+        data = read_dataset(path)
     except DatasetError as error:
         raise MatchError(f"--match: {error}; expected {EXPECTED}") from None
     sections = load_config() if sections is None else sections
@@ -124,6 +132,14 @@ def matched(path: str | Path, sections: dict[str, dict] | None = None) -> dict[s
     cap = RESONANCE_BAND * data.fs
     if isinstance(band, list) and len(band) == 2 and max(band) > cap:
         values["randomize.resonance_frequency"] = [min(band[0], cap), min(band[1], cap)]
+    rows = [data.channels.index(name) for name in channels]
+    recordings = data.conditions.get("recording", (None, ""))[0]
+    cepstrum = rig_cepstrum(data.signals[:, rows], data.fs, recordings)
+    rpm = float(np.nanmedian(data.conditions["rpm"][0]))
+    points = min(round(WINDOW_REVOLUTIONS * 60 / rpm * data.fs), data.shape[2])
+    values["rig.path_cepstrum"] = _rounded(cepstrum)
+    values["rig.fs"] = data.fs
+    values["rig.kurtosis"] = _rounded(kurtosis_quantiles(data.signals[:, rows], points))
     classes = _classes(data, where)
     values["dataset.classes"] = classes
     weights = sections["dataset"].get("class_weights")
@@ -135,9 +151,20 @@ def matched(path: str | Path, sections: dict[str, dict] | None = None) -> dict[s
     return values
 
 
+def _rounded(values) -> list[float]:
+    return [float(f"{value:.{RIG_DIGITS}g}") for value in values]
+
+
 def _toml(value) -> str:
     """A TOML value: JSON text of strings, numbers and lists of them is valid TOML."""
     return json.dumps(value)
+
+
+def _shown(value) -> str:
+    """A value as `describe` prints it: a long list (the path's cepstrum) by its length."""
+    if isinstance(value, list) and len(value) > 8:
+        return f"[{len(value)} values]"
+    return _toml(value)
 
 
 def as_overrides(values: dict[str, object]) -> list[str]:
@@ -148,7 +175,7 @@ def as_overrides(values: dict[str, object]) -> list[str]:
 def describe(path: str | Path, values: dict[str, object], replaced=()) -> str:
     """One line: what `--match` filled in from `path`, and which keys --set `replaced`."""
     shown = ", ".join(
-        f"{key} = {_toml(value)}" for key, value in values.items() if not key.startswith("match.")
+        f"{key} = {_shown(value)}" for key, value in values.items() if not key.startswith("match.")
     )
     line = f"--match {path} (sha256 {values['match.sha256'][:12]}): {shown}"
     replaced = [key for key in values if key in set(replaced)]

@@ -1,6 +1,7 @@
-"""Range checks of the sections that drive `datagen generate`: ``[dataset]``, ``[randomize]``
-and ``[background]`` (docs/config.md), beyond the key and type checks of the config schema
-(datagen/config.py): ranges [low, high] that are well formed and possible for the bearing.
+"""Range checks of the sections that drive `datagen generate`: ``[dataset]``, ``[randomize]``,
+``[background]`` and ``[rig]`` (docs/config.md), beyond the key and type checks of the config
+schema (datagen/config.py): ranges [low, high] that are well formed and possible for the
+bearing.
 Each check raises ValueError naming the section and key, what was expected and what was given;
 `datagen.generator.dataset_spec` adds the config's name (ConfigError).
 """
@@ -14,6 +15,7 @@ import numpy as np
 from .config import build_spec, check_defect_passes
 from .faults import DEFECT_KINDS, class_defects
 from .keys import KEYS, Interval
+from .rigpath import KURTOSIS_QUANTILES, Rig
 from .spec import SimulationSpec
 
 
@@ -115,6 +117,51 @@ def validated_background(table: dict) -> dict:
             f", got {components!r}"
         )
     return ranges
+
+
+def validated_rig(table: dict, fs: float) -> Rig | None:
+    """The [rig] section checked against the simulation's rate `fs` (Hz), as a `Rig`
+    (datagen/rigpath.py); None where both its lists are empty. A path cepstrum needs at least
+    2 finite numbers and ``rig.fs`` equal to `fs` (its quefrencies are counted at that rate);
+    the kurtosis, one value >= 1 per quantile of `KURTOSIS_QUANTILES`, rising."""
+    cepstrum, quantiles = table["path_cepstrum"], table["kurtosis"]
+    if not cepstrum and not quantiles:
+        return None
+    path = kurtosis = None
+    if cepstrum:
+        if len(cepstrum) < 2 or not _finite_numbers(cepstrum):
+            raise ValueError(
+                "rig.path_cepstrum must be a list of at least 2 finite numbers (or empty), got "
+                f"{len(cepstrum)} values"
+            )
+        if table.get("fs") != fs:
+            raise ValueError(
+                f"rig.fs must equal simulation.fs = {fs:g} Hz (the rate the path was estimated "
+                f"at), got {table.get('fs')!r}; estimate it again at this rate (datagen "
+                "generate --match) or set rig.path_cepstrum = []"
+            )
+        path = np.array(cepstrum, dtype=float)
+    if quantiles:
+        count = KURTOSIS_QUANTILES.size
+        if (
+            len(quantiles) != count
+            or not _finite_numbers(quantiles)
+            or min(quantiles) < 1
+            or any(b < a for a, b in zip(quantiles, quantiles[1:], strict=False))
+        ):
+            raise ValueError(
+                f"rig.kurtosis must be {count} rising kurtosis values >= 1 (the quantiles "
+                f"0, 5, ..., 100 %) or empty, got {quantiles!r}"
+            )
+        kurtosis = np.array(quantiles, dtype=float)
+    return Rig(path, kurtosis)
+
+
+def _finite_numbers(values: list) -> bool:
+    return all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        for v in values
+    )
 
 
 def validated_ranges(table: dict, nominal: SimulationSpec) -> dict:

@@ -70,14 +70,27 @@ def pink_noise(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
     return noise / noise.std(axis=-1, keepdims=True)
 
 
+def measurement_noise(
+    rng: np.random.Generator, shape: tuple[int, ...], colour: float
+) -> np.ndarray:
+    """Gaussian noise of `shape`, a mix of white and pink (1/f power) noise of which `colour`
+    in [0, 1] is the pink share of the power (unscaled: `with_noise` sets its level)."""
+    white = rng.standard_normal(shape)
+    white /= white.std(axis=-1, keepdims=True)
+    return np.sqrt(1 - colour) * white + np.sqrt(colour) * pink_noise(rng, shape)
+
+
+def with_noise(signal: np.ndarray, noise: np.ndarray, snr_db: float) -> np.ndarray:
+    """`signal` [C, L] plus `noise` [C, L] scaled to exactly `snr_db` dB per channel (signal
+    power over the realized noise power)."""
+    power = np.mean(signal**2, axis=-1, keepdims=True)
+    noise = noise * np.sqrt(power / 10 ** (snr_db / 10) / np.mean(noise**2, axis=-1, keepdims=True))
+    return signal + noise
+
+
 def add_noise(
     signal: np.ndarray, rng: np.random.Generator, snr_db: float, colour: float
 ) -> np.ndarray:
     """`signal` [C, L] plus Gaussian noise at exactly `snr_db` dB per channel (signal power over
     the realized noise power); `colour` in [0, 1] is the pink share of the noise power."""
-    white = rng.standard_normal(signal.shape)
-    white /= white.std(axis=-1, keepdims=True)
-    noise = np.sqrt(1 - colour) * white + np.sqrt(colour) * pink_noise(rng, signal.shape)
-    power = np.mean(signal**2, axis=-1, keepdims=True)
-    noise *= np.sqrt(power / 10 ** (snr_db / 10) / np.mean(noise**2, axis=-1, keepdims=True))
-    return signal + noise
+    return with_noise(signal, measurement_noise(rng, signal.shape, colour), snr_db)

@@ -32,6 +32,9 @@ import numpy as np
 from .frontend import ses_orders
 from .geometry import BearingGeometry, characteristic_frequencies
 
+WINDOW_REVOLUTIONS = 10
+"""Shaft revolutions of a signature's window (the diagnosis default, docs/diagnosis.md): the
+windows of `datagen compare` and of the rig's kurtosis that `--match` reads."""
 ORDER_STEP = 0.025
 """Bin spacing of the squared envelope spectrum, orders (a quarter of the 0.1-order resolution
 of a 10-revolution window)."""

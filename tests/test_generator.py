@@ -140,8 +140,8 @@ def test_defect_quantities_are_nan_exactly_where_the_class_lacks_the_defect(labe
                 applies = int(name.rsplit("_", 1)[1]) <= n_resonances[path]
             elif name == "compound_size_ratio":
                 applies = len(kinds) > 1
-            elif name.startswith("baseline_"):  # no healthy baseline here
-                applies = False
+            elif name.startswith(("baseline_", "path_", "kurtosis_")):
+                applies = False  # no healthy baseline, no rig here
             else:
                 applies = True
             assert np.isfinite(values[row]) == applies, (name, data.label_names[label])

@@ -1,0 +1,272 @@
+"""A rig's transfer path from its own unlabelled recordings, and the simulated signal through it.
+
+What an accelerometer on a real housing records is the bearing's (and the machine's) forces
+through the structure between them and the sensor: its resonances, its mass and stiffness
+lines, the sensor's own response. That path shapes the spectrum of every recording of the rig,
+healthy or faulty, while the forces differ by class. It is estimated here from the recordings
+alone, without labels, as the rig's *spectral envelope*: the smooth shape under the long-term
+power spectrum.
+
+1. the long-term spectrum: the Welch power spectrum of every sample (SEGMENT_SECONDS segments,
+   Hann window, half overlap), each scaled to unit power, its natural log averaged over the
+   samples of a recording and then over the recordings, each recording weighing the same;
+2. the discrete lines removed (shaft harmonics, the supply's and the drive's tones, fault
+   lines): a running median over LINE_WIDTH_HZ, which notches every line narrower than half
+   of it and follows the broad resonances (`datagen.frontend.block_median_floor`);
+3. smoothed by low-quefrency liftering (Oppenheim & Schafer, *Discrete-Time Signal
+   Processing*, 3rd ed., 2010, sec. 13.8 [1]; Randall, *Vibration-based Condition
+   Monitoring*, Wiley 2011, sec. 3.7 [2]): the real cepstrum of the log spectrum kept up to
+   the quefrency LIFTER_SECONDS (its envelope then resolves about 1 / LIFTER_SECONDS = 100 Hz:
+   a 3 kHz housing mode of damping 0.02 is 120 Hz wide), tapered over its last quarter;
+4. made minimum-phase through the folded real cepstrum ([1], sec. 13.5.1: c_min[0] = c[0],
+   c_min[n] = 2 c[n] for n >= 1): a causal path whose impulse response rings after an impact,
+   as a struck structure does, with the estimated magnitude.
+
+The path's description is its cepstrum (``rig.path_cepstrum``: c[0 .. N] of the natural log
+of the power spectrum, quefrency n / fs), a config value: a file written with it regenerates
+every sample. Each simulated sample (datagen/generator.py) is whitened by its own spectral
+envelope (the same estimate on that sample alone), so that its long-term shape is the rig's,
+not the 4-DOF model's or a drawn resonance's, while its impacts, modulation and lines stay;
+then passed through the rig's path, randomized per sample around the estimate
+(`drawn_path`):
+
+- warp: the frequency axis scaled by 1 + u (u within randomize.path_warp): the housing's modes
+  move with mounting, temperature and load by a few per cent, and the estimate itself is
+  uncertain to about one resolution cell (100 Hz, 3 % of a 3 kHz mode);
+- depth: the log envelope's deviations from its mean scaled by d (randomize.path_depth): a
+  mode's peak height over its surroundings, which its damping sets;
+- tilt: a slope of t dB from 0 to fs / 2 (randomize.path_tilt_db): the sensor's mounting and
+  cable;
+- order: the lifter cut at a share r of the estimate's quefrencies (randomize.path_order): a
+  smoother envelope, as a coarser estimate would give.
+
+The measurement noise reaches the sensor through the same path (its floor has the rig's
+shape, not a flat one), and its level is set per sample so that the sample's kurtosis is one
+drawn from the rig's own windows (``rig.kurtosis``: KURTOSIS_QUANTILES of the kurtosis of every
+window of every recording, no labels; `snr_for_kurtosis`). A simulated impact train is far
+more impulsive than what a real housing records (compare: simulated ball kurtosis 27-33 where
+the CWRU ball records show 2.8-14.5): the rest of a real machine, its other paths and noises
+and the spread of the impacts, dilute it. For independent zero-mean noise of power N added to
+a signal of power S and kurtosis k_s, the sum's excess kurtosis is (k_s - 3) (S / (S + N))^2,
+so the kurtosis k drawn needs S / N = q / (1 - q) with q = sqrt((k - 3) / (k_s - 3)); the
+crest factor and the envelope lines fall with it. A sample less impulsive than the drawn
+kurtosis (a healthy one) gets the highest SNR of randomize.snr_db, and every SNR stays
+within that range.
+
+References
+----------
+.. [1] A. V. Oppenheim, R. W. Schafer, *Discrete-Time Signal Processing*, 3rd ed., Pearson
+   2010, ch. 13 (cepstrum analysis and minimum-phase reconstruction).
+.. [2] R. B. Randall, *Vibration-based Condition Monitoring*, Wiley 2011, sec. 3.7 (cepstrum,
+   liftering, the spectral envelope of a transfer path).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal as sps
+
+from .frontend import block_median_floor
+
+
+@dataclass(frozen=True)
+class Rig:
+    """What `--match` read from a rig's recordings (the ``[rig]`` config section): `path`, the
+    cepstrum of its spectral envelope (`envelope_cepstrum`, float64 [N]), and `kurtosis`, its
+    windows' kurtosis at KURTOSIS_QUANTILES ([21]); either None where not known."""
+
+    path: np.ndarray | None
+    kurtosis: np.ndarray | None
+
+
+SEGMENT_SECONDS = 0.5
+"""Welch segment of the long-term spectrum, s: 2 Hz bins, so that the harmonics of a shaft
+turning at 10 Hz or more stand as lines over a floor that most bins between them show (with
+4 Hz bins, the leakage of a strong 29.5 Hz comb lifted the running median by up to 9 dB)."""
+LINE_WIDTH_HZ = 100.0
+"""Width of the running median that removes the discrete lines, Hz."""
+LIFTER_SECONDS = 0.01
+"""Highest quefrency kept of the log spectrum's cepstrum, s (module docstring, step 3)."""
+KURTOSIS_QUANTILES = np.linspace(0.0, 1.0, 21)
+"""The quantiles of the rig's window kurtosis that ``rig.kurtosis`` holds (every 5 %)."""
+TAPER_SHARE = 0.25
+"""The last quarter of the kept quefrencies is tapered (half a Hann window), so that the cut
+does not ripple the envelope."""
+
+
+def segment_points(fs: float, length: int) -> int:
+    """Points per Welch segment at `fs` Hz for samples of `length` points: SEGMENT_SECONDS, at
+    most half the sample (so that a sample holds three segments)."""
+    return int(min(round(SEGMENT_SECONDS * fs), length // 2))
+
+
+def log_spectrum(x: np.ndarray, fs: float) -> np.ndarray:
+    """Natural log of the Welch power spectrum of `x` [..., L] scaled to unit total power
+    (channels averaged), at the rfft bins of `segment_points` (float64 [B])."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x.reshape(-1, x.shape[-1])
+    _, power = sps.welch(x, fs, nperseg=segment_points(fs, x.shape[-1]), axis=-1)
+    power = power.mean(axis=0)
+    power = power / power.sum()
+    return np.log(np.maximum(power, np.finfo(float).tiny))
+
+
+def envelope_cepstrum(log_power: np.ndarray, fs: float) -> np.ndarray:
+    """The real cepstrum c[0 .. N] (N = LIFTER_SECONDS x fs) of a log power spectrum
+    `log_power` [B] (rfft bins from 0 to fs / 2) with its discrete lines removed (module
+    docstring, step 2), before the taper (`lifted`); c[n] belongs to quefrency n / fs."""
+    n_bins = log_power.size
+    step = fs / 2 / (n_bins - 1)
+    floor = block_median_floor(log_power, max(3, int(LINE_WIDTH_HZ / step)))
+    kept = min(int(round(LIFTER_SECONDS * fs)), n_bins - 1)
+    return np.fft.irfft(floor)[: kept + 1]
+
+
+def lifted(cepstrum: np.ndarray, order: float = 1.0) -> np.ndarray:
+    """The envelope's cepstrum: `cepstrum` cut at the share `order` of its quefrencies (at
+    least 2) and tapered by half a Hann window over the last TAPER_SHARE of them (module
+    docstring, step 3)."""
+    n = max(2, int(round(order * cepstrum.size)))
+    taper = max(1, int(round(TAPER_SHARE * n)))
+    window = np.ones(n)
+    window[n - taper :] = 0.5 * (1 + np.cos(np.pi * np.arange(1, taper + 1) / taper))
+    return cepstrum[:n] * window
+
+
+def rig_cepstrum(signals, fs: float, recordings: np.ndarray | None = None) -> np.ndarray:
+    """The rig's spectral envelope from its samples `signals` [S, C, L] (any unit), as the
+    cepstrum of `envelope_cepstrum`; `recordings` [S]: each sample's recording (None: each
+    sample its own), every recording weighing the same (module docstring, step 1)."""
+    logs = np.array([log_spectrum(sample, fs) for sample in signals])
+    groups = np.arange(len(logs)) if recordings is None else np.asarray(recordings)
+    means = [logs[groups == group].mean(axis=0) for group in np.unique(groups)]
+    return envelope_cepstrum(np.mean(means, axis=0), fs)
+
+
+def log_envelope(cepstrum: np.ndarray, fs: float, frequencies: np.ndarray) -> np.ndarray:
+    """The natural log of the power envelope at `frequencies` (Hz) of an envelope's cepstrum
+    c[0 .. N] (`lifted`):
+    c[0] + 2 sum_n c[n] cos(2 pi f n / fs)."""
+    n = np.arange(1, cepstrum.size)
+    phase = 2 * np.pi * np.outer(np.asarray(frequencies, dtype=float), n) / fs
+    return cepstrum[0] + 2 * np.cos(phase) @ cepstrum[1:]
+
+
+def drawn_path(
+    cepstrum: np.ndarray, warp: float, depth: float, tilt_db: float, order: float
+) -> tuple[np.ndarray, float, float]:
+    """The randomized path (module docstring) of the rig's `cepstrum` (`envelope_cepstrum`): its
+    envelope's cepstrum `lifted` at the share `order`, the deviations from the mean scaled by
+    `depth`; the frequency factor 1 + `warp`; the tilt `tilt_db` (dB over 0 .. fs / 2): the
+    arguments of `path_log_magnitude`."""
+    envelope = lifted(cepstrum, order)
+    envelope[1:] *= depth
+    return envelope, 1.0 + warp, tilt_db
+
+
+def path_log_magnitude(
+    cepstrum: np.ndarray, factor: float, tilt_db: float, fs: float, frequencies: np.ndarray
+) -> np.ndarray:
+    """Natural log of the path's magnitude at `frequencies` (Hz): half the log power envelope
+    of `cepstrum` at f / `factor`, plus the tilt, `tilt_db` dB at fs / 2 over 0 Hz."""
+    frequencies = np.asarray(frequencies, dtype=float)
+    tilt = tilt_db / 20 * math.log(10) * frequencies / (fs / 2)
+    return 0.5 * log_envelope(cepstrum, fs, frequencies / factor) + tilt
+
+
+def minimum_phase(log_magnitude: np.ndarray, n: int) -> np.ndarray:
+    """The minimum-phase frequency response [n // 2 + 1] of the log magnitude `log_magnitude`
+    at the rfft bins of an n-point record, by the folded real cepstrum ([1], sec. 13.5.1)."""
+    cepstrum = np.fft.irfft(log_magnitude, n)
+    folded = np.zeros(n)
+    folded[0] = cepstrum[0]
+    half = (n + 1) // 2
+    folded[1:half] = 2 * cepstrum[1:half]
+    if n % 2 == 0:
+        folded[n // 2] = cepstrum[n // 2]
+    return np.exp(np.fft.rfft(folded))
+
+
+def path_response(
+    x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float], whiten: bool = True
+) -> np.ndarray:
+    """The frequency response [L // 2 + 1] that takes `x` [C, L] through the drawn `path`
+    (`drawn_path`), minimum-phase; with `whiten`, divided by `x`'s own spectral envelope
+    first (module docstring), so that the output's long-term shape is the path's."""
+    n = x.shape[-1]
+    frequencies = np.fft.rfftfreq(n, 1 / fs)
+    log_magnitude = path_log_magnitude(*path, fs, frequencies)
+    if whiten:
+        own = lifted(envelope_cepstrum(log_spectrum(x, fs), fs))
+        log_magnitude = log_magnitude - 0.5 * log_envelope(own, fs, frequencies)
+    return minimum_phase(log_magnitude, n)
+
+
+def filtered(x: np.ndarray, response: np.ndarray) -> np.ndarray:
+    """`x` [C, L] through `response` [L // 2 + 1], circularly over the record (the record is a
+    window of a running machine: no start-up transient), scaled back to `x`'s rms per channel."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.fft.irfft(np.fft.rfft(x, axis=-1) * response, x.shape[-1], axis=-1)
+    scale = np.sqrt(np.mean(x**2, axis=-1, keepdims=True) / np.mean(out**2, axis=-1, keepdims=True))
+    return out * scale
+
+
+def through_rig(x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float]) -> np.ndarray:
+    """`x` [C, L] whitened by its own spectral envelope and passed through the drawn `path`
+    (`path_response`, `filtered`); the output has the input's rms per channel."""
+    x = np.asarray(x, dtype=np.float64)
+    return filtered(x, path_response(x, fs, path))
+
+
+def kurtosis(x: np.ndarray) -> np.ndarray:
+    """Pearson's kurtosis (3 for Gaussian noise) of `x` [..., L] along its last axis."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x - x.mean(axis=-1, keepdims=True)
+    return np.mean(x**4, axis=-1) / np.mean(x**2, axis=-1) ** 2
+
+
+def kurtosis_quantiles(signals, points: int) -> np.ndarray:
+    """KURTOSIS_QUANTILES of the kurtosis of every window of `points` points of every sample of
+    `signals` [S, C, L] (each channel its own window; the windows one after the other)."""
+    signals = np.asarray(signals, dtype=np.float64)
+    per_sample = signals.shape[-1] // points
+    windows = signals[..., : per_sample * points].reshape(-1, per_sample, points)
+    return np.quantile(kurtosis(windows).reshape(-1), KURTOSIS_QUANTILES)
+
+
+def drawn_kurtosis(quantiles: np.ndarray, share: float) -> float:
+    """The kurtosis at the quantile `share` (in [0, 1]) of the distribution that the rig's
+    `quantiles` (at KURTOSIS_QUANTILES) describe, linear between them."""
+    return float(np.interp(share, KURTOSIS_QUANTILES, quantiles))
+
+
+def snr_for_kurtosis(clean_kurtosis: float, target: float, bounds) -> float:
+    """The signal-to-noise ratio (dB) at which Gaussian noise brings a signal of kurtosis
+    `clean_kurtosis` to the kurtosis `target` (module docstring), within `bounds` (dB): the
+    highest where the signal is no more impulsive than the target."""
+    low, high = bounds
+    if not clean_kurtosis - 3 > target - 3 > 0:
+        return float(high if clean_kurtosis <= target else low)
+    share = math.sqrt((target - 3) / (clean_kurtosis - 3))  # S / (S + N)
+    return float(np.clip(10 * math.log10(share / (1 - share)), low, high))
+
+
+def envelope_error_db(
+    sim_cepstrum: np.ndarray, real_cepstrum: np.ndarray, fs: float, band=(0.02, 0.45)
+) -> float:
+    """The rms difference (dB) between two spectral envelopes (`envelope_cepstrum`, lifted
+    here) over the band `band` (fractions of fs), their mean offset removed: how far the
+    simulated long-term spectrum's shape is from the real one's."""
+    frequencies = np.linspace(band[0] * fs, band[1] * fs, 512)
+    difference = (
+        10
+        / math.log(10)
+        * (
+            log_envelope(lifted(sim_cepstrum), fs, frequencies)
+            - log_envelope(lifted(real_cepstrum), fs, frequencies)
+        )
+    )
+    return float(np.sqrt(np.mean((difference - difference.mean()) ** 2)))
