@@ -276,10 +276,10 @@ def _at_rig(
     path varied per sample (`drawn_path`), where the rig has one; plus the measurement noise
     from `rng` (None: none), through the same path, at the SNR that gives the kurtosis drawn
     from the rig's windows (else the drawn ``snr_db``). The variation is drawn from a stream
-    of its own (spawn key (index, 2)), so the rest of the sample is drawn as without a rig;
+    of its own (spawn key (index, 4)), so the rest of the sample is drawn as without a rig;
     the draws and the SNR go to `conditions`."""
     rig = spec.rig
-    stream = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 2)))
+    stream = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 4)))
     draws = {key: uniform_draw(stream, spec.randomize[key]) for key in RIG_DRAWS}
     conditions.update(draws)
     path = None
