@@ -479,4 +479,5 @@ def _motion(spec: DatasetSpec, setup: SimulationSpec, draw: dict) -> Motion | No
         slip_correlation=draw["slip_correlation"],
         strike_probability=draw["ball_strike_probability"],
         strike_share=draw["ball_strike_share"],
+        strike_races=spec.randomize["ball_strike_races"],
     )

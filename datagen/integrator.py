@@ -195,8 +195,9 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
     rows x, y) at t = i dt and the index of the first non-finite step (-1 if none).
 
     track: cage, shaft and spin angles at every half step (motion.angle_track), or empty for
-    steady rolling at the rates in `p`; strikes: per defect and ball revolution, the share of
-    its full drop a ball pit makes (0: it misses the races; ones for race defects);
+    steady rolling at the rates in `p`; strikes: per defect and half ball revolution (one pass
+    of the pit over the outer, then the inner race), the share of its full drop a ball pit
+    makes (0: it misses the race; ones for race defects; motion.strike_table);
     pitch_cos/sin: cos/sin of the ball pitch angles 2 pi j / Z.
 
     Between exact evaluations every 1024 steps, the angles are advanced by rotation through

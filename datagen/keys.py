@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from .background import COMPONENTS as BACKGROUND_COMPONENTS
 from .defects import PROFILES
 from .faults import FAULTS
-from .motion import FLUCTUATION_KINDS
+from .motion import FLUCTUATION_KINDS, STRIKE_RACES
 
 MAX_RESONANCES = 3
 """The most housing resonances of a sample's transmission path (``randomize.resonances``): the
@@ -178,6 +178,7 @@ KEYS: dict[str, dict[str, Key]] = {
             list, [0.5, 1.0], "1", UNIT_INTERVAL, "ball_strike_probability"
         ),
         "ball_strike_share": Key(list, [1.0, 1.0], "1", UNIT_INTERVAL),
+        "ball_strike_races": Key(str, "together", bound=STRIKE_RACES),
         "compound_size_ratio": Key(list, [0.5, 1.25], "1", POSITIVE, "compound_size_ratio"),
         "profile": Key(str, "rectangular", bound=PROFILES),
         "clearance": Key(list, [2e-6, 10e-6], "m", NON_NEGATIVE, "clearance"),

@@ -160,8 +160,8 @@ class Scratch:
     pitch_cos, pitch_sin: cos/sin of each ball's pitch angle 2 pi j / Z (constant);
     ball_cos, ball_sin: cos/sin of the ball angles theta_j at the current instant;
     phases: [n_defects, 3] cos/sin of each defect's current angle, and the share of its full
-    drop the defect makes now (1 for race defects; for a ball pit, its share this ball
-    revolution: 0 where it misses the races);
+    drop the defect makes now (1 for race defects; for a ball pit, its share this half ball
+    revolution: 0 where it misses the race);
     loads: ball loads Q_j, N, of the last force evaluation.
     """
 
@@ -194,11 +194,12 @@ def place_elements(
     an inner-race position turning with the shaft, a pit angle turning at the ball spin rate)
     as (cos, sin) pairs, from the cage/shaft/spin `angles`.
 
-    A ball pit drops strikes[k, n] x its full drop in ball revolution n (n counts revolutions
-    of the pit from angle -pi/2, so that one revolution holds its outer-race strike at 0 and
-    its inner-race strike at pi; 0: no strike); `spin_angle` is the absolute spin angle, rad.
-    A spin axis that wanders keeps a real pit off the races on some turns, and on others
-    moves its track off the centre line of the contact, where the race meets less of it."""
+    A ball pit drops strikes[k, h] x its full drop in half revolution h (h counts half
+    revolutions of the pit from angle -pi/2, so that half 2n of revolution n holds its
+    outer-race strike at 0 and half 2n + 1 its inner-race strike at pi; 0: no strike);
+    `spin_angle` is the absolute spin angle, rad. A spin axis that wanders keeps a real pit
+    off a race on some passes, and on others moves its track off the centre line of the
+    contact, where the race meets less of it (datagen.motion.strike_table)."""
     c0, s0 = angles[A_CAGE, 0], angles[A_CAGE, 1]
     for j in range(pitch_cos.shape[0]):
         ball_cos[j], ball_sin[j] = rotate(c0, s0, pitch_cos[j], pitch_sin[j])
@@ -228,9 +229,9 @@ def place_defect(k, shaft_c, shaft_s, spin_c, spin_s, spin_angle, defects, strik
         phases[k, 0], phases[k, 1] = rotate(shaft_c, shaft_s, cp, sp)
     else:
         phases[k, 0], phases[k, 1] = rotate(spin_c, spin_s, cp, sp)
-        turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / (2.0 * math.pi)
-        revolution = min(max(int(math.floor(turn)), 0), strikes.shape[1] - 1)
-        phases[k, 2] = strikes[k, revolution]
+        half_turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / math.pi
+        half = min(max(int(math.floor(half_turn)), 0), strikes.shape[1] - 1)
+        phases[k, 2] = strikes[k, half]
 
 
 @kernel
@@ -267,7 +268,7 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
             ):
                 continue
             r, offset = defects[k, BALL_RADIUS], abs(sin_def)
-            share = phases[k, 2]  # of the full drop, this revolution
+            share = phases[k, 2]  # of the full drop, this pass
             if cos_def > 0.0:
                 total += share * _drop(defects, k, r, offset, defects[k, OUTER_RADIUS], True)
             else:

@@ -35,6 +35,9 @@ from .model import A_CAGE, A_SHAFT, A_SPIN, P_THETA0, P_W_CAGE, P_W_SHAFT, P_W_S
 
 FLUCTUATION_KINDS = ("none", "sine", "random_walk")
 """The speed fluctuations of `drawn_motion` (``randomize.speed_fluctuation_kind``)."""
+STRIKE_RACES = ("together", "independent")
+"""How `drawn_motion` draws a ball pit's strikes on the two races (``randomize.ball_strike_races``):
+one draw per ball revolution for both, or one per pass over each race."""
 
 
 @dataclass(frozen=True)
@@ -42,8 +45,9 @@ class Motion:
     """Departures from steady rolling, each on a coarse time grid from t = 0 (start of settling)
     with spacing `step` (s), linearly interpolated to the RK4 stage times: `speed_ratio`
     (instantaneous shaft speed / nominal, > 0), `cage_offset` (cage slip jitter j(t), rad); and
-    `ball_strikes` (per ball revolution, the share of a pit's full drop in [0, 1]: 0 where it
-    misses the races). None = steady.
+    `ball_strikes` [n_revolutions, 2] (per ball revolution, the share of a pit's full drop in
+    [0, 1] on its pass over the outer race, column 0, and over the inner race, column 1: 0
+    where it misses that race; `strike_table`). None = steady.
     A series must reach the end of the simulated span (in integrator.simulate: settle + duration
     + the anti-alias filter tail of 16 output points)."""
 
@@ -136,25 +140,28 @@ def ornstein_uhlenbeck(
 
 
 def strike_table(defects: Sequence[Defect], track: np.ndarray, pattern=None) -> np.ndarray:
-    """Per defect of `defects` (in the order of the kernel's defect table) and ball revolution,
-    the share of its full drop the defect makes: ones for race defects; for ball pits `pattern`
-    (a 1-D array of shares in [0, 1] over the pit's revolutions, 0 where it misses the races;
-    ones when None). Revolutions count from pit angle -pi/2 (model.place_elements) along the
-    spin angles (rad) of `track`. Shape [n_defects, n_revolutions]."""
+    """Per defect of `defects` (in the order of the kernel's defect table) and half ball
+    revolution, the share of its full drop the defect makes: ones for race defects; for ball
+    pits `pattern` ([n_revolutions, 2] shares in [0, 1] over the pit's revolutions, on its
+    outer-race pass and its inner-race pass, 0 where it misses that race; ones when None).
+    Revolutions count from pit angle -pi/2 (model.place_elements) along the spin angles (rad)
+    of `track`; half 2n of revolution n holds its outer-race strike, half 2n + 1 its inner-race
+    strike. Shape [n_defects, 2 n_revolutions]."""
     pits = [k for k, defect in enumerate(defects) if isinstance(defect, BallDefect)]
     n_revolutions = 1
     for k in pits:
         turns = (track[-1, A_SPIN] + defects[k].angle + math.pi / 2) / (2 * math.pi)
         n_revolutions = max(n_revolutions, int(math.floor(turns)) + 1)
-    table = np.ones((len(defects), n_revolutions))
+    table = np.ones((len(defects), 2 * n_revolutions))
     if pattern is not None:
         pattern = np.asarray(pattern, dtype=float)
-        if pattern.ndim != 1 or pattern.shape[0] < n_revolutions:
+        if pattern.ndim != 2 or pattern.shape[1] != 2 or pattern.shape[0] < n_revolutions:
             raise ValueError(
-                f"ball strike pattern needs {n_revolutions} revolutions, got {pattern.shape}"
+                f"ball strike pattern needs [{n_revolutions}, 2] (revolutions; outer, inner "
+                f"race), got shape {pattern.shape}"
             )
         for k in pits:
-            table[k] = pattern[:n_revolutions]
+            table[k] = pattern[:n_revolutions].ravel()
     return table
 
 
@@ -172,6 +179,7 @@ def drawn_motion(
     slip_correlation: float,
     strike_probability: float,
     strike_share: tuple[float, float],
+    strike_races: str,
 ) -> Motion:
     """The random departures from steady rolling of one run of `span` s (settle + duration)
     at `rpm` (rev/min) of the bearing `geometry`, from the random stream `seed`.
@@ -180,11 +188,14 @@ def drawn_motion(
     `fluctuation_frequency` Hz, phase `fluctuation_phase` rad), "random_walk" (bounded: an
     Ornstein-Uhlenbeck process of std `fluctuation`, correlation time 1 / frequency) or
     "none". Slip: a cage-phase jitter of std `slip` ball-passage periods (2 pi / Z of cage
-    angle), correlated over `slip_correlation` passages at the nominal speed. Strikes: per
-    ball revolution, the pit meets the races with probability `strike_probability`, with a
-    share of its full drop drawn uniformly from `strike_share` (low, high) anew every
-    revolution. Both processes are slow against the RK4 step: a grid of 1/16 of the shortest
-    time scale, reaching 1 s past `span`, suffices."""
+    angle), correlated over `slip_correlation` passages at the nominal speed. Strikes
+    (`strike_races`): "together", per ball revolution the pit meets both races with
+    probability `strike_probability`, with a share of its full drop drawn uniformly from
+    `strike_share` (low, high) anew every revolution; "independent", each pass over each
+    race is drawn so on its own: a revolution strikes the outer race, the inner race, both
+    or neither, with different shares (Buzzoni, D'Elia & Cocconcelli, MSSP 2020: the
+    rolling element's spin axis wanders). Both processes are slow against the RK4 step: a
+    grid of 1/16 of the shortest time scale, reaching 1 s past `span`, suffices."""
     rng = np.random.default_rng(seed)
     shaft_hz = rpm_to_hz(rpm)
     passage_time = 1 / (geometry.n_balls * cage_frequency(geometry, shaft_hz))
@@ -206,10 +217,17 @@ def drawn_motion(
         rng, times.size, step, slip * 2 * math.pi / geometry.n_balls, correlation
     )
     revolutions = int(bsf(geometry, shaft_hz) * (1 + 5 * fluctuation) * span) + 16
-    strikes = (rng.random(revolutions) < strike_probability).astype(float)
+    if strike_races not in STRIKE_RACES:
+        raise ValueError(
+            f"strike_races must be one of {', '.join(STRIKE_RACES)}, got {strike_races!r}"
+        )
+    draws = revolutions if strike_races == "together" else 2 * revolutions
+    strikes = (rng.random(draws) < strike_probability).astype(float)
     low, high = strike_share
-    if high > low:  # the share of the pit's full drop, anew every revolution
-        strikes *= rng.uniform(low, high, revolutions)
+    if high > low:  # the share of the pit's full drop, anew every draw
+        strikes *= rng.uniform(low, high, draws)
     else:
         strikes *= low
-    return Motion(step, speed, jitter, strikes)
+    if strike_races == "together":  # one draw serves the revolution's passes over both races
+        strikes = np.repeat(strikes, 2)
+    return Motion(step, speed, jitter, strikes.reshape(revolutions, 2))

@@ -144,9 +144,10 @@ def test_unusable_series_are_rejected(params, motion, message):
 def test_short_strike_pattern_is_rejected(params):
     track = angle_track(params, DT, N_STEPS)
     needed = math.floor((track[-1, A_SPIN] + math.pi / 2) / (2 * math.pi)) + 1
-    assert strike_table([PAPER_BALL], track, np.ones(needed)).shape == (1, needed)
-    with pytest.raises(ValueError, match=f"needs {needed} revolutions"):
-        strike_table([PAPER_BALL], track, np.ones(needed - 1))
+    assert strike_table([PAPER_BALL], track, np.ones((needed, 2))).shape == (1, 2 * needed)
+    for short in (np.ones((needed - 1, 2)), np.ones(needed)):
+        with pytest.raises(ValueError, match=rf"needs \[{needed}, 2\]"):
+            strike_table([PAPER_BALL], track, short)
 
 
 # --- 2. Cage slip stays bounded -------------------------------------------------------------
@@ -231,15 +232,30 @@ def _revolutions(er16k, paper_point):
     return int(bsf(er16k, rpm_to_hz(paper_point.rpm)) * SPAN)
 
 
+def _both_races(pattern):
+    """A per-revolution strike pattern [n] as the same share on both races, [n, 2]."""
+    return np.repeat(np.asarray(pattern, dtype=float)[:, None], 2, axis=1)
+
+
+def _pit_impacts(run, threshold=0.3):
+    """The envelope peaks of a ball-pit run above `threshold` x the largest: (their revolution
+    of the pit, counted from pit angle -pi/2; pit angle within it, rad, in [-pi/2, 3 pi/2))."""
+    env = envelope(run.acceleration[1], FS)
+    impacts, _ = find_peaks(env, height=threshold * env.max(), distance=round(0.002 * FS))
+    spin = PAPER_BALL.angle + 2 * math.pi * run.frequencies["bsf"] * (impacts / FS + RUN["settle"])
+    revolution = np.floor((spin + math.pi / 2) / (2 * math.pi)).astype(int)
+    return revolution, spin - 2 * math.pi * revolution
+
+
 def test_strike_probability_scales_the_ball_line(er16k, paper_point):
     ball = FAULT_CASES["ball"]
     n = _revolutions(er16k, paper_point)
     steady = _simulate(er16k, paper_point, ball)
     lines = steady.frequencies
-    always = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=np.ones(n)))
-    never = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=np.zeros(n)))
+    always = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=np.ones((n, 2))))
+    never = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=np.zeros((n, 2))))
     healthy = _simulate(er16k, paper_point, ())
-    pattern = (np.random.default_rng(0).random(n) < 0.5).astype(float)
+    pattern = _both_races(np.random.default_rng(0).random(n) < 0.5)
     half = _simulate(er16k, paper_point, ball, motion=Motion(ball_strikes=pattern))
     # Equal to rounding: a steady run turns its angles by constant rotations, a run with a
     # strike pattern by the increments of its angle track (measured: 1.5e-9 of the record's
@@ -262,12 +278,8 @@ def test_one_revolution_holds_both_race_strikes(er16k, paper_point, kept):
     counted from pit angle -pi/2 so that each holds one strike on each race."""
     n = _revolutions(er16k, paper_point)
     pattern = (np.arange(n) % 2 == kept).astype(float)
-    run = _simulate(er16k, paper_point, FAULT_CASES["ball"], motion=Motion(ball_strikes=pattern))
-    env = envelope(run.acceleration[1], FS)
-    impacts, _ = find_peaks(env, height=0.3 * env.max(), distance=round(0.002 * FS))
-    spin = PAPER_BALL.angle + 2 * math.pi * run.frequencies["bsf"] * (impacts / FS + RUN["settle"])
-    revolution = np.floor((spin + math.pi / 2) / (2 * math.pi)).astype(int)
-    within = spin - 2 * math.pi * revolution  # pit angle in its revolution, [-pi/2, 3 pi/2)
+    motion = Motion(ball_strikes=_both_races(pattern))
+    revolution, within = _pit_impacts(_simulate(er16k, paper_point, FAULT_CASES["ball"], motion))
     outer = np.abs(within) < 0.3
     inner = np.abs(within - math.pi) < 0.3
     # measured: 19-27 impacts, 9-14 on each race, all 0.16-0.18 rad past the pit centre (as the
@@ -275,6 +287,72 @@ def test_one_revolution_holds_both_race_strikes(er16k, paper_point, kept):
     assert np.all(pattern[revolution] == 1)
     assert np.all(outer | inner)
     assert outer.sum() >= 5 and inner.sum() >= 5
+
+
+@pytest.mark.parametrize("race", [0, 1])
+def test_a_pass_strikes_only_the_race_its_share_is_given_for(er16k, paper_point, race):
+    """Each revolution's pass over the outer race (column 0) and over the inner race (column 1)
+    has its own share: with the other race's share 0, every impact is on this race."""
+    pattern = np.zeros((_revolutions(er16k, paper_point), 2))
+    pattern[:, race] = 1.0
+    run = _simulate(er16k, paper_point, FAULT_CASES["ball"], Motion(ball_strikes=pattern))
+    _, within = _pit_impacts(run, threshold=0.05)
+    struck, spared = (0.0, math.pi) if race == 0 else (math.pi, 0.0)
+    # measured: 32 (outer) and 35 (inner) impacts down to 5 % of the largest within 0.3 rad
+    # of the struck race's contact, none of the spared one's (the other peaks, 1.2-1.9 rad
+    # after a strike, are its ringing)
+    assert np.sum(np.abs(within - struck) < 0.3) >= 15
+    assert not np.any(np.abs(within - spared) < 0.3)
+
+
+def test_independent_strikes_draw_each_race_on_its_own(er16k):
+    """With independent races, outer only, inner only, both and neither each make p (1 - p),
+    (1 - p) p, p^2 and (1 - p)^2 of the revolutions, with different shares on the two races;
+    drawn together, the two races share every draw."""
+    p = 0.5
+    strikes = _drawn(er16k, strike_probability=p, strike_races="independent").ball_strikes
+    hit = strikes > 0
+    counts = [np.mean(hit[:, 0] & ~hit[:, 1]), np.mean(~hit[:, 0] & hit[:, 1])]
+    counts += [np.mean(hit[:, 0] & hit[:, 1]), np.mean(~hit[:, 0] & ~hit[:, 1])]
+    # about 150 revolutions: each share 0.25 with a standard error of 0.035
+    np.testing.assert_allclose(counts, [p * (1 - p), (1 - p) * p, p * p, (1 - p) ** 2], atol=0.12)
+    shared = _drawn(er16k, strike_races="independent", strike_share=(0.2, 0.6)).ball_strikes
+    both = np.all(shared > 0, axis=1)
+    assert np.all((shared[shared > 0] >= 0.2) & (shared[shared > 0] <= 0.6))
+    assert np.all(shared[both, 0] != shared[both, 1])
+    together = _drawn(er16k, strike_share=(0.2, 0.6)).ball_strikes
+    np.testing.assert_array_equal(together[:, 0], together[:, 1])
+
+
+@pytest.mark.parametrize("races", [None, "independent"])
+def test_a_pit_strikes_only_in_the_load_zone(er16k, paper_point, races):
+    """The kernel loads (and so lets strike) only the balls the shaft presses on: the faulty
+    ball's impacts fall in the load zone, once per cage turn, so the envelope spectrum holds
+    2 BSF with sidebands at +/- FTF (Randall & Antoni, MSSP 25 (2011) 485, sec. 2.1), also
+    where the spin axis wanders and each pass strikes at random."""
+    motion = None
+    if races is not None:
+        draws = dict(fluctuation=0.0, fluctuation_frequency=1.0, fluctuation_phase=0.0, slip=0.0)
+        motion = drawn_motion(er16k, paper_point.rpm, SPAN - 1.0, 0, fluctuation_kind="none",
+                              slip_correlation=1.0, strike_probability=0.6,
+                              strike_share=(0.5, 1.0), strike_races=races, **draws)  # fmt: skip
+    run = _simulate(er16k, paper_point, FAULT_CASES["ball"], motion)
+    env = envelope(run.acceleration[1], FS)
+    impacts, _ = find_peaks(env, height=0.1 * env.max(), distance=round(0.002 * FS))
+    cage = 2 * math.pi * run.frequencies["ftf"] * (impacts / FS + RUN["settle"])
+    from_bottom = np.abs(np.angle(np.exp(1j * (cage + math.pi / 2))))  # ball 0, cage angle 0
+    # measured: 90 (steady) and 52 impacts down to 10 % of the largest, all within 42 degrees
+    # of 6 o'clock
+    assert impacts.size >= 30
+    assert np.all(from_bottom < math.radians(60))
+    freqs, amps = envelope_spectrum(run.acceleration[1], FS)
+    lines = run.frequencies
+    prominence = [
+        line_prominence(freqs, amps, lines["ball"] + s * lines["ftf"]) for s in (-1, 0, 1)
+    ]
+    # measured: steady, 2 BSF and its sidebands 106-112 x their floor; random passes 4.9-13
+    # (drawing seeds 0-7; this test uses seed 0: 6.4-7.1)
+    assert min(prominence) > (30 if races is None else 3)
 
 
 # --- 5. Shaft-rate forces -----------------------------------------------------------------
@@ -377,6 +455,7 @@ def _drawn(er16k, **changes):
         slip_correlation=1.0,
         strike_probability=0.5,
         strike_share=(1.0, 1.0),
+        strike_races="together",
     )
     return drawn_motion(er16k, 1750.0, 1.0, 7, **(values | changes))
 
