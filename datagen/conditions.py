@@ -2,7 +2,8 @@
 of a `datagen generate` file, its unit, and which of them apply to a sample (docs/schema.md).
 
 A condition is NaN where it does not apply to the sample: the quantities of a defect its class
-lacks, the resonances beyond its number of resonances, and, in nominal mode
+lacks, the pits beyond a race's number of pits, the resonances beyond its number of
+resonances, and, in nominal mode
 (``dataset.randomize = false``), everything that only a randomized sample draws.
 """
 
@@ -15,7 +16,18 @@ import numpy as np
 from .background import COMPONENTS as BACKGROUND_COMPONENTS
 from .defects import clock_to_angle
 from .faults import DEFECT_KINDS
-from .keys import MAX_RESONANCES, drawn_units
+from .keys import MAX_PITS, MAX_RESONANCES, drawn_units
+
+
+def _further_pits(race: str) -> dict[str, str]:
+    """The conditions of a race's further pits 2 .. MAX_PITS: width, depth and gap to the pit
+    before (m)."""
+    return {
+        f"{race}_{quantity}_{k}": "m"
+        for k in range(2, MAX_PITS + 1)
+        for quantity in ("width", "depth", "gap")
+    }
+
 
 CONDITION_UNITS: dict[str, str] = {
     **drawn_units("rpm"),
@@ -25,9 +37,13 @@ CONDITION_UNITS: dict[str, str] = {
     **drawn_units("outer_width"),
     **drawn_units("outer_depth"),
     "outer_angle_deg": "deg",
+    **drawn_units("outer_pits"),
+    **_further_pits("outer"),
     **drawn_units("inner_width"),
     **drawn_units("inner_depth"),
     "inner_angle_deg": "deg",
+    **drawn_units("inner_pits"),
+    **_further_pits("inner"),
     **drawn_units("ball_diameter"),
     **drawn_units("ball_depth"),
     "ball_angle_deg": "deg",

@@ -27,7 +27,7 @@ table by `datagen.model.pack`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 from ._jit import kernel
@@ -126,6 +126,19 @@ class _RaceDefect:
             self.concave,
             self.depth,
         )
+
+    def beside(self, width: float, depth: float, gap: float, geometry: BearingGeometry):
+        """A further pit of this race's damage: chord `width` (m), depth `depth` (m), its edge
+        `gap` m (a chord, >= 0) past this one's towards increasing angle, same profile. Real
+        spalls come as clusters of pits along the track (Lessmeier et al. 2016; docs/physics.md);
+        pits that do not overlap keep the kernel's sum of drops one drop per pit."""
+        if not gap >= 0:
+            raise ValueError(f"the gap between two pits must be >= 0 m, got {gap!r}")
+        pit = replace(self, width=width, depth=depth)
+        radius = self.raceway_radius(geometry)
+        gap_angle = 2 * math.asin(gap / (2 * radius))
+        angle = self.angle + self.half_angle(geometry) + gap_angle + pit.half_angle(geometry)
+        return replace(pit, angle=angle)
 
 
 @dataclass(frozen=True)

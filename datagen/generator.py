@@ -26,8 +26,9 @@ from .conditions import MAX_RESONANCES, drawn_conditions
 from .config import CHANNELS, ConfigError, build_spec, output_channels
 from .defects import DEFECT_ORDER, BallDefect, InnerRaceDefect, OuterRaceDefect, clock_to_angle
 from .faults import SIZE_KEYS, class_defects
-from .geometry import rpm_to_hz
+from .geometry import BearingGeometry, rpm_to_hz
 from .integrator import simulate
+from .keys import MAX_PITS
 from .motion import Motion, drawn_motion
 from .ranges import check_slowest_speed, validated_background, validated_dataset, validated_ranges
 from .sensor import add_noise, transmission_path
@@ -182,8 +183,10 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
     label = int(rng.choice(len(spec.classes), p=spec.weights))
     kinds = class_defects(spec.classes[label])
     draw = _draw(spec, rng) if spec.enabled else _nominal(spec, rng)
-    if spec.enabled and len(kinds) > 1:
-        _tie_compound_sizes(draw, kinds, spec.randomize)
+    if spec.enabled:
+        draw.update(_draw_pits(spec.randomize, seed, index))
+        if len(kinds) > 1:
+            _tie_compound_sizes(draw, kinds, spec.randomize)
     placement = None
     if spec.baseline is not None:  # on a real healthy segment (datagen/baseline.py)
         ratio_db = spec.sections["background"]["ratio_db"]
@@ -346,6 +349,33 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
     return draw
 
 
+RACES = ("outer", "inner")
+"""The races whose damage may be several pits (``randomize.outer_pits``, ``inner_pits``)."""
+
+
+def _draw_pits(ranges: dict, seed: int, index: int) -> dict:
+    """Each race's number of pits (``randomize.KIND_pits``) and its further pits' widths,
+    depths (within ``KIND_width``, ``KIND_depth``) and gaps to the pit before
+    (``pit_gap``), m, as ``KIND_pits``, ``KIND_width_K`` .. (K = 2 .. the number of pits).
+    Drawn from a stream of its own (spawn key (index, 3)), in a fixed order and the same
+    number of values whatever the counts: the rest of the sample is the same with one pit
+    per race or several."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 3)))
+    draw = {}
+    for race in RACES:
+        low, high = (int(bound) for bound in ranges[f"{race}_pits"])
+        draw[f"{race}_pits"] = float(rng.integers(low, high + 1))
+        for k in range(2, MAX_PITS + 1):
+            pit = {
+                f"{race}_width_{k}": uniform_draw(rng, ranges[f"{race}_width"]),
+                f"{race}_depth_{k}": uniform_draw(rng, ranges[f"{race}_depth"]),
+                f"{race}_gap_{k}": uniform_draw(rng, ranges["pit_gap"]),
+            }
+            if k <= draw[f"{race}_pits"]:
+                draw.update(pit)
+    return draw
+
+
 def _tie_compound_sizes(draw: dict, kinds: tuple[str, ...], ranges: dict) -> None:
     """Size a compound's further defects from its first (in `kinds` order; compound = ball +
     outer: the ball pit): size = first size x compound_size_ratio, kept inside each defect's
@@ -372,9 +402,11 @@ def _nominal(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         "outer_width": s["defects.outer"]["width"],
         "outer_depth": s["defects.outer"]["depth"],
         "outer_clock": s["defects.outer"]["clock"],
+        "outer_pits": 1.0,
         "inner_width": s["defects.inner"]["width"],
         "inner_depth": s["defects.inner"]["depth"],
         "inner_angle_deg": uniform_draw(rng, (0, 360)),
+        "inner_pits": 1.0,
         "ball_diameter": s["defects.ball"]["diameter"],
         "ball_depth": s["defects.ball"]["depth"],
         "ball_angle_deg": uniform_draw(rng, (0, 360)),
@@ -419,7 +451,7 @@ def _setup(spec: DatasetSpec, kinds: tuple[str, ...], draw: dict) -> SimulationS
             draw["misalignment_n"],
             draw["misalignment_phase"],
         ),
-        defects=_defects(kinds, draw, _profiles(spec, kinds)),
+        defects=_defects(kinds, draw, _profiles(spec, kinds), nominal.geometry),
         system=replace(nominal.system, **{name: draw[name] for name in _DRAWN_SYSTEM}),
         hertz_constant=draw["hertz_constant"],
         cage_angle0=math.radians(draw["cage_angle_deg"]),
@@ -434,29 +466,34 @@ def _profiles(spec: DatasetSpec, kinds: tuple[str, ...]) -> dict[str, str]:
     return {kind: spec.sections[f"defects.{kind}"]["profile"] for kind in kinds}
 
 
-def _defects(kinds: tuple[str, ...], draw: dict, profiles: dict[str, str]) -> tuple:
+def _defects(
+    kinds: tuple[str, ...], draw: dict, profiles: dict[str, str], geometry: BearingGeometry
+) -> tuple:
     """The defects of the kinds `kinds`, in `DEFECT_ORDER`, from the draw's sizes (m), depths
     (m) and positions (outer race: `outer_clock`, clock hours; inner race and ball pit:
-    `KIND_angle_deg`, deg) with the entry/exit profiles `profiles`; the pit on ball 0 (the
-    cage angle is drawn: any ball would do)."""
+    `KIND_angle_deg`, deg) with the entry/exit profiles `profiles`; a race's further pits
+    (`KIND_pits` of them) side by side along its track in `geometry` after the first, each
+    `KIND_gap_K` m past the one before (`_RaceDefect.beside`); the pit on ball 0 (the cage
+    angle is drawn: any ball would do)."""
     defects = []
     for kind in DEFECT_ORDER:
         if kind not in kinds:
             continue
-        if kind == "outer":
-            angle = clock_to_angle(draw["outer_clock"])
-            defect = OuterRaceDefect(
-                draw["outer_width"], draw["outer_depth"], angle, profiles[kind]
-            )
-        elif kind == "inner":
-            angle = math.radians(draw["inner_angle_deg"])
-            defect = InnerRaceDefect(
-                draw["inner_width"], draw["inner_depth"], angle, profiles[kind]
-            )
-        else:
+        if kind == "ball":
             angle = math.radians(draw["ball_angle_deg"])
-            defect = BallDefect(draw["ball_diameter"], draw["ball_depth"], 0, angle, profiles[kind])
-        defects.append(defect)
+            defects.append(
+                BallDefect(draw["ball_diameter"], draw["ball_depth"], 0, angle, profiles[kind])
+            )
+            continue
+        if kind == "outer":
+            make, angle = OuterRaceDefect, clock_to_angle(draw["outer_clock"])
+        else:
+            make, angle = InnerRaceDefect, math.radians(draw["inner_angle_deg"])
+        pits = [make(draw[f"{kind}_width"], draw[f"{kind}_depth"], angle, profiles[kind])]
+        for k in range(2, int(draw[f"{kind}_pits"]) + 1):
+            size = (draw[f"{kind}_{name}_{k}"] for name in ("width", "depth", "gap"))
+            pits.append(pits[-1].beside(*size, geometry))
+        defects.extend(pits)
     return tuple(defects)
 
 

@@ -28,6 +28,9 @@ from .motion import FLUCTUATION_KINDS, STRIKE_RACES
 MAX_RESONANCES = 3
 """The most housing resonances of a sample's transmission path (``randomize.resonances``): the
 number of ``resonance_*_K`` conditions stored."""
+MAX_PITS = 3
+"""The most pits of a race's damage (``randomize.outer_pits``, ``inner_pits``): the further
+pits' ``outer_width_K`` .. conditions are stored for K = 2 .. MAX_PITS."""
 NO_DEFAULT = None
 """A key without a default: absent from the resolved config unless a file or --set gives it."""
 
@@ -170,8 +173,11 @@ KEYS: dict[str, dict[str, Key]] = {
         "outer_width": Key(list, [0.1e-3, 1.5e-3], "m", POSITIVE, "outer_width"),
         "outer_depth": Key(list, [0.05e-3, 0.3e-3], "m", POSITIVE, "outer_depth"),
         "outer_clock_spread": Key(float, 1.0, "h", Interval(0, 6)),
+        "outer_pits": Key(list, [1, 1], "-", Interval(1, MAX_PITS, integer=True), "outer_pits"),
         "inner_width": Key(list, [0.1e-3, 1.5e-3], "m", POSITIVE, "inner_width"),
         "inner_depth": Key(list, [0.05e-3, 0.3e-3], "m", POSITIVE, "inner_depth"),
+        "inner_pits": Key(list, [1, 1], "-", Interval(1, MAX_PITS, integer=True), "inner_pits"),
+        "pit_gap": Key(list, [0.0, 1.0e-3], "m", NON_NEGATIVE),
         "ball_diameter": Key(list, [0.1e-3, 1.5e-3], "m", POSITIVE, "ball_diameter"),
         "ball_depth": Key(list, [0.05e-3, 0.3e-3], "m", POSITIVE, "ball_depth"),
         "ball_strike_probability": Key(

@@ -119,8 +119,8 @@ def validated_background(table: dict) -> dict:
 
 def validated_ranges(table: dict, nominal: SimulationSpec) -> dict:
     """The [randomize] section checked: every value within its bound (`check_value`; ranges
-    as float pairs), and against the nominal run `nominal`: defect sizes below its ball
-    diameter, resonances below its fs/2."""
+    as float pairs), and against the nominal run `nominal`: defect sizes and the gaps between
+    a race's pits below its ball diameter, resonances below its fs/2."""
     ranges = {key: check_value("randomize", key, value) for key, value in table.items()}
     ball_diameter = nominal.geometry.ball_diameter
     for key in ("outer_width", "inner_width", "ball_diameter"):
@@ -129,6 +129,12 @@ def validated_ranges(table: dict, nominal: SimulationSpec) -> dict:
                 f"randomize.{key} reaches {ranges[key][1]} m, not smaller than the ball "
                 f"diameter {ball_diameter} m (an impossible defect)"
             )
+    if ranges["pit_gap"][1] >= ball_diameter:
+        raise ValueError(
+            f"randomize.pit_gap reaches {ranges['pit_gap'][1]} m, not smaller than the ball "
+            f"diameter {ball_diameter} m (pits that far apart are separate defects, not one "
+            "cluster)"
+        )
     nyquist = nominal.fs / 2
     if ranges["resonance_frequency"][1] >= nyquist:
         raise ValueError(

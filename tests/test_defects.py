@@ -98,19 +98,21 @@ def test_the_table_stores_the_rectangular_drop_onto_each_race(er16k, paper_point
     np.testing.assert_allclose(table[:, INNER_DROP], stored * np.array(onto_inner), rtol=1e-12)
 
 
-def _race_drop_along(er16k, paper_point, defect, offsets):
-    """H of ball 0 as it sits at the given angular offsets (rad) from the defect centre."""
-    _, table = pack(SimulationSpec(er16k, paper_point, [defect]))
+def _race_drop_along(er16k, paper_point, defect, offsets, *others):
+    """H of ball 0 as it sits at the given angular offsets (rad) from the defect centre, with
+    the further race defects `others`."""
+    defects = [defect, *others]
+    _, table = pack(SimulationSpec(er16k, paper_point, defects))
     angles = np.zeros((3, 2))
     angles[A_SHAFT] = angles[A_SPIN] = (1.0, 0.0)
     n = er16k.n_balls
     pitch = 2 * np.pi * np.arange(n) / n
-    cos_b, sin_b, phases = np.zeros(n), np.zeros(n), np.zeros((1, 3))
+    cos_b, sin_b, phases = np.zeros(n), np.zeros(n), np.zeros((len(defects), 3))
     drops = []
     for offset in offsets:
         ball_angle = defect.angle + offset
         angles[A_CAGE] = (math.cos(ball_angle), math.sin(ball_angle))
-        strikes = np.ones((1, 1))
+        strikes = np.ones((len(defects), 1))
         place_elements(
             angles, 0.0, table, strikes, np.cos(pitch), np.sin(pitch), cos_b, sin_b, phases
         )
@@ -135,6 +137,55 @@ def test_smoothed_profile_rises_from_the_edges_to_the_full_drop(er16k, paper_poi
     assert drops[20] == pytest.approx(defect.max_drop(er16k), rel=1e-6)
     assert drops[0] < 0.01 * drops[20] and drops[-1] < 0.01 * drops[20]
     assert np.all(np.diff(drops[:21]) > 0) and np.all(np.diff(drops[20:]) < 0)
+
+
+@pytest.mark.parametrize("make", [OuterRaceDefect, InnerRaceDefect])
+def test_pits_side_by_side_drop_the_ball_in_turn(er16k, paper_point, make):
+    """A race's damage as a row of pits (`beside`): the ball drops into the first over its
+    extent, rides the gap between them at full height and drops into the next, each pit by
+    its own full drop (no sum where they would overlap: they do not)."""
+    first = make(1.2e-3, 0.25e-3, 0.3)
+    second = first.beside(0.8e-3, 0.01e-3, 0.5e-3, er16k)  # shallow: its depth limits the drop
+    third = second.beside(1.0e-3, 0.25e-3, 0.0, er16k)  # edge to edge with the second
+    radius = first.raceway_radius(er16k)
+    gap_angle = 2 * math.asin(0.5e-3 / (2 * radius))
+    half = [pit.half_angle(er16k) for pit in (first, second, third)]
+    assert second.angle - first.angle == pytest.approx(half[0] + gap_angle + half[1], rel=1e-12)
+    assert third.angle - second.angle == pytest.approx(half[1] + half[2], rel=1e-12)
+    assert (second.width, second.depth, second.profile) == (0.8e-3, 0.01e-3, first.profile)
+    centres = [0.0, second.angle - first.angle, third.angle - first.angle]
+    offsets = [centres[0], half[0] * 1.01, 0.5 * (half[0] + centres[1] - half[1])]
+    offsets += [centres[1], centres[2], centres[2] + half[2] * 1.01]
+    drops = _race_drop_along(er16k, paper_point, first, offsets, second, third)
+    full = [pit.max_drop(er16k) for pit in (first, second, third)]
+    assert full[1] == 0.01e-3  # the depth, below the geometric drop
+    np.testing.assert_allclose(drops, [full[0], 0, 0, full[1], full[2], 0], rtol=1e-9, atol=1e-15)
+    with pytest.raises(ValueError, match="gap between two pits must be >= 0"):
+        first.beside(0.8e-3, 0.1e-3, -1e-4, er16k)
+
+
+def test_two_spalls_half_a_ball_spacing_apart_strike_at_twice_bpfo(er16k, paper_point):
+    """Two equal outer-race spalls pi / Z apart, either side of 6 o'clock: every ball strikes
+    both, half a ball-passage period apart, so the impact train runs at 2 BPFO: the odd BPFO
+    harmonics cancel and the even ones double (each pit of a cluster strikes on its own)."""
+    from datagen.signals import envelope_spectrum, harmonic_amplitudes
+
+    spacing = math.pi / er16k.n_balls
+    one = OuterRaceDefect(1.2e-3, 0.25e-3, -math.pi / 2 - spacing / 2)
+    radius = one.raceway_radius(er16k)
+    gap = 2 * radius * math.sin(spacing / 2 - one.half_angle(er16k))  # the edge-to-edge chord
+    two = one.beside(one.width, one.depth, gap, er16k)
+    assert two.angle - one.angle == pytest.approx(spacing, rel=1e-12)
+    record = {"fs": 25600.0, "duration": 1.0, "settle": 0.2}
+    lines = []
+    for defects in ([one], [one, two]):
+        run = simulate(SimulationSpec(er16k, paper_point, defects, **record))
+        freqs, amps = envelope_spectrum(run.acceleration[1], run.fs)
+        lines.append(harmonic_amplitudes(freqs, amps, run.frequencies["bpfo"], 4))
+    ratio = lines[1] / lines[0]
+    # measured: 0.070, 1.80, 0.056, 2.01 (1x .. 4x)
+    assert np.all(ratio[[0, 2]] < 0.25)
+    assert np.all(ratio[[1, 3]] > 1.5)
 
 
 def test_a_ball_pit_strikes_twice_per_ball_revolution(er16k, paper_point):

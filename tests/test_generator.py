@@ -133,7 +133,10 @@ def test_defect_quantities_are_nan_exactly_where_the_class_lacks_the_defect(labe
         }
         for name, (values, _) in data.conditions.items():
             kind = name.split("_")[0]
-            if kind in DEFECT_KINDS:
+            if re.fullmatch(r"(outer|inner)_(width|depth|gap)_\d", name):  # a further pit
+                pits = data.conditions[f"{kind}_pits"][0][row]
+                applies = kind in kinds and int(name[-1]) <= pits
+            elif kind in DEFECT_KINDS:
                 applies = kind in kinds
             elif name.startswith(("resonance_", "background_resonance_")):
                 path = "background_" if name.startswith("background_") else ""
@@ -381,6 +384,45 @@ def test_a_pit_strikes_with_the_share_of_its_full_drop():
     assert departure[1.0] > 1.5 * departure[0.5] > 0, departure
 
 
+def test_a_race_damage_of_several_pits_is_drawn_stored_and_simulated():
+    """randomize.KIND_pits draws the number of pits per race, the further ones within the
+    race's width and depth ranges and randomize.pit_gap after the one before, from a stream of
+    their own: every other draw, and every sample without such a race, stays the same."""
+    classes = 'dataset.classes=["inner", "outer", "ball"]'
+    pits = ["randomize.outer_pits=[1, 3]", "randomize.inner_pits=[3, 3]"]
+    pits += ["randomize.pit_gap=[0.2e-3, 0.6e-3]", "randomize.outer_width=[0.5e-3, 1.0e-3]"]
+    one, several = small_spec(classes, pits[-1]), small_spec(classes, *pits)
+    counts = []
+    for index in range(8):
+        plain, damaged = (generate_sample(spec, 3, index) for spec in (one, several))
+        kind = one.classes[plain.label]
+        c = damaged.conditions
+        assert damaged.label == plain.label
+        changed = {name for name in c if not _same(c[name], plain.conditions[name])}
+        assert all(re.fullmatch(rf"{kind}_(pits|(width|depth|gap)_\d)", n) for n in changed)
+        if kind == "ball":  # no race damage: the very same sample
+            np.testing.assert_array_equal(damaged.signal, plain.signal)
+            continue
+        count = int(c[f"{kind}_pits"])
+        counts.append((kind, count))
+        for k in range(2, 4):
+            for quantity, (low, high) in (
+                ("width", several.randomize[f"{kind}_width"]),
+                ("depth", several.randomize[f"{kind}_depth"]),
+                ("gap", (0.2e-3, 0.6e-3)),
+            ):
+                value = c[f"{kind}_{quantity}_{k}"]
+                assert (low <= value <= high) if k <= count else math.isnan(value)
+        same = np.array_equal(damaged.signal, plain.signal)
+        assert same == (count == 1), (kind, count)
+    assert {count for kind, count in counts if kind == "inner"} == {3}
+    assert len({count for kind, count in counts if kind == "outer"}) > 1
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
 # --- nominal mode -----------------------------------------------------------------------------
 
 
@@ -443,6 +485,10 @@ def test_a_bad_set_is_named_as_the_set_even_when_another_option_replaces_it(tmp_
         ('background.components=["shaft", "hum"]', ["background.components", "impulses"]),
         ("background.ratio_db=[10, 0]", ["background.ratio_db", "inverted"]),
         ("randomize.ball_strike_share=[0.5, 1.5]", ["randomize.ball_strike_share", "[0, 1]"]),
+        ("randomize.ball_strike_races=random", ["randomize.ball_strike_races", "independent"]),
+        ("randomize.outer_pits=[1, 4]", ["randomize.outer_pits", "[1, 3]"]),
+        ("randomize.inner_pits=[1.5, 2]", ["randomize.inner_pits", "integers"]),
+        ("randomize.pit_gap=[0, 0.01]", ["randomize.pit_gap", "ball diameter"]),
         ("randomize.unbalance=[0, 0.1]", ["randomize.unbalance ", "randomize.unbalance_fraction"]),
         ("randomize.misalignment=[0, 0.1]", ["randomize.misalignment_fraction"]),
     ],
