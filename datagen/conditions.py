@@ -61,6 +61,7 @@ CONDITION_UNITS: dict[str, str] = {
     "speed_fluctuation_phase_deg": "deg",
     "unbalance_n": "N",
     "unbalance_phase_deg": "deg",
+    **drawn_units("unbalance_mass_radius"),
     "misalignment_n": "N",
     "misalignment_phase_deg": "deg",
     **drawn_units("resonances"),

@@ -195,6 +195,10 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
         if not kinds:  # the segment itself: nothing simulated
             signal, conditions = on_segment(spec.baseline, placement, None, None)
             return Sample(label, signal.astype(np.float32), conditions)
+    if spec.enabled:  # the centrifugal force of the drawn unbalance at the sample's speed
+        draw["unbalance_n"] += (
+            draw["unbalance_mass_radius"] * (2 * math.pi * rpm_to_hz(draw["rpm"])) ** 2
+        )
     setup = _setup(spec, kinds, draw)
     conditions = drawn_conditions(
         draw, kinds, spec.enabled, spec.randomize["speed_fluctuation_kind"]
@@ -344,6 +348,7 @@ def _draw(spec: DatasetSpec, rng: np.random.Generator) -> dict:
         draw[f"resonance_damping_{k}"] = uniform_draw(rng, r["resonance_damping"])
         draw[f"resonance_gain_{k}"] = uniform_draw(rng, r["resonance_gain"])
     draw["compound_size_ratio"] = uniform_draw(rng, r["compound_size_ratio"])
+    draw["unbalance_mass_radius"] = uniform_draw(rng, r["unbalance_mass_radius"])
     for force in ("unbalance", "misalignment"):  # drawn as fractions of the load
         draw[f"{force}_n"] = draw["load_n"] * draw.pop(f"{force}_fraction")
     return draw

@@ -198,6 +198,9 @@ KEYS: dict[str, dict[str, Key]] = {
         "resonance_damping": Key(list, [0.02, 0.08], "1", POSITIVE, "resonance_damping"),
         "resonance_gain": Key(list, [0.5, 3.0], "1", NON_NEGATIVE, "resonance_gain"),
         "unbalance_fraction": Key(list, [0.0, 0.2], "1", NON_NEGATIVE),
+        "unbalance_mass_radius": Key(
+            list, [0.0, 0.0], "kg m", NON_NEGATIVE, "unbalance_mass_radius"
+        ),
         "misalignment_fraction": Key(list, [0.0, 0.1], "1", NON_NEGATIVE),
         "snr_db": Key(list, [-10.0, 30.0], "dB", Interval(), "snr_db"),
         "noise_colour": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "noise_colour"),

@@ -419,6 +419,26 @@ def test_a_race_damage_of_several_pits_is_drawn_stored_and_simulated():
     assert len({count for kind, count in counts if kind == "outer"}) > 1
 
 
+def test_a_drawn_unbalance_force_grows_with_the_square_of_the_speed():
+    """randomize.unbalance_mass_radius: an unbalance m e (kg m) whose centrifugal force
+    m e omega^2 adds to the fraction of the load; the rest of the sample is unchanged."""
+    ranges = ["randomize.unbalance_fraction=[0.1, 0.1]", "randomize.rpm=[600, 3600]"]
+    plain = small_spec('dataset.classes=["outer"]', *ranges)
+    spec = small_spec(
+        'dataset.classes=["outer"]', *ranges, "randomize.unbalance_mass_radius=[2e-4, 2e-4]"
+    )
+    for index in range(4):
+        before, after = generate_sample(plain, 0, index), generate_sample(spec, 0, index)
+        c = after.conditions
+        omega = 2 * math.pi * c["rpm"] / 60
+        assert c["unbalance_mass_radius"] == 2e-4
+        assert c["unbalance_n"] == pytest.approx(0.1 * c["load_n"] + 2e-4 * omega**2, rel=1e-12)
+        assert before.conditions["unbalance_mass_radius"] == 0.0
+        assert before.conditions["unbalance_n"] == pytest.approx(0.1 * c["load_n"], rel=1e-12)
+        others = set(c) - {"unbalance_n", "unbalance_mass_radius"}
+        assert all(_same(c[name], before.conditions[name]) for name in others)
+
+
 def _same(a: float, b: float) -> bool:
     return a == b or (math.isnan(a) and math.isnan(b))
 
