@@ -23,11 +23,14 @@ from dataclasses import dataclass
 from .background import COMPONENTS as BACKGROUND_COMPONENTS
 from .defects import PROFILES
 from .faults import FAULTS
-from .motion import FLUCTUATION_KINDS
+from .motion import FLUCTUATION_KINDS, STRIKE_RACES
 
 MAX_RESONANCES = 3
 """The most housing resonances of a sample's transmission path (``randomize.resonances``): the
 number of ``resonance_*_K`` conditions stored."""
+MAX_PITS = 3
+"""The most pits of a race's damage (``randomize.outer_pits``, ``inner_pits``): the further
+pits' ``outer_width_K`` .. conditions are stored for K = 2 .. MAX_PITS."""
 NO_DEFAULT = None
 """A key without a default: absent from the resolved config unless a file or --set gives it."""
 
@@ -170,14 +173,18 @@ KEYS: dict[str, dict[str, Key]] = {
         "outer_width": Key(list, [0.1e-3, 1.5e-3], "m", POSITIVE, "outer_width"),
         "outer_depth": Key(list, [0.05e-3, 0.3e-3], "m", POSITIVE, "outer_depth"),
         "outer_clock_spread": Key(float, 1.0, "h", Interval(0, 6)),
+        "outer_pits": Key(list, [1, 1], "-", Interval(1, MAX_PITS, integer=True), "outer_pits"),
         "inner_width": Key(list, [0.1e-3, 1.5e-3], "m", POSITIVE, "inner_width"),
         "inner_depth": Key(list, [0.05e-3, 0.3e-3], "m", POSITIVE, "inner_depth"),
+        "inner_pits": Key(list, [1, 1], "-", Interval(1, MAX_PITS, integer=True), "inner_pits"),
+        "pit_gap": Key(list, [0.0, 1.0e-3], "m", NON_NEGATIVE),
         "ball_diameter": Key(list, [0.1e-3, 1.5e-3], "m", POSITIVE, "ball_diameter"),
         "ball_depth": Key(list, [0.05e-3, 0.3e-3], "m", POSITIVE, "ball_depth"),
         "ball_strike_probability": Key(
             list, [0.5, 1.0], "1", UNIT_INTERVAL, "ball_strike_probability"
         ),
         "ball_strike_share": Key(list, [1.0, 1.0], "1", UNIT_INTERVAL),
+        "ball_strike_races": Key(str, "together", bound=STRIKE_RACES),
         "compound_size_ratio": Key(list, [0.5, 1.25], "1", POSITIVE, "compound_size_ratio"),
         "profile": Key(str, "rectangular", bound=PROFILES),
         "clearance": Key(list, [2e-6, 10e-6], "m", NON_NEGATIVE, "clearance"),
@@ -191,6 +198,9 @@ KEYS: dict[str, dict[str, Key]] = {
         "resonance_damping": Key(list, [0.02, 0.08], "1", POSITIVE, "resonance_damping"),
         "resonance_gain": Key(list, [0.5, 3.0], "1", NON_NEGATIVE, "resonance_gain"),
         "unbalance_fraction": Key(list, [0.0, 0.2], "1", NON_NEGATIVE),
+        "unbalance_mass_radius": Key(
+            list, [0.0, 0.0], "kg m", NON_NEGATIVE, "unbalance_mass_radius"
+        ),
         "misalignment_fraction": Key(list, [0.0, 0.1], "1", NON_NEGATIVE),
         "path_warp": Key(list, [-0.05, 0.05], "1", Interval(-0.5, 0.5, "neither"), "path_warp"),
         "path_depth": Key(list, [0.8, 1.25], "1", POSITIVE, "path_depth"),
