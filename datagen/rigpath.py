@@ -92,6 +92,8 @@ LIFTER_SECONDS = 0.01
 """Highest quefrency kept of the log spectrum's cepstrum, s (module docstring, step 3)."""
 KURTOSIS_QUANTILES = np.linspace(0.0, 1.0, 21)
 """The quantiles of the rig's window kurtosis that ``rig.kurtosis`` holds (every 5 %)."""
+ENVELOPE_GRID = 32
+"""Grid points of `log_envelope` per cepstral coefficient."""
 TAPER_SHARE = 0.25
 """The last quarter of the kept quefrencies is tapered (half a Hann window), so that the cut
 does not ripple the envelope."""
@@ -148,11 +150,17 @@ def rig_cepstrum(signals, fs: float, recordings: np.ndarray | None = None) -> np
 
 def log_envelope(cepstrum: np.ndarray, fs: float, frequencies: np.ndarray) -> np.ndarray:
     """The natural log of the power envelope at `frequencies` (Hz) of an envelope's cepstrum
-    c[0 .. N] (`lifted`):
-    c[0] + 2 sum_n c[n] cos(2 pi f n / fs)."""
-    n = np.arange(1, cepstrum.size)
-    phase = 2 * np.pi * np.outer(np.asarray(frequencies, dtype=float), n) / fs
-    return cepstrum[0] + 2 * np.cos(phase) @ cepstrum[1:]
+    c[0 .. N] (`lifted`): c[0] + 2 sum_n c[n] cos(2 pi f n / fs), evaluated by one FFT on a
+    grid of at least ENVELOPE_GRID points per N over [0, fs) and linear between its points
+    (the envelope varies over about fs / N; the direct sum costs N cosines per frequency)."""
+    n = cepstrum.size
+    points = 1 << max(12, int(math.ceil(math.log2(ENVELOPE_GRID * n))))
+    padded = np.zeros(points)
+    padded[:n] = cepstrum
+    padded[points - n + 1 :] = cepstrum[1:][::-1]
+    grid = np.fft.fft(padded).real  # at k fs / points, k = 0 .. points - 1
+    position = np.mod(np.asarray(frequencies, dtype=float) / fs, 1.0) * points
+    return np.interp(position, np.arange(points + 1), np.append(grid, grid[0]))
 
 
 def drawn_path(

@@ -223,3 +223,11 @@ def test_the_generator_sets_each_sample_s_snr_from_the_rig_s_kurtosis():
             reached = rigpath.kurtosis(sample.signal).mean()
             if low < sample.conditions["snr_db"] < high:
                 assert reached == pytest.approx(target, rel=0.25)
+
+
+def test_the_envelope_on_its_grid_is_the_cosine_series():
+    cepstrum = rigpath.lifted(rigpath.rig_cepstrum(synthetic_rig(n_samples=3), FS))
+    frequencies = np.random.default_rng(0).uniform(0, FS, 500)
+    n = np.arange(1, cepstrum.size)
+    direct = cepstrum[0] + 2 * np.cos(2 * np.pi * np.outer(frequencies, n) / FS) @ cepstrum[1:]
+    np.testing.assert_allclose(rigpath.log_envelope(cepstrum, FS, frequencies), direct, atol=2e-3)
