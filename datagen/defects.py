@@ -10,11 +10,21 @@ geometry of the ball bridging the gap:
 
 with s = +1 on the concave outer raceway and s = -1 on the convex inner raceway.
 
-Two entry/exit profiles are offered:
+Three entry/exit profiles are offered:
 - ``rectangular``: H jumps to H_max on entry and back on exit (the reference paper);
 - ``smoothed``: H follows the ball's path into the gap, the same geometric drop evaluated with
   the ball's distance e from the nearer edge in place of b/2, so H rises from 0 at the edge to
-  H_max at the middle (no displacement step).
+  H_max at the middle (no displacement step);
+- ``restressing``: the smoothed path from the leading edge (the one the ball meets first) to
+  the middle, then H_max until the trailing edge, where H returns to 0 at once. Singh, Kopke,
+  Howard & Petersen (JSV 333 (2014) 5356, "Analyses of contact forces and vibration response
+  for a defective rolling element bearing as an aid to determine the defect size") found the
+  rolling element de-stresses gradually as it rolls into a line spall (a low-frequency entry
+  event) and is re-stressed abruptly where it strikes the exit edge (the high-frequency
+  impact). Which edge leads follows the relative motion (`datagen.model.pack`): a ball rolls
+  over an outer-race spall at the cage rate (towards increasing angle), over an inner-race
+  spall at cage - shaft rate (towards decreasing angle), and a ball pit passes its contacts at
+  the spin rate.
 
 Angles follow the model's convention: measured from +x (horizontal) towards +y (up), so the load
 zone centre under a downward load is at -pi/2 ("6 o'clock").
@@ -34,7 +44,9 @@ from ._jit import kernel
 from .faults import SIZE_KEYS
 from .geometry import BearingGeometry
 
-PROFILES = ("rectangular", "smoothed")
+PROFILES = ("rectangular", "smoothed", "restressing")
+"""The entry/exit profiles of a defect (module docstring), in the order of their codes in the
+kernel's defect table."""
 DEFECT_ORDER = ("outer", "inner", "ball")
 """The order of the defects of a spec, whatever the order of a class's kinds: the kernel sums
 the defects' drops in order, and with three of them the order can change the last bit."""
@@ -155,8 +167,9 @@ class OuterRaceDefect(_RaceDefect):
         Centre position, rad from +x towards +y (default -pi/2: 6 o'clock, the centre of the
         load zone; `clock_to_angle` converts a clock position).
     profile : str
-        ``"rectangular"`` (the drop jumps at the edges) or ``"smoothed"`` (it follows the
-        ball's path into the gap).
+        ``"rectangular"`` (the drop jumps at the edges), ``"smoothed"`` (it follows the
+        ball's path into the gap) or ``"restressing"`` (the smoothed path in, a jump out at
+        the trailing edge; Singh et al. 2014, module docstring).
 
     Raises
     ------
@@ -169,6 +182,8 @@ class OuterRaceDefect(_RaceDefect):
        article 8861899): eqs. 1-17.
     .. [2] Patil et al., Int. J. Mech. Sci. 52 (2010) 1193: the time-varying displacement
        approach.
+    .. [3] S. Singh, U. G. Kopke, C. Q. Howard, D. Petersen, J. Sound Vib. 333 (2014)
+       5356-5377: the gradual entry and the abrupt re-stressing exit (``restressing``).
     """
 
     kind: ClassVar[str] = "outer"
@@ -188,7 +203,7 @@ class InnerRaceDefect(_RaceDefect):
     angle : float
         Position at t = 0, rad from +x towards +y (it turns with the shaft).
     profile : str
-        ``"rectangular"`` or ``"smoothed"``, as for `OuterRaceDefect`.
+        ``"rectangular"``, ``"smoothed"`` or ``"restressing"``, as for `OuterRaceDefect`.
 
     Raises
     ------
@@ -222,7 +237,7 @@ class BallDefect:
         (pi: facing the inner race). It advances at the ball spin rate, so the pit meets the
         outer race near 0 and the inner race near pi.
     profile : str
-        ``"rectangular"`` or ``"smoothed"``, as for `OuterRaceDefect`.
+        ``"rectangular"``, ``"smoothed"`` or ``"restressing"``, as for `OuterRaceDefect`.
 
     Raises
     ------

@@ -80,13 +80,17 @@ N_PARAMETERS = 21
     POSITION,
     OUTER_DROP,
     INNER_DROP,
-) = range(14)
-DEFECT_FIELDS = 14
+    DIRECTION,
+) = range(15)
+DEFECT_FIELDS = 15
 
 OUTER_CODE, INNER_CODE, BALL_CODE = 0, 1, 2
 """Integer codes of the defect kinds in the KIND column of the defect table (stored as floats)."""
 KIND_CODES = {"outer": OUTER_CODE, "inner": INNER_CODE, "ball": BALL_CODE}
 """The code of each defect kind, by its name (Defect.kind, datagen/faults.py)."""
+RECTANGULAR_CODE, RESTRESSING_CODE = PROFILES.index("rectangular"), PROFILES.index("restressing")
+"""Codes of the profiles the kernel tells apart in the PROFILE column (their index in
+defects.PROFILES)."""
 
 
 def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -97,7 +101,13 @@ def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
     (lengths in m, angles as their cos/sin), one row per defect in the spec's order. The
     rectangular profile's drop is constant, so it is stored: OUTER_DROP and INNER_DROP hold
     the full drop onto the outer and the inner race (a race spall's on its own race only, the
-    other 0; 0 for the smoothed profile, whose drop the kernel evaluates)."""
+    other 0), which the restressing profile makes from the middle to the trailing edge too (0
+    for the smoothed profile, whose drop the kernel evaluates). DIRECTION is the sign of the
+    defect's motion relative to the contacts it passes, +1 or -1: a ball rolls over an
+    outer-race spall at the cage rate omega_c (> 0: towards increasing angle), over an
+    inner-race spall, which turns with the shaft, at omega_c - omega_shaft (< 0), and a ball
+    pit turns past its contacts at the spin rate (the restressing profile's entry and exit
+    edges, Singh et al., JSV 333 (2014) 5356; datagen/defects.py)."""
     system, operating, geometry = spec.system, spec.operating, spec.geometry
     rates = kinematic_rates(geometry, operating.rpm)
     p = np.zeros(N_PARAMETERS)
@@ -119,12 +129,15 @@ def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
     p[P_MISALIGN_S] = operating.misalignment * math.sin(operating.misalignment_phase)
     table = np.zeros((len(spec.defects), DEFECT_FIELDS))
     for row, defect in zip(table, spec.defects, strict=True):
-        _pack_defect(row, defect, geometry)
+        _pack_defect(row, defect, geometry, rates)
     return p, table
 
 
-def _pack_defect(row: np.ndarray, defect: Defect, geometry: BearingGeometry) -> None:
-    """One row of the defect table (see `pack`); a race spall's ball index is -1."""
+def _pack_defect(
+    row: np.ndarray, defect: Defect, geometry: BearingGeometry, rates: dict[str, float]
+) -> None:
+    """One row of the defect table (see `pack`) at the angular `rates` (rad/s,
+    `geometry.kinematic_rates`); a race spall's ball index is -1."""
     half_angle, position = defect.half_angle(geometry), defect.angle
     row[KIND] = KIND_CODES[defect.kind]
     row[COS_HALF_WIDTH], row[SIN_HALF_WIDTH] = math.cos(half_angle), math.sin(half_angle)
@@ -136,7 +149,13 @@ def _pack_defect(row: np.ndarray, defect: Defect, geometry: BearingGeometry) -> 
     row[BALL_RADIUS] = geometry.ball_radius
     row[OUTER_RADIUS] = geometry.outer_raceway_radius
     row[INNER_RADIUS] = geometry.inner_raceway_radius
-    if defect.profile == "rectangular":
+    relative_rate = {
+        "outer": rates["cage"],
+        "inner": rates["cage"] - rates["shaft"],
+        "ball": rates["spin"],
+    }[defect.kind]
+    row[DIRECTION] = math.copysign(1.0, relative_rate)
+    if defect.profile != "smoothed":
         r, depth, pit = geometry.ball_radius, defect.depth, isinstance(defect, BallDefect)
         ro, ri = geometry.outer_raceway_radius, geometry.inner_raceway_radius
         # The half chord as the kernel forms it: (ball or race) radius x sin(half angle).
@@ -235,16 +254,20 @@ def place_defect(k, shaft_c, shaft_s, spin_c, spin_s, spin_angle, defects, strik
 
 
 @kernel
-def _drop(defects, k, radius, abs_sin_offset, race, outer):
+def _drop(defects, k, radius, travel, race, outer):
     """Drop (m) of a ball into defect k onto the race of radius `race` (m; outer: the outer
-    race), its contact at |sin(offset)| `abs_sin_offset` from the defect centre on a circle of
-    `radius` (m): the stored full drop for the rectangular profile; for the smoothed one the
+    race), its contact at sin(offset) `travel` from the defect centre on a circle of `radius`
+    (m), signed along the contact's motion over the defect (< 0 before the middle, DIRECTION
+    of `pack`): the stored full drop for the rectangular profile; for the smoothed one the
     geometric drop at the contact's distance from the nearer edge, radius (sin(half width) -
-    |sin(offset)|), which shrinks to 0 at the edges."""
-    if defects[k, PROFILE] == 0.0:
+    |sin(offset)|), which shrinks to 0 at the edges; for the restressing one that drop up to
+    the middle and the full drop from there to the trailing edge (Singh et al., JSV 333
+    (2014) 5356: gradual entry, abrupt re-stressing exit)."""
+    profile = defects[k, PROFILE]
+    if profile == RECTANGULAR_CODE or (profile == RESTRESSING_CODE and travel >= 0.0):
         return defects[k, OUTER_DROP] if outer else defects[k, INNER_DROP]
     half_chord = radius * defects[k, SIN_HALF_WIDTH]
-    edge = half_chord - radius * abs_sin_offset
+    edge = half_chord - radius * abs(travel)
     return defect_drop(edge, defects[k, BALL_RADIUS], race, outer, defects[k, DEPTH])
 
 
@@ -267,17 +290,19 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
                 or abs(cos_def) <= defects[k, COS_HALF_WIDTH]
             ):
                 continue
-            r, offset = defects[k, BALL_RADIUS], abs(sin_def)
+            # sin of the pit angle from its contact (0 or pi), along the spin
+            r, travel = defects[k, BALL_RADIUS], defects[k, DIRECTION] * sin_def
             share = phases[k, 2]  # of the full drop, this pass
             if cos_def > 0.0:
-                total += share * _drop(defects, k, r, offset, defects[k, OUTER_RADIUS], True)
+                total += share * _drop(defects, k, r, travel, defects[k, OUTER_RADIUS], True)
             else:
-                total += share * _drop(defects, k, r, offset, defects[k, INNER_RADIUS], False)
+                total += share * _drop(defects, k, r, -travel, defects[k, INNER_RADIUS], False)
         elif cos_ball * cos_def + sin_ball * sin_def > defects[k, COS_HALF_WIDTH]:
             outer = kind == OUTER_CODE
             race = defects[k, OUTER_RADIUS] if outer else defects[k, INNER_RADIUS]
-            offset = abs(sin_ball * cos_def - cos_ball * sin_def)
-            total += _drop(defects, k, race, offset, race, outer)
+            # sin of the ball's angle from the defect centre, along its motion over the race
+            travel = defects[k, DIRECTION] * (sin_ball * cos_def - cos_ball * sin_def)
+            total += _drop(defects, k, race, travel, race, outer)
     return total
 
 

@@ -28,7 +28,11 @@ Defect excitation H_j (reference paper, eqs. 1-17): a ball over a defect sinks b
 against a race of radius R (s = +1 concave outer race, s = -1 convex inner race), where e is the
 half chord b/2 for the rectangular profile, and the distance from the nearer edge
 R_e (sin(half_angle) - |sin(offset)|) for the smoothed one (R_e the race radius for a spall, the
-ball radius r for a pit; offset the angle from the defect centre). A ball is over a spall when
+ball radius r for a pit; offset the angle from the defect centre); the restressing one takes the
+smoothed e before the middle and b/2 after it, along the relative motion (a ball over an outer
+spall at the cage rate, over an inner spall at cage - shaft rate, a pit past its contact at the
+spin rate; Singh et al., JSV 333 (2014) 5356), so H drops to 0 at once at the trailing edge.
+A ball is over a spall when
 its angular distance to the spall is below the spall's half angle; a pit at spin angle
 psi = psi_0 + 2 pi BSF t faces the outer race when psi is within the half angle of 0 and the
 inner race when it is within the half angle of pi.
@@ -46,7 +50,7 @@ the set of covered balls (and the race each pit faces) fixed to its value at the
 piece. On each piece the right-hand side is then smooth except for the contact law's C1 kink at
 delta_j = 0 (and, with contact damping, the load step where a ball comes into contact), which
 the error control handles. The same split serves the smoothed profile, whose H is continuous
-with kinks at the defect edges.
+with kinks at the defect edges, and the restressing one, whose H jumps only at the trailing edge.
 """
 
 from __future__ import annotations
@@ -76,10 +80,22 @@ def _per_ball(values):
     return np.asarray(values)[..., None]
 
 
+def _edge(half_chord, radius, travel, profile):
+    """e (m) of a contact at sin(offset) `travel` from a defect's centre on a circle of
+    `radius` (m), signed along the contact's motion (< 0 before the middle), for `profile`."""
+    if profile == "rectangular":
+        return half_chord
+    inside = half_chord - radius * np.abs(travel)
+    if profile == "restressing":
+        return np.where(travel >= 0, half_chord, inside)
+    return inside
+
+
 @dataclass(frozen=True)
 class _Spall:
     """A race spall: centre at angle + rate t (rad; rate 0 on the outer race, omega_shaft on
-    the inner), half angle (rad), race radius (m), race sign s (+1 outer, -1 inner), depth (m)."""
+    the inner), half angle (rad), race radius (m), race sign s (+1 outer, -1 inner), depth (m),
+    profile, and the sign of the balls' motion over it (that of omega_cage - rate)."""
 
     angle: float
     rate: float
@@ -87,7 +103,8 @@ class _Spall:
     race_radius: float
     race_sign: int
     depth: float
-    smoothed: bool
+    profile: str
+    direction: float
 
     def offsets(self, t, theta):
         """Angle (rad) of each ball (angles theta, [..., Z]) from the spall centre at t."""
@@ -100,9 +117,8 @@ class _Spall:
     def edge_distance(self, t, theta):
         """e (m), broadcastable to [..., Z]."""
         half_chord = self.race_radius * math.sin(self.half_angle)
-        if not self.smoothed:
-            return half_chord
-        return half_chord - self.race_radius * np.abs(np.sin(self.offsets(t, theta)))
+        travel = self.direction * np.sin(self.offsets(t, theta))
+        return _edge(half_chord, self.race_radius, travel, self.profile)
 
     def crossings(self, ball_angles0, cage_rate, t_end):
         """Entry and exit instants (s) in (0, t_end) of every ball; ball_angles0 [Z], rad."""
@@ -117,7 +133,7 @@ class _Spall:
 @dataclass(frozen=True)
 class _Pit:
     """A pit on ball `ball`: spin angle angle + rate t (rad; 0 facing the outer race), half
-    angle seen from the ball centre (rad), ball radius (m), depth (m)."""
+    angle seen from the ball centre (rad), ball radius (m), depth (m), profile."""
 
     ball: int
     angle: float
@@ -125,7 +141,7 @@ class _Pit:
     half_angle: float
     ball_radius: float
     depth: float
-    smoothed: bool
+    profile: str
 
     def spin_angle(self, t):
         return self.angle + self.rate * np.asarray(t)
@@ -146,9 +162,11 @@ class _Pit:
     def edge_distance(self, t, theta):
         """e (m), broadcastable to [..., Z]."""
         half_chord = self.ball_radius * math.sin(self.half_angle)
-        if not self.smoothed:
-            return half_chord
-        return half_chord - self.ball_radius * np.abs(np.sin(_per_ball(self.spin_angle(t))))
+        psi = _per_ball(self.spin_angle(t))
+        # the pit's angle from the contact it faces (0 or pi), along the spin
+        face = np.where(np.cos(psi) > 0, 1.0, -1.0)
+        travel = np.sign(self.rate) * face * np.sin(psi)
+        return _edge(half_chord, self.ball_radius, travel, self.profile)
 
     def crossings(self, ball_angles0, cage_rate, t_end):
         """Instants (s) in (0, t_end) at which the pit starts or stops facing a race."""
@@ -168,17 +186,18 @@ def _crossing_times(phase0, rate, period, defect, t_end):
 
 
 def _prepare(defect, geometry: BearingGeometry, rates: dict):
-    smoothed = defect.profile == "smoothed"
     if isinstance(defect, OuterRaceDefect | InnerRaceDefect):
         outer = isinstance(defect, OuterRaceDefect)
+        rate = 0.0 if outer else rates["shaft"]
         return _Spall(
             angle=defect.angle,
-            rate=0.0 if outer else rates["shaft"],
+            rate=rate,
             half_angle=defect.half_angle(geometry),
             race_radius=geometry.outer_raceway_radius if outer else geometry.inner_raceway_radius,
             race_sign=1 if outer else -1,
             depth=defect.depth,
-            smoothed=smoothed,
+            profile=defect.profile,
+            direction=float(np.sign(rates["cage"] - rate)),
         )
     if isinstance(defect, BallDefect):
         return _Pit(
@@ -188,7 +207,7 @@ def _prepare(defect, geometry: BearingGeometry, rates: dict):
             half_angle=defect.half_angle(geometry),
             ball_radius=geometry.ball_radius,
             depth=defect.depth,
-            smoothed=smoothed,
+            profile=defect.profile,
         )
     raise TypeError(f"not a defect: {defect!r}")
 
@@ -299,9 +318,9 @@ class ReferenceModel:
         breaks = self.breakpoints(t_end)
         for start, stop in zip(breaks[:-1], breaks[1:], strict=True):
             sides = self.sides(0.5 * (start + stop))
-            # H is constant on a piece unless a smoothed defect covers a ball there.
+            # H is constant on a piece unless a non-rectangular defect covers a ball there.
             covered = zip(self.defects, sides, strict=True)
-            varies = any(defect.smoothed and side.any() for defect, side in covered)
+            varies = any(d.profile != "rectangular" and side.any() for d, side in covered)
             constant = None if varies else self.excitation(start, sides)
 
             def rhs(t, state, sides=sides, constant=constant):

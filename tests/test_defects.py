@@ -1,6 +1,7 @@
 """Defect geometry and the time-varying displacement it imposes on the balls."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -86,7 +87,9 @@ def test_the_packed_table_holds_each_defect_in_the_specs_order(er16k, paper_poin
     assert table[:, POSITION].tolist() == [d.angle for d in defects]
 
 
-@pytest.mark.parametrize("profile, stored", [("rectangular", 1.0), ("smoothed", 0.0)])
+@pytest.mark.parametrize(
+    "profile, stored", [("rectangular", 1.0), ("smoothed", 0.0), ("restressing", 1.0)]
+)
 def test_the_table_stores_the_rectangular_drop_onto_each_race(er16k, paper_point, profile, stored):
     pit = BallDefect(1.2e-3, profile=profile)
     outer = OuterRaceDefect(1.2e-3, 0.25e-3, profile=profile)
@@ -137,6 +140,30 @@ def test_smoothed_profile_rises_from_the_edges_to_the_full_drop(er16k, paper_poi
     assert drops[20] == pytest.approx(defect.max_drop(er16k), rel=1e-6)
     assert drops[0] < 0.01 * drops[20] and drops[-1] < 0.01 * drops[20]
     assert np.all(np.diff(drops[:21]) > 0) and np.all(np.diff(drops[20:]) < 0)
+
+
+@pytest.mark.parametrize("make, direction", [(OuterRaceDefect, 1), (InnerRaceDefect, -1)])
+def test_restressing_profile_enters_gradually_and_exits_at_once(
+    er16k, paper_point, make, direction
+):
+    """Singh et al. (JSV 2014): the ball de-stresses gradually into a line spall and is
+    re-stressed at once at its trailing edge. The ball rolls over an outer-race spall towards
+    increasing angle (cage rate), over an inner-race spall towards decreasing angle (cage -
+    shaft rate < 0): the gradual side and the step swap between the races."""
+    defect = make(1.2e-3, 0.25e-3, 0.3, profile="restressing")
+    half = defect.half_angle(er16k)
+    in_time = direction * np.linspace(-0.999, 0.999, 41) * half  # the ball's offsets in turn
+    drops = _race_drop_along(er16k, paper_point, defect, in_time)
+    full = defect.max_drop(er16k)
+    smoothed = _race_drop_along(er16k, paper_point, replace(defect, profile="smoothed"), in_time)
+    np.testing.assert_array_equal(drops[:20], smoothed[:20])  # the geometric path in
+    assert drops[0] < 0.01 * full and np.all(np.diff(drops[:21]) > 0)
+    assert drops[20] == pytest.approx(full, rel=1e-6)
+    np.testing.assert_array_equal(drops[20:], full)  # the full drop to the trailing edge
+    beyond = _race_drop_along(
+        er16k, paper_point, defect, direction * np.array([-1.01, 1.01]) * half
+    )
+    np.testing.assert_array_equal(beyond, 0.0)  # and 0 past it: a step of H_max at the exit
 
 
 @pytest.mark.parametrize("make", [OuterRaceDefect, InnerRaceDefect])
@@ -206,3 +233,49 @@ def test_divergence_raises_a_simulation_error_naming_the_parameters(er16k, paper
                 er16k, paper_point, duration=0.05, fs=2000.0, max_step=1e-3, hertz_constant=1e13
             )
         )
+
+
+@pytest.mark.parametrize("make", [OuterRaceDefect, InnerRaceDefect])
+def test_the_restressing_profiles_largest_impact_is_at_the_exit_edge(er16k, paper_point, make):
+    """With the gradual entry, the impact is the re-stressing at the trailing edge (Singh et
+    al. 2014): every passage's largest acceleration in the load zone falls within 0.1 ms of
+    the instant the ball leaves the spall, and the entry, a low-frequency event, holds little
+    of the high-frequency (> 4 kHz) ringing the exit impact starts: under 0.3 of it (measured
+    0.13-0.23; the profile turned the wrong way round, a step in and the geometric path out,
+    0.34-1.07)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    from datagen.geometry import kinematic_rates
+
+    defect = make(1.2e-3, 0.25e-3, -math.pi / 2, profile="restressing")
+    spec = SimulationSpec(er16k, paper_point, [defect], fs=25600.0, duration=0.3, settle=0.05)
+    run = simulate(spec)
+    rates = kinematic_rates(er16k, paper_point.rpm)
+    turning = 0.0 if make is OuterRaceDefect else rates["shaft"]  # the spall's own rate
+    relative = rates["cage"] - turning  # of the balls over the spall: < 0 on the inner race
+    half, spacing = defect.half_angle(er16k), 2 * math.pi / er16k.n_balls
+    # a ball leaves the spall where its offset from the spall centre reaches +-half, along
+    # its motion: cage_angle0 + 2 pi j / Z + relative t - angle = sign(relative) half
+    trailing = math.copysign(half, relative) + defect.angle - spec.cage_angle0
+    passage = 2 * half / abs(relative)
+    exits = (trailing + spacing * np.arange(-200, 200)) / relative
+    t = spec.settle + run.time
+    exits = exits[(exits > t[0] + 2 * passage) & (exits < t[-1] - 0.003)]
+    bottom = np.abs(_wrap(defect.angle + turning * exits + math.pi / 2)) < math.radians(30)
+    assert np.count_nonzero(bottom) >= 6
+    high = np.abs(
+        sosfiltfilt(butter(4, 4000, "highpass", fs=run.fs, output="sos"), run.acceleration[1])
+    )
+    lags, entries = [], []
+    for leave in exits[bottom]:
+        window = (t > leave - passage - 0.5e-3) & (t < leave + 3e-3)
+        lags.append(t[window][np.argmax(np.abs(run.acceleration[1, window]))] - leave)
+        into = (t >= leave - passage) & (t < leave - passage / 2)
+        entries.append(high[into].max() / high[(t > leave - 1e-4) & (t < leave + 3e-3)].max())
+    assert np.all(np.abs(lags) < 0.1e-3), np.round(np.array(lags) * 1e3, 3)
+    assert np.all(np.array(entries) < 0.3), np.round(entries, 3)
+
+
+def _wrap(angle):
+    """Angle(s) to [-pi, pi), rad."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi

@@ -12,11 +12,12 @@ import pytest
 from datagen.defects import BallDefect
 from datagen.geometry import bearing
 from datagen.integrator import simulate
+from datagen.model import P_W_SPIN, Scratch, exact_angles, excitation, pack, place_elements
 from datagen.reference import ReferenceModel, simulate_reference
 from datagen.signals import envelope_spectrum, harmonic_amplitudes
 from datagen.spec import DEFAULT_MAX_STEP, OperatingPoint, SimulationSpec, SystemParameters
 
-from .conftest import FAULT_CASES, PAPER_BALL, PAPER_OUTER
+from .conftest import FAULT_CASES, PAPER_BALL, PAPER_INNER, PAPER_OUTER
 
 # 0.2 s: 5 Hz envelope resolution, so the 1x-3x lines (104-475 Hz) and the cage sidebands
 # (+-11.6 Hz) of the ball line fall in separate bins; the pitted ball crosses the load zone
@@ -190,3 +191,55 @@ def test_coverage_changes_only_at_the_breakpoints(defects):
     assert np.all(piece[1:][changed] != piece[:-1][changed])
     # and every interior breakpoint is a change (within the sampling)
     assert np.count_nonzero(changed) == len(breaks) - 2
+
+
+def _restressing(*defects):
+    return tuple(dataclasses.replace(defect, profile="restressing") for defect in defects)
+
+
+def test_the_restressing_drop_is_the_kernels():
+    """The reference's restressing H (its own direction of motion over each defect, from the
+    rates) against the kernel's excitation at the same instants: every ball, an outer and an
+    inner spall and a ball pit, over a spin turn and a half of passes, entry and exit
+    included."""
+    inner = dataclasses.replace(PAPER_INNER, angle=-math.pi / 2 + 0.4)
+    spec = _paper_case(_restressing(PAPER_OUTER, inner, PAPER_BALL), cage_angle0=-math.pi / 2)
+    model = ReferenceModel(spec, np.zeros(8))
+    p, table = pack(spec)
+    w, angles = Scratch(p, table), np.empty((3, 2))
+    t = np.linspace(0.0, 0.012, 24001)
+    reference = model.excitation(t, model.sides(t))
+    kernel = np.empty_like(reference)
+    strikes = np.ones((table.shape[0], 1))
+    for i, instant in enumerate(t):
+        exact_angles(instant, p, angles)
+        place_elements(
+            angles, p[P_W_SPIN] * instant, table, strikes, w.pitch_cos, w.pitch_sin,
+            w.ball_cos, w.ball_sin, w.phases,
+        )  # fmt: skip
+        for j in range(kernel.shape[1]):
+            kernel[i, j] = excitation(j, w.ball_cos[j], w.ball_sin[j], table, w.phases)
+    covered = reference > 0
+    assert covered[:, 0].sum() > 1000 and covered[:, 1:].any()  # the pit and the spalls
+    # the same H but within a few samples at the edges, where the two place the defect
+    # angles by different roundings; the steps (H_max to 0) are the exits
+    np.testing.assert_allclose(kernel, reference, rtol=1e-9, atol=1e-15 + 1e-3 * reference.max())
+    steps = np.abs(np.diff(reference, axis=0)) > 0.5 * reference.max()
+    assert steps.sum() >= 3  # exits of the pit and of the spalls
+    assert np.all(reference[:-1][steps] > reference[1:][steps])  # every step is a drop to 0
+
+
+@pytest.mark.slow
+def test_restressing_profiles_match_too():
+    """The restressing profile (Singh et al. 2014) on an outer and an inner spall and a ball
+    pit together, the pitted ball and the inner spall through the load zone."""
+    inner = dataclasses.replace(PAPER_INNER, angle=-math.pi / 2 + 0.4)
+    spec = _paper_case(
+        _restressing(PAPER_OUTER, inner, PAPER_BALL), duration=0.03, cage_angle0=-math.pi / 2
+    )
+    reference = simulate_reference(spec)
+    error = _discrepancy(simulate(spec), reference, ())
+    assert error["rms"].max() < RMS_TOLERANCE, error
+    assert error["waveform"].max() < WAVEFORM_TOLERANCE, error
+    rectangular = dataclasses.replace(spec, defects=(PAPER_OUTER, inner, PAPER_BALL))
+    assert _discrepancy(simulate(rectangular), reference, ())["waveform"].max() > 0.1, error
