@@ -503,9 +503,9 @@ def _defects(
 
 
 def _motion(spec: DatasetSpec, setup: SimulationSpec, draw: dict) -> Motion | None:
-    """The sample's speed fluctuation, cage slip and intermittent pit strikes
-    (`motion.drawn_motion`, from the draw's `motion_seed`); None (steady rolling) in nominal
-    mode, which draws none."""
+    """The sample's speed fluctuation, cage slip, intermittent pit strikes and the race
+    defects' strike shares per passage (`motion.drawn_motion`, from the draw's
+    `motion_seed`); None (steady rolling) in nominal mode, which draws none."""
     if not spec.enabled:
         return None
     return drawn_motion(
@@ -522,4 +522,6 @@ def _motion(spec: DatasetSpec, setup: SimulationSpec, draw: dict) -> Motion | No
         strike_probability=draw["ball_strike_probability"],
         strike_share=draw["ball_strike_share"],
         strike_races=spec.randomize["ball_strike_races"],
+        race_strike_share=spec.randomize["race_strike_share"],
+        race_defects=sum(defect.kind != "ball" for defect in setup.defects),
     )

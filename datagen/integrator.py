@@ -195,9 +195,10 @@ def integrate_rk4(y0, p, defects, strikes, pitch_cos, pitch_sin, track, dt, n_st
     rows x, y) at t = i dt and the index of the first non-finite step (-1 if none).
 
     track: cage, shaft and spin angles at every half step (motion.angle_track), or empty for
-    steady rolling at the rates in `p`; strikes: per defect and half ball revolution (one pass
-    of the pit over the outer, then the inner race), the share of its full drop a ball pit
-    makes (0: it misses the race; ones for race defects; motion.strike_table);
+    steady rolling at the rates in `p`; strikes: per defect, the share of its full drop per
+    half ball revolution of a ball pit (one pass of the pit over the outer, then the inner
+    race; 0: it misses the race) and per ball passage of a race defect (motion.strike_table;
+    one column of ones: the full drops of steady rolling);
     pitch_cos/sin: cos/sin of the ball pitch angles 2 pi j / Z.
 
     Between exact evaluations every 1024 steps, the angles are advanced by rotation through
@@ -427,7 +428,7 @@ def simulate(spec: SimulationSpec, motion: Motion | None = None) -> Simulation:
         strikes = np.ones((table.shape[0], 1))
     else:
         track = angle_track(p, dt, n_steps, motion)
-        strikes = strike_table(spec.defects, track, motion.ball_strikes)
+        strikes = strike_table(table, track, motion.ball_strikes, motion.race_strikes)
     accel, bad_step = integrate_rk4(
         y0, p, table, strikes, scratch.pitch_cos, scratch.pitch_sin, track, dt, n_steps
     )

@@ -185,6 +185,7 @@ KEYS: dict[str, dict[str, Key]] = {
         ),
         "ball_strike_share": Key(list, [1.0, 1.0], "1", UNIT_INTERVAL),
         "ball_strike_races": Key(str, "together", bound=STRIKE_RACES),
+        "race_strike_share": Key(list, [1.0, 1.0], "1", UNIT_INTERVAL),
         "compound_size_ratio": Key(list, [0.5, 1.25], "1", POSITIVE, "compound_size_ratio"),
         "profile": Key(str, "rectangular", bound=PROFILES),
         "clearance": Key(list, [2e-6, 10e-6], "m", NON_NEGATIVE, "clearance"),

@@ -81,8 +81,10 @@ N_PARAMETERS = 21
     OUTER_DROP,
     INNER_DROP,
     DIRECTION,
-) = range(15)
-DEFECT_FIELDS = 15
+    PASSAGE_RATE,
+    PASSAGE_ORIGIN,
+) = range(17)
+DEFECT_FIELDS = 17
 
 OUTER_CODE, INNER_CODE, BALL_CODE = 0, 1, 2
 """Integer codes of the defect kinds in the KIND column of the defect table (stored as floats)."""
@@ -107,7 +109,9 @@ def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
     outer-race spall at the cage rate omega_c (> 0: towards increasing angle), over an
     inner-race spall, which turns with the shaft, at omega_c - omega_shaft (< 0), and a ball
     pit turns past its contacts at the spin rate (the restressing profile's entry and exit
-    edges, Singh et al., JSV 333 (2014) 5356; datagen/defects.py)."""
+    edges, Singh et al., JSV 333 (2014) 5356; datagen/defects.py). PASSAGE_RATE and
+    PASSAGE_ORIGIN count a race defect's ball passages for its per-passage strike shares
+    (`race_passage`); 0 for a pit."""
     system, operating, geometry = spec.system, spec.operating, spec.geometry
     rates = kinematic_rates(geometry, operating.rpm)
     p = np.zeros(N_PARAMETERS)
@@ -130,7 +134,25 @@ def pack(spec: SimulationSpec) -> tuple[np.ndarray, np.ndarray]:
     table = np.zeros((len(spec.defects), DEFECT_FIELDS))
     for row, defect in zip(table, spec.defects, strict=True):
         _pack_defect(row, defect, geometry, rates)
+        if defect.kind != "ball":
+            _pack_passages(row, defect.kind, geometry.n_balls, rates, spec.cage_angle0)
     return p, table
+
+
+def _pack_passages(
+    row: np.ndarray, kind: str, n_balls: int, rates: dict[str, float], cage_angle0: float
+) -> None:
+    """PASSAGE_RATE and PASSAGE_ORIGIN of a race defect's row (see `race_passage`): the
+    balls' angle relative to the defect, rho = DIRECTION (cage - position (- shaft on the
+    inner race)), grows by 2 pi / Z from one ball's passage to the next, any ball's, so
+    floor(Z rho / 2 pi + 1/2) counts them; pure rolling ties rho to the ball spin angle psi,
+    rho = rho_0 + |omega_c (- omega_shaft)| / omega_spin psi, so the count is
+    floor(PASSAGE_RATE psi + PASSAGE_ORIGIN), from 0 at t = 0."""
+    relative_rate = rates["cage"] - (rates["shaft"] if kind == "inner" else 0.0)
+    scale = n_balls / (2 * math.pi)
+    row[PASSAGE_RATE] = scale * abs(relative_rate) / rates["spin"]
+    first = scale * row[DIRECTION] * (cage_angle0 - row[POSITION]) + 0.5
+    row[PASSAGE_ORIGIN] = first - math.floor(first)
 
 
 def _pack_defect(
@@ -179,8 +201,8 @@ class Scratch:
     pitch_cos, pitch_sin: cos/sin of each ball's pitch angle 2 pi j / Z (constant);
     ball_cos, ball_sin: cos/sin of the ball angles theta_j at the current instant;
     phases: [n_defects, 3] cos/sin of each defect's current angle, and the share of its full
-    drop the defect makes now (1 for race defects; for a ball pit, its share this half ball
-    revolution: 0 where it misses the race);
+    drop the defect makes now (for a race defect, its share this ball passage, 1 unless drawn;
+    for a ball pit, its share this half ball revolution: 0 where it misses the race);
     loads: ball loads Q_j, N, of the last force evaluation.
     """
 
@@ -211,14 +233,17 @@ def place_elements(
 ):
     """Ball angles theta_j = cage + 2 pi j / Z and defect angles (a fixed outer-race position,
     an inner-race position turning with the shaft, a pit angle turning at the ball spin rate)
-    as (cos, sin) pairs, from the cage/shaft/spin `angles`.
+    as (cos, sin) pairs, from the cage/shaft/spin `angles`; `spin_angle` is the absolute spin
+    angle, rad.
 
     A ball pit drops strikes[k, h] x its full drop in half revolution h (h counts half
     revolutions of the pit from angle -pi/2, so that half 2n of revolution n holds its
-    outer-race strike at 0 and half 2n + 1 its inner-race strike at pi; 0: no strike);
-    `spin_angle` is the absolute spin angle, rad. A spin axis that wanders keeps a real pit
-    off a race on some passes, and on others moves its track off the centre line of the
-    contact, where the race meets less of it (datagen.motion.strike_table)."""
+    outer-race strike at 0 and half 2n + 1 its inner-race strike at pi; 0: no strike). A
+    spin axis that wanders keeps a real pit off a race on some passes, and on others moves its
+    track off the centre line of the contact, where the race meets less of it. A race defect
+    drops strikes[k, n] x its full drop in its ball passage n (`race_passage`), where the
+    table has more than one column: the impacts of real spalls scatter in amplitude from
+    passage to passage (datagen.motion.strike_table)."""
     c0, s0 = angles[A_CAGE, 0], angles[A_CAGE, 1]
     for j in range(pitch_cos.shape[0]):
         ball_cos[j], ball_sin[j] = rotate(c0, s0, pitch_cos[j], pitch_sin[j])
@@ -240,17 +265,31 @@ def place_defect(k, shaft_c, shaft_s, spin_c, spin_s, spin_angle, defects, strik
     absolute spin angle `spin_angle` (rad)."""
     kind = defects[k, KIND]
     cp, sp = defects[k, COS_POSITION], defects[k, SIN_POSITION]
-    phases[k, 2] = 1.0
     if kind == OUTER_CODE:
         phases[k, 0], phases[k, 1] = cp, sp
-        return
-    if kind == INNER_CODE:
+    elif kind == INNER_CODE:
         phases[k, 0], phases[k, 1] = rotate(shaft_c, shaft_s, cp, sp)
     else:
         phases[k, 0], phases[k, 1] = rotate(spin_c, spin_s, cp, sp)
         half_turn = (defects[k, POSITION] + spin_angle + 0.5 * math.pi) / math.pi
         half = min(max(int(math.floor(half_turn)), 0), strikes.shape[1] - 1)
         phases[k, 2] = strikes[k, half]
+        return
+    # Unconditional: one column (steady rolling) clamps to it, the full drop. Skipping the
+    # lookup there behind a branch made the compiled step loop about 2x slower (the paper's
+    # compound fault on one core).
+    passage = race_passage(defects, k, spin_angle)
+    phases[k, 2] = strikes[k, min(max(passage, 0), strikes.shape[1] - 1)]
+
+
+@kernel
+def race_passage(defects, k, spin_angle):
+    """The ball passage under way over race defect k at the absolute spin angle `spin_angle`
+    (rad): any ball's, counted from 0 at t = 0, the count changing halfway between two balls,
+    where no ball is over a defect narrower than the ball spacing (`_pack_passages`). Counted
+    along the spin, which pure rolling ties to the shaft angle and the cage's nominal angle:
+    the cage slip's jitter (1-2 % of a passage) moves no change of count near a ball."""
+    return int(math.floor(defects[k, PASSAGE_RATE] * spin_angle + defects[k, PASSAGE_ORIGIN]))
 
 
 @kernel
@@ -302,7 +341,7 @@ def excitation(ball, cos_ball, sin_ball, defects, phases):
             race = defects[k, OUTER_RADIUS] if outer else defects[k, INNER_RADIUS]
             # sin of the ball's angle from the defect centre, along its motion over the race
             travel = defects[k, DIRECTION] * (sin_ball * cos_def - cos_ball * sin_def)
-            total += _drop(defects, k, race, travel, race, outer)
+            total += phases[k, 2] * _drop(defects, k, race, travel, race, outer)
     return total
 
 

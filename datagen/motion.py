@@ -22,16 +22,26 @@ bounded jitter keeps every line sharp (tests/test_motion.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import lfilter
 
 from ._jit import kernel
-from .defects import BallDefect, Defect
-from .geometry import BearingGeometry, bsf, cage_frequency, rpm_to_hz
-from .model import A_CAGE, A_SHAFT, A_SPIN, P_THETA0, P_W_CAGE, P_W_SHAFT, P_W_SPIN
+from .geometry import BearingGeometry, bpfi, bsf, cage_frequency, rpm_to_hz
+from .model import (
+    A_CAGE,
+    A_SHAFT,
+    A_SPIN,
+    BALL_CODE,
+    KIND,
+    P_THETA0,
+    P_W_CAGE,
+    P_W_SHAFT,
+    P_W_SPIN,
+    POSITION,
+    race_passage,
+)
 
 FLUCTUATION_KINDS = ("none", "sine", "random_walk")
 """The speed fluctuations of `drawn_motion` (``randomize.speed_fluctuation_kind``)."""
@@ -47,7 +57,9 @@ class Motion:
     (instantaneous shaft speed / nominal, > 0), `cage_offset` (cage slip jitter j(t), rad); and
     `ball_strikes` [n_revolutions, 2] (per ball revolution, the share of a pit's full drop in
     [0, 1] on its pass over the outer race, column 0, and over the inner race, column 1: 0
-    where it misses that race; `strike_table`). None = steady.
+    where it misses that race; `strike_table`); `race_strikes` [n_passages, n_race_defects]
+    (per ball passage over each race defect of the spec, in its order, the share of its full
+    drop). None = steady, full drops.
     A series must reach the end of the simulated span (in integrator.simulate: settle + duration
     + the anti-alias filter tail of 16 output points)."""
 
@@ -55,6 +67,7 @@ class Motion:
     speed_ratio: np.ndarray | None = None
     cage_offset: np.ndarray | None = None
     ball_strikes: np.ndarray | None = None
+    race_strikes: np.ndarray | None = None
 
 
 _NO_SERIES = np.zeros(0)
@@ -139,30 +152,55 @@ def ornstein_uhlenbeck(
     return lfilter([1.0], [1.0, -decay], shocks)
 
 
-def strike_table(defects: Sequence[Defect], track: np.ndarray, pattern=None) -> np.ndarray:
-    """Per defect of `defects` (in the order of the kernel's defect table) and half ball
-    revolution, the share of its full drop the defect makes: ones for race defects; for ball
-    pits `pattern` ([n_revolutions, 2] shares in [0, 1] over the pit's revolutions, on its
-    outer-race pass and its inner-race pass, 0 where it misses that race; ones when None).
-    Revolutions count from pit angle -pi/2 (model.place_elements) along the spin angles (rad)
-    of `track`; half 2n of revolution n holds its outer-race strike, half 2n + 1 its inner-race
-    strike. Shape [n_defects, 2 n_revolutions]."""
-    pits = [k for k, defect in enumerate(defects) if isinstance(defect, BallDefect)]
+def strike_table(
+    defects: np.ndarray, track: np.ndarray, pattern=None, race_pattern=None
+) -> np.ndarray:
+    """Per row of the kernel's defect table `defects` (model.pack), the share of its full
+    drop the defect makes, per half ball revolution of a ball pit and per ball passage of a
+    race defect (model.place_elements), until the end of `track` (angles, rad).
+
+    Ball pits: `pattern` ([n_revolutions, 2] shares in [0, 1] over the pit's revolutions, on
+    its outer-race pass and its inner-race pass, 0 where it misses that race; ones when None).
+    Revolutions count from pit angle -pi/2 along the spin angles; half 2n of revolution n
+    holds its outer-race strike, half 2n + 1 its inner-race strike. Race defects:
+    `race_pattern` ([n_passages, n_race_defects] shares, column r for the table's r-th race
+    defect; ones when None), passages counted by `model.race_passage` from 0 at t = 0. Shape
+    [n_defects, the most columns any row needs]; a row's columns beyond its own are never
+    read."""
+    pits = [k for k in range(defects.shape[0]) if defects[k, KIND] == BALL_CODE]
+    races = [k for k in range(defects.shape[0]) if defects[k, KIND] != BALL_CODE]
     n_revolutions = 1
     for k in pits:
-        turns = (track[-1, A_SPIN] + defects[k].angle + math.pi / 2) / (2 * math.pi)
+        turns = (track[-1, A_SPIN] + defects[k, POSITION] + math.pi / 2) / (2 * math.pi)
         n_revolutions = max(n_revolutions, int(math.floor(turns)) + 1)
-    table = np.ones((len(defects), 2 * n_revolutions))
+    n_passages = 1
+    for k in races:
+        last = race_passage(defects, k, track[-1, A_SPIN])
+        n_passages = max(n_passages, last + 1)
+    table = np.ones((defects.shape[0], max(2 * n_revolutions, n_passages)))
     if pattern is not None:
-        pattern = np.asarray(pattern, dtype=float)
-        if pattern.ndim != 2 or pattern.shape[1] != 2 or pattern.shape[0] < n_revolutions:
-            raise ValueError(
-                f"ball strike pattern needs [{n_revolutions}, 2] (revolutions; outer, inner "
-                f"race), got shape {pattern.shape}"
-            )
+        pattern = _pattern(
+            pattern, "ball strike", n_revolutions, 2, "revolutions; outer, inner race"
+        )
         for k in pits:
-            table[k] = pattern[:n_revolutions].ravel()
+            table[k, : 2 * n_revolutions] = pattern[:n_revolutions].ravel()
+    if race_pattern is not None and races:
+        race_pattern = _pattern(
+            race_pattern, "race strike", n_passages, len(races), "passages; race defects"
+        )
+        for column, k in enumerate(races):
+            table[k, :n_passages] = race_pattern[:n_passages, column]
     return table
+
+
+def _pattern(values, name: str, rows: int, columns: int, axes: str) -> np.ndarray:
+    """`values` as floats, checked to hold at least [rows, columns] (`axes` name them)."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 2 or values.shape[1] != columns or values.shape[0] < rows:
+        raise ValueError(
+            f"{name} pattern needs [{rows}, {columns}] ({axes}), got shape {values.shape}"
+        )
+    return values
 
 
 def drawn_motion(
@@ -180,6 +218,8 @@ def drawn_motion(
     strike_probability: float,
     strike_share: tuple[float, float],
     strike_races: str,
+    race_strike_share: tuple[float, float],
+    race_defects: int,
 ) -> Motion:
     """The random departures from steady rolling of one run of `span` s (settle + duration)
     at `rpm` (rev/min) of the bearing `geometry`, from the random stream `seed`.
@@ -194,8 +234,14 @@ def drawn_motion(
     `strike_share` (low, high) anew every revolution; "independent", each pass over each
     race is drawn so on its own: a revolution strikes the outer race, the inner race, both
     or neither, with different shares (Buzzoni, D'Elia & Cocconcelli, MSSP 2020: the
-    rolling element's spin axis wanders). Both processes are slow against the RK4 step: a
-    grid of 1/16 of the shortest time scale, reaching 1 s past `span`, suffices."""
+    rolling element's spin axis wanders). Race strikes: each ball passage over each of
+    `race_defects` race defects drops a share of its full drop drawn uniformly from
+    `race_strike_share` (low, high) anew, on its own: the impulses of a spall scatter in
+    amplitude from passage to passage by tens of per cent (Buzzoni, D'Elia & Cocconcelli,
+    MSSP 2020; Niu et al., JSV 2015). They are drawn after everything else, and only where
+    high > low, so the other draws are those of the shares' default (1, 1). Speed and slip
+    are slow against the RK4 step: a grid of 1/16 of the shortest time scale, reaching 1 s
+    past `span`, suffices."""
     rng = np.random.default_rng(seed)
     shaft_hz = rpm_to_hz(rpm)
     passage_time = 1 / (geometry.n_balls * cage_frequency(geometry, shaft_hz))
@@ -230,4 +276,10 @@ def drawn_motion(
         strikes *= low
     if strike_races == "together":  # one draw serves the revolution's passes over both races
         strikes = np.repeat(strikes, 2)
-    return Motion(step, speed, jitter, strikes.reshape(revolutions, 2))
+    passages = int(bpfi(geometry, shaft_hz) * (1 + 5 * fluctuation) * span) + 16
+    low, high = race_strike_share
+    if high > low:  # the share of a race defect's full drop, anew every passage
+        race = rng.uniform(low, high, (passages, race_defects))
+    else:
+        race = np.full((passages, race_defects), float(low))
+    return Motion(step, speed, jitter, strikes.reshape(revolutions, 2), race)

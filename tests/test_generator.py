@@ -384,6 +384,33 @@ def test_a_pit_strikes_with_the_share_of_its_full_drop():
     assert departure[1.0] > 1.5 * departure[0.5] > 0, departure
 
 
+def test_a_race_defect_strikes_with_the_share_of_its_full_drop():
+    # randomize.race_strike_share: share 0, the healthy bearing's signal; on a spall shallower
+    # than the ball's contact deflection, a larger share a larger departure from it; the
+    # default [1, 1] takes nothing from the random stream, a range only after every other draw
+    common = [
+        "randomize.outer_width=[0.25e-3, 0.25e-3]",  # H_max 1.6 um
+        "randomize.resonances=[0, 0]",
+    ]
+    signals = {}
+    for share in ("[0, 0]", "[0.5, 0.5]", "[1, 1]", "[0.5, 1.0]"):
+        spec = small_spec(
+            *common, 'dataset.classes=["outer"]', f"randomize.race_strike_share={share}"
+        )
+        signals[share] = generate_sample(spec, 4, 0, noise=False)
+    healthy = generate_sample(small_spec(*common, 'dataset.classes=["healthy"]'), 4, 0, noise=False)
+    np.testing.assert_allclose(signals["[0, 0]"].signal, healthy.signal, rtol=1e-6, atol=1e-9)
+    departure = {
+        s: np.sqrt(np.mean((x.signal.astype(float) - healthy.signal) ** 2))
+        for s, x in signals.items()
+    }
+    assert departure["[1, 1]"] > 1.5 * departure["[0.5, 0.5]"] > 0, departure
+    default = generate_sample(small_spec(*common, 'dataset.classes=["outer"]'), 4, 0, noise=False)
+    np.testing.assert_array_equal(default.signal, signals["[1, 1]"].signal)
+    np.testing.assert_equal(default.conditions, signals["[0.5, 1.0]"].conditions)
+    assert not np.array_equal(default.signal, signals["[0.5, 1.0]"].signal)
+
+
 def test_a_race_damage_of_several_pits_is_drawn_stored_and_simulated():
     """randomize.KIND_pits draws the number of pits per race, the further ones within the
     race's width and depth ranges and randomize.pit_gap after the one before, from a stream of
@@ -506,6 +533,7 @@ def test_a_bad_set_is_named_as_the_set_even_when_another_option_replaces_it(tmp_
         ("background.ratio_db=[10, 0]", ["background.ratio_db", "inverted"]),
         ("randomize.ball_strike_share=[0.5, 1.5]", ["randomize.ball_strike_share", "[0, 1]"]),
         ("randomize.ball_strike_races=random", ["randomize.ball_strike_races", "independent"]),
+        ("randomize.race_strike_share=[0, 1.5]", ["randomize.race_strike_share", "[0, 1]"]),
         ("randomize.outer_pits=[1, 4]", ["randomize.outer_pits", "[1, 3]"]),
         ("randomize.inner_pits=[1.5, 2]", ["randomize.inner_pits", "integers"]),
         ("randomize.pit_gap=[0, 0.01]", ["randomize.pit_gap", "ball diameter"]),

@@ -10,9 +10,16 @@ import pytest
 from scipy.signal import find_peaks
 from scipy.special import jv
 
-from datagen.geometry import bsf, cage_frequency, kinematic_rates, rpm_to_hz
+from datagen.defects import OuterRaceDefect
+from datagen.geometry import (
+    bsf,
+    cage_frequency,
+    characteristic_frequencies,
+    kinematic_rates,
+    rpm_to_hz,
+)
 from datagen.integrator import simulate
-from datagen.model import A_CAGE, A_SHAFT, A_SPIN, pack
+from datagen.model import A_CAGE, A_SHAFT, A_SPIN, pack, race_passage
 from datagen.motion import Motion, angle_track, drawn_motion, ornstein_uhlenbeck, strike_table
 from datagen.signals import (
     amplitude_at,
@@ -141,13 +148,14 @@ def test_unusable_series_are_rejected(params, motion, message):
         angle_track(params, DT, N_STEPS, motion)
 
 
-def test_short_strike_pattern_is_rejected(params):
+def test_short_strike_pattern_is_rejected(er16k, paper_point, params):
     track = angle_track(params, DT, N_STEPS)
     needed = math.floor((track[-1, A_SPIN] + math.pi / 2) / (2 * math.pi)) + 1
-    assert strike_table([PAPER_BALL], track, np.ones((needed, 2))).shape == (1, 2 * needed)
+    _, table = pack(SimulationSpec(er16k, paper_point, [PAPER_BALL]))
+    assert strike_table(table, track, np.ones((needed, 2))).shape == (1, 2 * needed)
     for short in (np.ones((needed - 1, 2)), np.ones(needed)):
         with pytest.raises(ValueError, match=rf"needs \[{needed}, 2\]"):
-            strike_table([PAPER_BALL], track, short)
+            strike_table(table, track, short)
 
 
 # --- 2. Cage slip stays bounded -------------------------------------------------------------
@@ -335,7 +343,8 @@ def test_a_pit_strikes_only_in_the_load_zone(er16k, paper_point, races):
         draws = dict(fluctuation=0.0, fluctuation_frequency=1.0, fluctuation_phase=0.0, slip=0.0)
         motion = drawn_motion(er16k, paper_point.rpm, SPAN - 1.0, 0, fluctuation_kind="none",
                               slip_correlation=1.0, strike_probability=0.6,
-                              strike_share=(0.5, 1.0), strike_races=races, **draws)  # fmt: skip
+                              strike_share=(0.5, 1.0), strike_races=races,
+                              race_strike_share=(1.0, 1.0), race_defects=0, **draws)  # fmt: skip
     run = _simulate(er16k, paper_point, FAULT_CASES["ball"], motion)
     env = envelope(run.acceleration[1], FS)
     impacts, _ = find_peaks(env, height=0.1 * env.max(), distance=round(0.002 * FS))
@@ -355,7 +364,93 @@ def test_a_pit_strikes_only_in_the_load_zone(er16k, paper_point, races):
     assert min(prominence) > (30 if races is None else 3)
 
 
-# --- 5. Shaft-rate forces -----------------------------------------------------------------
+# --- 5. Race defects' strike shares per passage ---------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["outer", "inner"])
+def test_race_passages_count_every_balls_passage(er16k, paper_point, kind):
+    """model.race_passage counts the passages of any ball over a race defect, from 0 at
+    t = 0, one a ball spacing of relative angle: BPFO (BPFI) of them a second, each change
+    halfway between two balls, where no ball is over the defect."""
+    defect = dataclasses.replace(FAULT_CASES[kind][0], angle=0.4)
+    spec = SimulationSpec(er16k, paper_point, [defect], cage_angle0=0.7)
+    p, table = pack(spec)
+    dt, n_steps = 1e-5, 100_000  # 1 s
+    track = angle_track(p, dt, n_steps)
+    passages = np.array([race_passage(table, 0, spin) for spin in track[:, A_SPIN]])
+    assert passages[0] == 0 and set(np.diff(passages)) == {0, 1}
+    frequencies = characteristic_frequencies(er16k, rpm_to_hz(paper_point.rpm))
+    rate = frequencies["bpfo" if kind == "outer" else "bpfi"]
+    assert abs(passages[-1] - rate * n_steps * dt) <= 1
+    changes = np.flatnonzero(np.diff(passages)) + 1
+    defect_angle = defect.angle + track[changes, A_SHAFT] * (kind == "inner")
+    balls = track[changes, A_CAGE, None] + 2 * np.pi * np.arange(er16k.n_balls) / er16k.n_balls
+    nearest = np.abs(np.angle(np.exp(1j * (balls - defect_angle[:, None])))).min(axis=1)
+    np.testing.assert_allclose(nearest, np.pi / er16k.n_balls, atol=1e-3)
+
+
+def _race_drawn(er16k, share):
+    """Motion with the race shares `share` for one race defect, steady otherwise (no slip)."""
+    return drawn_motion(er16k, 1750.0, SPAN - 1.0, 3, fluctuation_kind="none", fluctuation=0.0,
+                        fluctuation_frequency=1.0, fluctuation_phase=0.0, slip=0.0,
+                        slip_correlation=1.0, strike_probability=1.0, strike_share=(1.0, 1.0),
+                        strike_races="together", race_strike_share=share,
+                        race_defects=1)  # fmt: skip
+
+
+def test_a_race_defect_strikes_with_a_share_drawn_anew_every_passage(er16k, paper_point):
+    """Impact amplitudes of a spall scatter from passage to passage (Buzzoni et al. 2020, Niu
+    et al. 2015): with shares drawn from [0.5, 1] the largest acceleration of each BPFO
+    period follows the passage's share and scatters with a coefficient of variation over 0.1
+    (measured 0.17, against 0.04 at full drops); the BPFO line stays. Shares of [1, 1] give the
+    records of full drops to the bit, and a spall the ball drops into deeper than its contact
+    deflection (a few um) unloads the ball at any share of the drawn ones: the paper's
+    1.2 mm spall (38 um) gives the same record to the bit, only shallow drops spread."""
+    small = OuterRaceDefect(0.25e-3, 0.25e-3)  # H_max 1.6 um, below the deflection
+    full, spread = _race_drawn(er16k, (1.0, 1.0)), _race_drawn(er16k, (0.5, 1.0))
+    np.testing.assert_array_equal(full.race_strikes, 1.0)
+    assert full.race_strikes.shape[1] == 1 and spread.race_strikes.shape == full.race_strikes.shape
+    assert 0.5 <= spread.race_strikes.min() and spread.race_strikes.max() <= 1.0
+    assert np.std(spread.race_strikes) == pytest.approx(0.5 / math.sqrt(12), rel=0.1)
+    for name in ("cage_offset", "ball_strikes"):  # drawn after everything else
+        np.testing.assert_array_equal(getattr(spread, name), getattr(full, name))
+    unshared = dataclasses.replace(full, race_strikes=None)
+    runs = {
+        "full": _simulate(er16k, paper_point, [small], full),
+        "spread": _simulate(er16k, paper_point, [small], spread),
+        "none": _simulate(er16k, paper_point, [small], unshared),
+    }
+    np.testing.assert_array_equal(runs["full"].acceleration, runs["none"].acceleration)
+    rates = kinematic_rates(er16k, paper_point.rpm)
+    period = 1 / runs["full"].frequencies["bpfo"]
+    # passage n: a ball over the spall centre, cage angle (theta_0 = 0) - angle = (n + n0) 2 pi / Z
+    spacing = 2 * np.pi / er16k.n_balls
+    first = math.floor(-small.angle / spacing + 0.5)
+    n = np.arange(400)
+    centres = ((n + first) * spacing + small.angle) / rates["cage"]
+    t = RUN["settle"] + np.arange(runs["full"].acceleration.shape[1]) / FS
+    inside = (centres - 0.3 * period > t[0]) & (centres + 0.6 * period < t[-1])
+    variation, lines = {}, {}
+    for name in ("full", "spread"):
+        a = runs[name].acceleration[1]
+        peaks = np.array(
+            [
+                np.abs(a[(t > c - 0.3 * period) & (t < c + 0.6 * period)]).max()
+                for c in centres[inside]
+            ]
+        )
+        variation[name] = peaks.std() / peaks.mean()
+        freqs, amps = envelope_spectrum(a, FS)
+        lines[name] = (_line(freqs, amps, 1 / period), line_prominence(freqs, amps, 1 / period))
+        if name == "spread":
+            assert np.corrcoef(peaks, spread.race_strikes[n[inside], 0])[0, 1] > 0.9
+    assert variation["spread"] > 0.1 > 2 * variation["full"], variation
+    assert lines["spread"][0] > 0.6 * lines["full"][0] and lines["spread"][1] > 10, lines
+    deep = [_simulate(er16k, paper_point, FAULT_CASES["outer"], m) for m in (full, spread)]
+    np.testing.assert_array_equal(deep[0].acceleration, deep[1].acceleration)
+
+
+# --- 6. Shaft-rate forces -----------------------------------------------------------------
 
 
 def _shaft_orders(freqs, amps, lines):
@@ -417,7 +512,7 @@ def test_misalignment_adds_twice_shaft_order(er16k, paper_point, outer_steady):
     assert orders[1] < 2e-3 and orders[1, "sidebands"] < 2e-3
 
 
-# --- 6. The Ornstein-Uhlenbeck jitter ------------------------------------------------------
+# --- 7. The Ornstein-Uhlenbeck jitter ------------------------------------------------------
 
 
 def test_ornstein_uhlenbeck_has_the_stationary_statistics():
@@ -456,6 +551,8 @@ def _drawn(er16k, **changes):
         strike_probability=0.5,
         strike_share=(1.0, 1.0),
         strike_races="together",
+        race_strike_share=(1.0, 1.0),
+        race_defects=1,
     )
     return drawn_motion(er16k, 1750.0, 1.0, 7, **(values | changes))
 
