@@ -237,8 +237,10 @@ KEYS: dict[str, dict[str, Key]] = {
     # The rig as its recordings show it (datagen/rigpath.py), written by `datagen generate
     # --match FILE` from the file's signals, without labels: the cepstrum of its spectral
     # envelope at the rate `fs` (empty: the drawn housing resonances of [randomize] instead)
-    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db).
+    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db);
+    # `enabled = false` (a config's choice) leaves both unused.
     "rig": {
+        "enabled": Key(bool, True),
         "path_cepstrum": Key(list, [], "ln(power)"),
         "fs": Key(float, NO_DEFAULT, "Hz", POSITIVE),
         "kurtosis": Key(list, [], "1"),

@@ -121,11 +121,12 @@ def validated_background(table: dict) -> dict:
 
 def validated_rig(table: dict, fs: float) -> Rig | None:
     """The [rig] section checked against the simulation's rate `fs` (Hz), as a `Rig`
-    (datagen/rigpath.py); None where both its lists are empty. A path cepstrum needs at least
-    2 finite numbers and ``rig.fs`` equal to `fs` (its quefrencies are counted at that rate);
-    the kurtosis, one value >= 1 per quantile of `KURTOSIS_QUANTILES`, rising."""
+    (datagen/rigpath.py); None where both its lists are empty or ``rig.enabled`` is false. A
+    path cepstrum needs at least 2 finite numbers and ``rig.fs`` equal to `fs` (its
+    quefrencies are counted at that rate); the kurtosis, one value >= 1 per quantile of
+    `KURTOSIS_QUANTILES`, rising."""
     cepstrum, quantiles = table["path_cepstrum"], table["kurtosis"]
-    if not cepstrum and not quantiles:
+    if not table["enabled"] or (not cepstrum and not quantiles):
         return None
     path = kurtosis = None
     if cepstrum:

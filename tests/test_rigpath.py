@@ -141,7 +141,7 @@ def rig_config(**path):
             "randomize.resonance_frequency=[1000.0, 4800.0]",
         ],
     )
-    sections["rig"] = {"path_cepstrum": [], "kurtosis": [], **path}
+    sections["rig"] = {"enabled": True, "path_cepstrum": [], "kurtosis": [], **path}
     return sections
 
 
@@ -161,6 +161,17 @@ def test_the_generator_passes_samples_through_the_rig_and_stores_its_draws():
     # the samples' long-term shape is the rig's
     signals = np.array([generate_sample(through, 0, i).signal for i in range(6)])
     assert rigpath.envelope_error_db(rigpath.rig_cepstrum(signals, FS), rig, FS) < 2.5
+
+
+def test_a_disabled_rig_leaves_the_drawn_path_and_snr():
+    rig = rigpath.rig_cepstrum(synthetic_rig(n_samples=2), FS).tolist()
+    levels = list(np.linspace(4.0, 6.0, rigpath.KURTOSIS_QUANTILES.size))
+    off = dataset_spec(rig_config(enabled=False, path_cepstrum=rig, fs=FS, kurtosis=levels))
+    plain = dataset_spec(rig_config())
+    assert off.rig is None
+    np.testing.assert_array_equal(
+        generate_sample(off, 0, 1).signal, generate_sample(plain, 0, 1).signal
+    )
 
 
 def test_a_path_at_another_rate_is_refused():
