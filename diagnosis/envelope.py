@@ -104,6 +104,10 @@ MIN_BACKGROUND = 3
 """Fewest healthy background windows a threshold is set from (the median of three)."""
 NULL_STEP = 0.01
 """Grid step of the noise model's law of T (units of ln 2 h^2)."""
+MIN_FALSE_ALARM = 1e-12
+"""The smallest false-alarm probability a threshold is set for: the noise model's survival,
+one minus a sum of its law's bins, is exact to about 1e-14 (its floor in double precision),
+and the probability is split over up to 3 families x the channels."""
 THRESHOLD_METHODS = ("analytic", "empirical", "scaled")
 NOT_TRAINED = f"{ENVELOPE}: no weights to train; diagnosis envelope sets its thresholds"
 
@@ -206,9 +210,23 @@ def _null_grid(cells) -> np.ndarray:
 
 
 def analytic_threshold(cells, probability: float) -> float:
-    """The T exceeded with `probability` under the noise model (`null_survival`)."""
+    """The T exceeded with `probability` under the noise model (`null_survival`). Raises
+    ValueError where the survival never falls to `probability` on the grid (below what
+    double precision resolves), never a threshold of 0."""
     grid = _null_grid(cells)
-    return float(grid[np.argmax(null_survival(cells, grid) <= probability)])
+    below = null_survival(cells, grid) <= probability
+    if not below.any():
+        raise ValueError(
+            f"a false-alarm probability of {probability:g} per test is below what the noise "
+            f"model resolves; use one of at least {MIN_FALSE_ALARM:g}"
+        )
+    return float(grid[np.argmax(below)])
+
+
+def check_false_alarm(value: float, name: str) -> None:
+    """Raise ValueError naming `name` unless `value` is in [MIN_FALSE_ALARM, 0.5)."""
+    if not MIN_FALSE_ALARM <= value < 0.5:
+        raise ValueError(f"{name} must be in [{MIN_FALSE_ALARM:g}, 0.5), got {value!r}")
 
 
 def null_median(cells) -> float:
@@ -280,9 +298,8 @@ class EnvelopeClassifier(Classifier):
         of it, whose ``input`` (raw windows) sets the window; `rpm`: the reference speed the
         window's revolutions are counted at; `speed_search`: the front end's (None: every window
         at its stated speed). Raises ValueError for a false-alarm probability
-        outside (0, 0.5) or a window too short for the lines."""
-        if not 0 < false_alarm < 0.5:
-            raise ValueError(f"false-alarm probability must be in (0, 0.5), got {false_alarm!r}")
+        outside [MIN_FALSE_ALARM, 0.5) or a window too short for the lines."""
+        check_false_alarm(false_alarm, "false-alarm probability")
         window, fs, channels = (meta["input"][key] for key in ("window", "fs", "channels"))
         revolutions = window * rpm / 60 / fs
         orders = fault_orders(geometry)

@@ -60,6 +60,7 @@ from .checkpoint import ensemble_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .data import WindowDataset, read_metadata
 from .distributed import World
+from .envelope import check_false_alarm
 from .estimators import NeuralClassifier
 from .finetune import (
     FINETUNE_OFFSETS,
@@ -203,10 +204,7 @@ class TransferConfig:
             raise ValueError(
                 f"finetune_source_weight must be >= 0, got {self.finetune_source_weight}"
             )
-        if not 0 < self.evidence_false_alarm < 0.5:
-            raise ValueError(
-                f"evidence_false_alarm must be in (0, 0.5), got {self.evidence_false_alarm}"
-            )
+        check_false_alarm(self.evidence_false_alarm, "evidence_false_alarm")
         if self.members < 1:
             raise ValueError(f"members must be >= 1, got {self.members}")
         if self.label_recordings not in LABEL_RECORDINGS:

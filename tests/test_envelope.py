@@ -18,10 +18,13 @@ from diagnosis.checkpoint import CheckpointError, load_checkpoint, save_checkpoi
 from diagnosis.cli import main
 from diagnosis.envelope import (
     CLASSES,
+    MIN_FALSE_ALARM,
     EnvelopeClassifier,
+    analytic_threshold,
     envelope_model,
     fault_lines,
     fault_orders,
+    null_survival,
 )
 
 FS = 12000.0
@@ -226,3 +229,32 @@ def test_diagnosis_benchmark_scores_the_envelope_beside_the_trained_methods(tmp_
     # healthy noise plus white noise is still healthy noise: the stated rate holds
     assert all(float(row.split(",")[2]) >= 0.85 for row in rows[1:])
     assert "| envelope |" in capsys.readouterr().out
+
+
+def test_thresholds_rise_as_the_false_alarm_falls_and_are_never_zero():
+    cells = [3, 5, 7]
+    probabilities = [1e-2, 1e-6, 1e-9, MIN_FALSE_ALARM / 3]  # the per-test share at the floor
+    thresholds = [analytic_threshold(cells, p) for p in probabilities]
+    assert thresholds[0] > 0 and np.all(np.diff(thresholds) > 0)
+    # the threshold is the first grid point where the survival falls to the probability
+    for probability, threshold in zip(probabilities, thresholds, strict=True):
+        before, at = null_survival(cells, np.arange(0.0, threshold + 0.005, 0.01))[-2:]
+        assert at <= probability < before
+    # below what double precision resolves: an error, not a threshold of 0
+    with pytest.raises(ValueError, match="below what the noise model resolves"):
+        analytic_threshold(cells, 1e-16)
+
+
+@pytest.mark.parametrize("option", ["--false-alarm=1e-14", "--false-alarm=0"])
+def test_a_false_alarm_below_the_resolvable_is_refused(tmp_path, capsys, option):
+    out = tmp_path / "run"
+    code = main(["envelope", "--data", "data/cwru_excerpt.h5", "--out", str(out), option])
+    assert code == 2 and not out.exists()
+    assert "false-alarm probability must be in [1e-12, 0.5)" in capsys.readouterr().err
+
+
+def test_an_evidence_false_alarm_below_the_resolvable_is_refused():
+    from diagnosis.transfer import TransferConfig
+
+    with pytest.raises(ValueError, match=r"evidence_false_alarm must be in \[1e-12, 0.5\)"):
+        TransferConfig("selftrain", evidence_false_alarm=1e-20)
