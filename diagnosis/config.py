@@ -208,6 +208,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
         if self.fs is not None and not self.fs > 0:
             raise ValueError(f"fs must be > 0 Hz, got {self.fs}")
         if self.band is not None and (self.input not in ENVELOPE_INPUTS or self.model in CLASSICAL):

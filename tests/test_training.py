@@ -346,6 +346,8 @@ def test_accuracy_by_condition_bands_is_nan_safe():
         ({"model": "rf", "input": "order"}, "classifiers rf, svm compute their own features"),
         ({"epochs": 0}, "epochs must be >= 1"),
         ({"lr": 0.0}, "lr must be > 0"),
+        ({"val_fraction": 0.0}, r"val_fraction must be in \(0, 1\), got 0.0"),
+        ({"val_fraction": 1.0}, r"val_fraction must be in \(0, 1\)"),
         ({"device": "tpu"}, "device 'tpu' is not one of cpu, cuda"),
         ({"lr_schedule": "step"}, "lr_schedule 'step' is not one of constant, cosine"),
         ({"fs": 0.0}, "fs must be > 0 Hz"),
