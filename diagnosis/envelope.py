@@ -67,7 +67,7 @@ from scipy.ndimage import median_filter
 from scipy.signal import fftconvolve
 
 from datagen.baseline import HEALTHY, choose_segments, recording_text
-from datagen.frontend import SPEED_GRID, ses_orders
+from datagen.frontend import SPEED_GRID, min_band_hz, ses_orders
 from datagen.geometry import BearingGeometry, characteristic_frequencies
 from datagen.io import Dataset, file_sha256
 
@@ -298,7 +298,8 @@ class EnvelopeClassifier(Classifier):
         of it, whose ``input`` (raw windows) sets the window; `rpm`: the reference speed the
         window's revolutions are counted at; `speed_search`: the front end's (None: every window
         at its stated speed). Raises ValueError for a false-alarm probability
-        outside [MIN_FALSE_ALARM, 0.5) or a window too short for the lines."""
+        outside [MIN_FALSE_ALARM, 0.5), a window too short for the lines or lines too high for
+        the sampling rate's band."""
         check_false_alarm(false_alarm, "false-alarm probability")
         window, fs, channels = (meta["input"][key] for key in ("window", "fs", "channels"))
         revolutions = window * rpm / 60 / fs
@@ -306,6 +307,13 @@ class EnvelopeClassifier(Classifier):
         lines, excluded = fault_lines(orders, revolutions, harmonics, slip)
         top = max(line["segments"][-1][1] for group in lines.values() for line in group)
         max_order = top + FLOOR_ORDERS
+        needed = min_band_hz(max_order, rpm / 60 * (1 + (speed_search or 0.0)))
+        if needed > fs / 2:  # the kurtogram's widest band is the whole spectrum
+            raise ValueError(
+                f"--harmonics {harmonics}: lines up to {max_order:.3g} orders need an envelope "
+                f"band {needed:.0f} Hz wide at {rpm:g} rpm, more than fs/2 = {fs / 2:g} Hz "
+                "holds; use fewer harmonics"
+            )
         per_test = false_alarm / (len(FAMILIES) * len(channels))
         config = {
             "false_alarm": false_alarm,

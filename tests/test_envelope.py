@@ -258,3 +258,14 @@ def test_an_evidence_false_alarm_below_the_resolvable_is_refused():
 
     with pytest.raises(ValueError, match=r"evidence_false_alarm must be in \[1e-12, 0.5\)"):
         TransferConfig("selftrain", evidence_false_alarm=1e-20)
+
+
+def test_more_harmonics_than_the_band_holds_are_refused_naming_the_option(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(
+        ["envelope", "--data", "data/cwru_excerpt.h5", "--out", str(out), "--harmonics", "20"]
+    )
+    assert code == 2 and not out.exists()
+    error = capsys.readouterr().err
+    assert "--harmonics 20: lines up to" in error and "fs/2 = 6000 Hz" in error
+    assert "kurtogram" not in error
