@@ -745,6 +745,10 @@ def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
         geometry = None if bearing_name is None else bearing(bearing_name)
     except KeyError as error:
         raise ValueError(error.args[0]) from None
+    if path.is_dir():
+        raise ImportFileError(
+            f"{path}: a folder, not a recording; list each file of it in its own row"
+        )
     if suffix not in MANIFEST_FORMATS:
         raise ImportFileError(f"{path}: unknown format; allowed: {', '.join(MANIFEST_FORMATS)}")
     if not path.is_file():

@@ -179,6 +179,8 @@ BAD_ROWS = [
     ("x.mat", _good_mat, "healthy,1000,,acc,,6205", "no 'rpm' given"),
     ("x.mat", _good_mat, "healthy,1000,600,acc,,9999", "unknown bearing '9999'; known:"),
     ("x.txt", _two_column_csv, "healthy,1000,600,,,6205", "unknown format"),
+    ("x.npy", Path.mkdir, "healthy,1000,600,,,6205", "a folder, not a recording"),
+    ("rig", Path.mkdir, "healthy,1000,600,,,6205", "a folder, not a recording"),
 ]
 
 
