@@ -540,3 +540,18 @@ def test_selftrain_fine_tunes_on_the_windows_the_envelope_supports(
     assert sum(adaptation["kept_per_class"].values()) == adaptation["kept_windows"]
     assert adaptation["evidence"]["false_alarm"] == 0.01
     assert f"{adaptation['kept_windows']} of {metrics['test']['windows']}" in stderr
+
+
+def test_a_one_class_source_is_refused_naming_the_file_and_its_class(train_file, tmp_path):
+    data = read_dataset(train_file)
+    keep = np.flatnonzero(data.labels == data.labels[0])
+    source = write_like(tmp_path / "one.h5", data, keep)
+    out = tmp_path / "run"
+    status, _, stderr = run(
+        ["transfer", "--source", source, "--target", train_file, "--out", out, *QUICK]
+    )
+    name = data.label_names[data.labels[0]]
+    assert status == 2 and not out.exists()
+    assert f"one.h5: only class {name} is present; a classifier needs samples of at least 2" in (
+        stderr
+    )
