@@ -297,13 +297,16 @@ def thread_text() -> str:
     return f", {torch.get_num_threads()} torch thread(s)"
 
 
-def check_split_classes(data: Path, train_samples, val_samples, log: Log | None) -> None:
+def check_split_classes(
+    data: Path, train_samples, val_samples, log: Log | None, meta: Dataset | None = None
+) -> None:
     """Refuse a training split of fewer than two classes (ValueError naming the file and the
     classes present). A class without validation samples, or without training samples, is
     only a warning (to `log`, unless None): real data with one recording of a class, split by
     recording, cannot have both, and the model still learns what training holds; the warning
-    says which classes the validation figures and early stopping leave out."""
-    meta = read_metadata(data)
+    says which classes the validation figures and early stopping leave out. `meta`: the
+    file's metadata where already read (`diagnosis.data.read_metadata`)."""
+    meta = read_metadata(data) if meta is None else meta
 
     def classes(samples) -> list[str]:
         return [meta.label_names[label] for label in np.unique(meta.labels[samples])]

@@ -606,7 +606,7 @@ def transfer(
     training, window_record = resolve_windows(given, source, source_meta)
     device = resolve_device(training.device)
     train_samples, val_samples = split_samples(source, training, source_meta)
-    check_split_classes(source, train_samples, val_samples, log)
+    check_split_classes(source, train_samples, val_samples, log, source_meta)
     train_set = window_dataset(source, training, train_samples, source_meta)
     val_set = window_dataset(source, training, val_samples, source_meta)
     background = background_samples(source_meta, target)
