@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,8 +101,15 @@ def _speeds(data: Dataset, where: str) -> np.ndarray:
 def check_pair(sim: Dataset, real: Dataset, where: str) -> tuple[list[str], list[str]]:
     """The channels and the classes `sim` and `real` share (`where` names both files).
 
-    Raises CompareError for another bearing (its kinematic fields), sampling rate, no common
-    channel or class, or a file without speeds."""
+    Raises CompareError for a REAL file that `datagen generate` wrote (the two files swapped,
+    most likely), another bearing (its kinematic fields), sampling rate, no common channel or
+    class, or a file without speeds."""
+    if is_generated(real):
+        raise CompareError(
+            f"{where}: the real file was written by datagen generate (its config has a "
+            "[dataset] section): a simulated dataset; give the simulated file first, "
+            "datagen compare SIM.h5 REAL.h5"
+        )
     a, b = sim.bearing.to_dict(), real.bearing.to_dict()
     if any(not math.isclose(a[key], b[key], rel_tol=1e-6) for key in KINEMATIC_FIELDS):
         raise CompareError(
@@ -122,6 +130,15 @@ def check_pair(sim: Dataset, real: Dataset, where: str) -> tuple[list[str], list
     for data in (sim, real):
         _speeds(data, where)
     return channels, common
+
+
+def is_generated(data: Dataset) -> bool:
+    """Whether `data` was written by `datagen generate`: its stored config (TOML) has a
+    ``[dataset]`` section, which imports (``[import]``) do not."""
+    try:
+        return "dataset" in tomllib.loads(data.config or "")
+    except tomllib.TOMLDecodeError:
+        return False
 
 
 def common_classes(sim_path: str | Path, real_path: str | Path) -> list[str]:

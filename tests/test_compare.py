@@ -117,7 +117,7 @@ def signals(fault, n, seed):
     return x
 
 
-def write(path, classes, fs=FS, name="6205-2RS", recordings=True, seed=0):
+def write(path, classes, fs=FS, name="6205-2RS", recordings=True, seed=0, config=""):
     """A dataset of 6 samples per class; `recordings`: 3 recordings of each class."""
     names = ["healthy", "inner", "outer", "ball"]
     x = np.concatenate([signals(fault, 6, seed + i) for i, fault in enumerate(classes)])
@@ -133,7 +133,7 @@ def write(path, classes, fs=FS, name="6205-2RS", recordings=True, seed=0):
         label_names=names,
         channels=["y"],
         conditions=conditions,
-        config_toml="",
+        config_toml=config,
         bearing=bearing(name),
     )
 
@@ -192,3 +192,17 @@ def test_files_that_cannot_be_compared_exit_2_naming_both(tmp_path, capsys, sim_
     assert stderr.startswith("datagen: error: ") and stderr.count("\n") == 1
     assert str(sim) in stderr and str(real) in stderr and reason in stderr
     assert not out.exists()
+
+
+def test_a_simulated_file_given_as_the_real_one_is_refused(tmp_path, capsys):
+    real = write(tmp_path / "real.h5", ["healthy", "outer"], config='[import]\nsource = "x"\n')
+    sim = write(tmp_path / "sim.h5", ["healthy", "outer"], recordings=False, config=GENERATED)
+    out = tmp_path / "report"
+    assert main(["compare", str(real), str(sim), "--out", str(out)]) == 2
+    stderr = capsys.readouterr().err
+    assert "the real file was written by datagen generate" in stderr and str(sim) in stderr
+    assert not out.exists()
+
+
+GENERATED = "[dataset]\nsamples = 12\nseed = 0\n"
+"""The config of a file `datagen generate` wrote (its [dataset] section)."""
