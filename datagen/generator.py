@@ -37,17 +37,9 @@ from .ranges import (
     validated_ranges,
     validated_rig,
 )
-from .rigpath import (
-    Rig,
-    drawn_kurtosis,
-    drawn_path,
-    filtered,
-    kurtosis,
-    path_response,
-    snr_for_kurtosis,
-)
+from .rigpath import Rig, drawn_kurtosis, drawn_path, filtered, path_response, snr_for_kurtosis
 from .sensor import add_noise, measurement_noise, transmission_path, with_noise
-from .signals import rms
+from .signals import kurtosis, rms
 from .spec import OperatingPoint, SimulationSpec
 
 
@@ -264,9 +256,11 @@ def _drawn_path(spec: DatasetSpec, signal: np.ndarray, draw: dict) -> np.ndarray
     )
 
 
-RIG_DRAWS = ("path_warp", "path_depth", "path_tilt_db", "path_order", "kurtosis_quantile")
-"""The randomize keys of a sample's variation around the rig (datagen/rigpath.py), in draw
-order; each is also its stored condition."""
+PATH_DRAWS = ("path_warp", "path_depth", "path_tilt_db", "path_order")
+"""The randomize keys of a sample's variation of the rig's path (datagen/rigpath.py)."""
+RIG_DRAWS = (*PATH_DRAWS, "kurtosis_quantile")
+"""The randomize keys of a sample's variation around the rig, in draw order; each is also its
+stored condition."""
 
 
 def _at_rig(
@@ -291,16 +285,13 @@ def _at_rig(
     conditions.update(draws)
     path = None
     if rig.path is not None:
-        path = drawn_path(
-            rig.path, draws["path_warp"], draws["path_depth"], draws["path_tilt_db"],
-            draws["path_order"],
-        )  # fmt: skip
+        path = drawn_path(rig.path, *(draws[key] for key in PATH_DRAWS))
         signal = filtered(signal, path_response(signal, spec.fs, path))
         for name in conditions:  # the drawn resonances are not the path
             if name == "n_resonances" or name.startswith("resonance_"):
                 conditions[name] = np.nan
     else:
-        for key in RIG_DRAWS[:4]:
+        for key in PATH_DRAWS:
             conditions[key] = np.nan
     snr_db = draw["snr_db"]
     if rig.kurtosis is not None:

@@ -22,12 +22,7 @@ from .spec import SimulationSpec
 def check_range(section: str, key: str, value) -> tuple[float, float]:
     """The range [low, high] `value` of `section.key` as floats, checked: two finite numbers,
     low <= high, both within the key's bound (`datagen.keys.KEYS`)."""
-    if (
-        not isinstance(value, list)
-        or len(value) != 2
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-        or not all(math.isfinite(v) for v in value)
-    ):
+    if not isinstance(value, list) or len(value) != 2 or not _finite_numbers(value):
         raise ValueError(f"{section}.{key} must be a range [low, high] of numbers, got {value!r}")
     low, high = value
     if low > high:
@@ -159,9 +154,9 @@ def validated_rig(table: dict, fs: float) -> Rig | None:
 
 
 def _finite_numbers(values: list) -> bool:
+    """Whether every value is a finite int or float (not a bool)."""
     return all(
-        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-        for v in values
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values
     )
 
 

@@ -70,6 +70,7 @@ import numpy as np
 from scipy import signal as sps
 
 from .frontend import block_median_floor
+from .signals import kurtosis, rms
 
 
 @dataclass(frozen=True)
@@ -218,8 +219,7 @@ def filtered(x: np.ndarray, response: np.ndarray) -> np.ndarray:
     window of a running machine: no start-up transient), scaled back to `x`'s rms per channel."""
     x = np.asarray(x, dtype=np.float64)
     out = np.fft.irfft(np.fft.rfft(x, axis=-1) * response, x.shape[-1], axis=-1)
-    scale = np.sqrt(np.mean(x**2, axis=-1, keepdims=True) / np.mean(out**2, axis=-1, keepdims=True))
-    return out * scale
+    return out * (rms(x) / rms(out))
 
 
 def through_rig(x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float]) -> np.ndarray:
@@ -227,13 +227,6 @@ def through_rig(x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float])
     (`path_response`, `filtered`); the output has the input's rms per channel."""
     x = np.asarray(x, dtype=np.float64)
     return filtered(x, path_response(x, fs, path))
-
-
-def kurtosis(x: np.ndarray) -> np.ndarray:
-    """Pearson's kurtosis (3 for Gaussian noise) of `x` [..., L] along its last axis."""
-    x = np.asarray(x, dtype=np.float64)
-    x = x - x.mean(axis=-1, keepdims=True)
-    return np.mean(x**4, axis=-1) / np.mean(x**2, axis=-1) ** 2
 
 
 def kurtosis_quantiles(signals, points: int) -> np.ndarray:

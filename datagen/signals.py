@@ -16,6 +16,14 @@ def rms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.square(x), axis=-1, keepdims=True))
 
 
+def kurtosis(x: np.ndarray) -> np.ndarray:
+    """Pearson's kurtosis (3 for Gaussian noise) of `x` [..., L] along its last axis, its mean
+    removed first."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x - x.mean(axis=-1, keepdims=True)
+    return np.mean(x**4, axis=-1) / np.mean(x**2, axis=-1) ** 2
+
+
 def amplitude_spectrum(x: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray]:
     """Single-sided amplitude spectrum of `x` (last axis) sampled at `fs` Hz, Hann window.
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from .frontend import ses_orders
 from .geometry import BearingGeometry, characteristic_frequencies
+from .signals import kurtosis, rms
 
 WINDOW_REVOLUTIONS = 10
 """Shaft revolutions of a signature's window (the diagnosis default, docs/diagnosis.md): the
@@ -123,9 +124,7 @@ def waveform_features(x: np.ndarray, fs: float) -> np.ndarray:
     last axis [..., 4 + OCTAVES + 1] in the order of `feature_names`."""
     x = np.asarray(x, dtype=np.float64)
     x = x - x.mean(axis=-1, keepdims=True)
-    variance = np.mean(x**2, axis=-1)
-    kurtosis = np.mean(x**4, axis=-1) / variance**2
-    crest = np.max(np.abs(x), axis=-1) / np.sqrt(variance)
+    crest = np.max(np.abs(x), axis=-1) / rms(x)[..., 0]
     power = np.abs(np.fft.rfft(x * np.hanning(x.shape[-1]), axis=-1))[..., 1:] ** 2
     freqs = np.fft.rfftfreq(x.shape[-1], 1 / fs)[1:]
     total = power.sum(axis=-1, keepdims=True)
@@ -136,7 +135,11 @@ def waveform_features(x: np.ndarray, fs: float) -> np.ndarray:
     relative = np.maximum(power / total, POWER_FLOOR)
     flatness = 10 * np.log10(np.exp(np.log(relative).mean(axis=-1)) / relative.mean(axis=-1))
     return np.concatenate(
-        [np.stack([kurtosis, crest], axis=-1), shares_db, np.stack([centroid, flatness], axis=-1)],
+        [
+            np.stack([kurtosis(x), crest], axis=-1),
+            shares_db,
+            np.stack([centroid, flatness], axis=-1),
+        ],
         axis=-1,
     )
 

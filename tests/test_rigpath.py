@@ -11,6 +11,7 @@ from datagen.config import ConfigError, load_config
 from datagen.generator import dataset_spec, generate_sample
 from datagen.match import matched
 from datagen.sensor import resonance_filter
+from datagen.signals import kurtosis
 
 FS = 12000.0
 MODES = ((2500.0, 0.03, 3.0), (4200.0, 0.04, 2.0))
@@ -197,13 +198,13 @@ def test_noise_at_the_snr_for_a_kurtosis_gives_that_kurtosis():
     impacts[::250] = rng.uniform(0.5, 1.5, impacts[::250].size)
     b, a = resonance_filter(2000.0, 0.05, FS)
     clean = sps.lfilter(b, a, impacts)
-    clean_kurtosis = rigpath.kurtosis(clean)
+    clean_kurtosis = kurtosis(clean)
     assert clean_kurtosis > 15
     for target in (4.0, 8.0, 15.0):
         snr = rigpath.snr_for_kurtosis(clean_kurtosis, target, (-30.0, 60.0))
         noise = rng.standard_normal(n)
         noise *= np.sqrt(np.mean(clean**2) / 10 ** (snr / 10) / np.mean(noise**2))
-        assert rigpath.kurtosis(clean + noise) == pytest.approx(target, rel=0.05)
+        assert kurtosis(clean + noise) == pytest.approx(target, rel=0.05)
     # a signal no more impulsive than the target keeps the highest SNR; the bounds hold
     assert rigpath.snr_for_kurtosis(3.1, 8.0, (-5.0, 40.0)) == 40.0
     assert rigpath.snr_for_kurtosis(clean_kurtosis, 3.0001, (-5.0, 40.0)) == -5.0
@@ -231,7 +232,7 @@ def test_the_generator_sets_each_sample_s_snr_from_the_rig_s_kurtosis():
         if spec.classes[sample.label] != "healthy":
             low, high = spec.randomize["snr_db"]
             assert low <= sample.conditions["snr_db"] <= high
-            reached = rigpath.kurtosis(sample.signal).mean()
+            reached = kurtosis(sample.signal).mean()
             if low < sample.conditions["snr_db"] < high:
                 assert reached == pytest.approx(target, rel=0.25)
 
