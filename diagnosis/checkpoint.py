@@ -26,10 +26,11 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
 - ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict), the
   window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
 - ``data``: the training file's fingerprint (`data_fingerprint`);
-- ``checkpoint_sha256`` (``model.pt``): `checkpoint_digest` of the rest and the state_dict,
-  compared on every load (a flipped byte in a weight or a label name changes predictions and
-  nothing else shows it; a skops file is a zip whose members carry a CRC). A file without it
-  (written before) is loaded.
+- ``checkpoint_sha256`` (``model.pt``, ``model.json``): `checkpoint_digest` of the rest and
+  the state_dict or thresholds, compared on every load (a flipped byte in a weight or a label
+  name changes predictions and nothing else shows it, and an edited threshold of the JSON text
+  reads as any other; a skops file is a zip whose members carry a CRC). A file without it
+  (written before) is loaded; a ``model.json`` with a warning, its text being easy to edit.
 
 `save_checkpoint` writes a `diagnosis.estimators.Classifier` of either kind;
 `load_checkpoint` takes a run directory or a model file and rebuilds it; a file of another
@@ -87,14 +88,21 @@ class CheckpointError(ValueError):
 
 
 CHECKSUM = "checkpoint_sha256"
+DIGESTED = (".pt", ".json")
+"""The model files that carry a CHECKSUM (a skops file is a zip whose members carry a CRC)."""
 
 
-def checkpoint_digest(meta: dict, state_dict: dict[str, torch.Tensor]) -> str:
-    """SHA-256 over a checkpoint: its metadata (as JSON) and each tensor's name, dtype, shape
-    and bytes, by name."""
+def checkpoint_digest(meta: dict, weights: dict) -> str:
+    """SHA-256 over a checkpoint: its metadata (as JSON) and its weights by name: each
+    tensor's name, dtype, shape and bytes (a state_dict), or each value's name and repr (the
+    envelope's thresholds)."""
     digest = hashlib.sha256(json.dumps(meta, sort_keys=True, default=repr).encode())
-    for name in sorted(state_dict):
-        tensor = state_dict[name].detach().cpu().contiguous()
+    for name in sorted(weights):
+        value = weights[name]
+        if not isinstance(value, torch.Tensor):
+            digest.update(f"|{name}|{value!r}|".encode())
+            continue
+        tensor = value.detach().cpu().contiguous()
         digest.update(f"|{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
         digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
     return digest.hexdigest()
@@ -120,7 +128,7 @@ def save_checkpoint(directory: str | Path, trained: Classifier) -> Path:
     """
     path = Path(directory) / trained.file_name
     content = {**trained.meta, trained.weights_key: trained.weights()}
-    if path.suffix == ".pt":
+    if path.suffix in DIGESTED:
         content[CHECKSUM] = checkpoint_digest(trained.meta, content[trained.weights_key])
     with atomic_output(path) as temporary:
         _WRITERS[path.suffix](content, temporary)
@@ -260,11 +268,13 @@ def _read_torch(path: Path) -> object:
         ) from None
 
 
-def _stored_digest(meta: dict, weights) -> str | None:
-    """`checkpoint_digest` of a stored checkpoint; None where its state_dict is none (a
-    malformed file)."""
+def _stored_digest(meta: dict, weights, suffix: str) -> str | None:
+    """`checkpoint_digest` of a stored checkpoint; None where its weights are no dict of
+    names (a malformed file), or a model.pt's no state_dict."""
+    tensors = suffix == ".pt"
     if not isinstance(weights, dict) or not all(
-        isinstance(key, str) and isinstance(value, torch.Tensor) for key, value in weights.items()
+        isinstance(key, str) and (isinstance(value, torch.Tensor) or not tensors)
+        for key, value in weights.items()
     ):
         return None
     return checkpoint_digest(meta, weights)
@@ -321,12 +331,20 @@ def load_checkpoint(path: str | Path) -> Classifier:
         raise CheckpointError(f"{path}: no {kind.weights_key!r} in the {kind.kind} model file")
     meta = {key: value for key, value in content.items() if key not in (kind.weights_key, CHECKSUM)}
     checksum = content.get(CHECKSUM)
-    if checksum is not None and checksum != _stored_digest(meta, content[kind.weights_key]):
+    weights = content[kind.weights_key]
+    if checksum is not None and checksum != _stored_digest(meta, weights, path.suffix):
         raise CheckpointError(
-            f"{path}: the model does not match its checksum: the file is damaged; retrain or "
-            "restore it"
+            f"{path}: the model does not match its checksum: the file is damaged or was edited; "
+            "retrain or restore it"
         )
     try:
-        return kind.from_weights(meta, content[kind.weights_key], path)
+        trained = kind.from_weights(meta, weights, path)
     except ValueError as error:
         raise CheckpointError(f"{path}: {error}") from None
+    if checksum is None and path.suffix == ".json":
+        trained.log(
+            f"warning: {path}: no {CHECKSUM} (written by bearingsim "
+            f"{content.get('bearingsim_version', '?')}): an edit of its thresholds would go "
+            "unnoticed; run diagnosis envelope again to write one"
+        )
+    return trained

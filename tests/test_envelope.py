@@ -173,6 +173,7 @@ def test_the_model_file_round_trips_and_a_tampered_one_is_refused(tmp_path, nois
     np.testing.assert_array_equal(loaded.predict_proba(dataset), model.predict_proba(dataset))
     content = json.loads(path.read_text())
     content["thresholds"]["outer"] = -1.0
+    del content["checkpoint_sha256"]  # as written before the checksum: the values are checked
     path.write_text(json.dumps(content))
     with pytest.raises(CheckpointError, match="malformed"):
         load_checkpoint(tmp_path)
@@ -269,3 +270,22 @@ def test_more_harmonics_than_the_band_holds_are_refused_naming_the_option(tmp_pa
     error = capsys.readouterr().err
     assert "--harmonics 20: lines up to" in error and "fs/2 = 6000 Hz" in error
     assert "kurtogram" not in error
+
+
+def test_an_edited_threshold_is_refused_naming_the_file(tmp_path, capsys):
+    """Before: model.json had no checksum, and a threshold edited by hand was used as written."""
+    run = tmp_path / "run"
+    assert main(["envelope", "--data", "data/cwru_excerpt.h5", "--out", str(run)]) == 0
+    path = run / "model.json"
+    content = json.loads(path.read_text())
+    content["thresholds"]["outer"] *= 2
+    path.write_text(json.dumps(content, indent=2))
+    capsys.readouterr()
+    for command in ("evaluate", "predict"):
+        assert main([command, "--model", str(run), "--data", "data/cwru_excerpt.h5"]) == 2
+        error = capsys.readouterr().err
+        assert f"{path}: the model does not match its checksum" in error and "edited" in error
+    del content["checkpoint_sha256"]  # a model.json written before the checksum: a warning
+    path.write_text(json.dumps(content, indent=2))
+    assert quiet(load_checkpoint(run)).model["outer"] == content["thresholds"]["outer"]
+    assert f"warning: {path}: no checkpoint_sha256" in capsys.readouterr().err
