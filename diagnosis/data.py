@@ -95,6 +95,8 @@ class WindowDataset(torch.utils.data.Dataset):
         meta = read_metadata(path) if meta is None else meta
         self.metadata = meta
         n_samples, _, length = meta.shape
+        if n_samples == 0:  # else every later step fails on empty arrays, naming no file
+            raise ValueError(f"{path} holds no samples")
         self.channels = list(meta.channels if channels is None else channels)
         missing = [name for name in self.channels if name not in meta.channels]
         if missing or not self.channels:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from datagen.io import read_dataset, write_dataset
+from datagen.io import METADATA_ATTR, metadata_digest, read_dataset, write_dataset
 from diagnosis.checkpoint import CHECKSUM, checkpoint_digest
 from diagnosis.cli import main
 
@@ -282,6 +282,13 @@ def bad_files(tmp_path_factory, test_file):
         config_toml=data.config,
         bearing=data.bearing,
     )
+    with h5py.File(test_file, "r") as full, h5py.File(root / "empty.h5", "w") as empty:
+        empty.attrs.update(full.attrs)  # the layout of the schema with 0 samples
+        for name in ["signals", "labels", *(f"conditions/{c}" for c in full["conditions"])]:
+            node = full[name]
+            copy = empty.create_dataset(name, shape=(0, *node.shape[1:]), dtype=node.dtype)
+            copy.attrs.update(node.attrs)
+        empty.attrs[METADATA_ATTR] = metadata_digest(empty)
     return root
 
 
@@ -349,6 +356,9 @@ ERRORS = [
         "--report",
     ),
     (["predict", "--model", "{run}", "--data", "{out}/missing.h5"], "no such dataset file"),
+    # before: numpy's and scikit-learn's messages of empty arrays, naming no file
+    (["evaluate", "--model", "{run}", "--data", "{bad}/empty.h5"], "empty.h5 holds no samples"),
+    (["predict", "--model", "{run}", "--data", "{bad}/empty.h5"], "empty.h5 holds no samples"),
     (
         ["benchmark", "--train", "{train}", "--test", "{test}", "--methods", "wdcnn,knn"],
         "unknown method(s) knn; allowed: wdcnn, resnet1d, rf, svm",
