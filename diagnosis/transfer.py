@@ -77,6 +77,7 @@ from .metrics import DEFAULT_BANDS, dataset_report
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
 from .reports import write_json
+from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
@@ -616,6 +617,9 @@ def transfer(
         meta=target_meta,
         **train_set.input_config,
     )
+    band_warning = missing_band(target, target_meta.fs, train_set.fs)
+    if band_warning is not None:
+        log(band_warning)
     if background.size:
         log(
             f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "

@@ -555,3 +555,27 @@ def test_a_one_class_source_is_refused_naming_the_file_and_its_class(train_file,
     assert f"one.h5: only class {name} is present; a classifier needs samples of at least 2" in (
         stderr
     )
+
+
+def test_a_source_of_a_higher_rate_warns_of_the_band_the_target_lacks(train_file, tmp_path):
+    """Before: a 24 kHz source on a 12 kHz target said nothing (predict warns)."""
+    data = read_dataset(train_file)
+    fast = tmp_path / "fast.h5"
+    write_dataset(
+        fast,
+        data.signals,
+        fs=2 * data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=data.conditions,
+        config_toml=data.config,
+        bearing=data.bearing,
+    )
+    argv = ["transfer", "--source", fast, "--target", train_file, "--out", tmp_path / "run"]
+    status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
+    assert status == 0, stderr
+    assert (
+        f"warning: {train_file} is sampled at 12000 Hz, the model at 24000 Hz: the file holds "
+        "nothing from 6000 to 12000 Hz"
+    ) in stderr
