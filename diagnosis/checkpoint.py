@@ -26,6 +26,9 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
 - ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict), the
   window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
 - ``data``: the training file's fingerprint (`data_fingerprint`);
+- ``bearing``: the training file's bearing (`diagnosis.metadata.bearing_record`: name and
+  fault orders), which evaluate, predict and transfer compare with the data's (none in a file
+  written before, or in a model.json: its config holds them);
 - ``checkpoint_sha256`` (``model.pt``, ``model.json``): `checkpoint_digest` of the rest and
   the state_dict or thresholds, compared on every load (a flipped byte in a weight or a label
   name changes predictions and nothing else shows it, and an edited threshold of the JSON text
@@ -168,8 +171,8 @@ def ensemble_checkpoint(members: Sequence[Classifier]) -> NeuralClassifier:
     ------
     CheckpointError
         Naming the member file that is a classical (scikit-learn) model or an ensemble, or
-        whose label names or input (channels, window, hop, rate, representation) differ from
-        the first member's.
+        whose label names, input (channels, window, hop, rate, representation) or bearing
+        differ from the first member's.
     """
     if len(members) < 2:
         raise CheckpointError(f"an ensemble needs at least 2 models, got {len(members)}")
@@ -184,11 +187,11 @@ def ensemble_checkpoint(members: Sequence[Classifier]) -> NeuralClassifier:
             raise CheckpointError(
                 f"{member.path}: an ensemble already; list the runs of its members instead"
             )
-        for field in ("label_names", "input"):
-            if member.meta[field] != first.meta[field]:
+        for field in ("label_names", "input", "bearing"):
+            if member.meta.get(field) != first.meta.get(field):
                 raise CheckpointError(
-                    f"{member.path}: {field} {member.meta[field]!r} differ from those of "
-                    f"{first.path} ({first.meta[field]!r}); ensemble members must share them"
+                    f"{member.path}: {field} {member.meta.get(field)!r} differ from those of "
+                    f"{first.path} ({first.meta.get(field)!r}); ensemble members must share them"
                 )
     model = Ensemble([member.meta["model"] for member in members])
     for target, member in zip(model.members, members, strict=True):
@@ -201,6 +204,8 @@ def ensemble_checkpoint(members: Sequence[Classifier]) -> NeuralClassifier:
         training={"members": [member.meta["training"] for member in members]},
         data={"members": [member.meta["data"] for member in members]},
     )
+    if "bearing" in first.meta:  # members written before the bearing was recorded have none
+        meta["bearing"] = first.meta["bearing"]
     return NeuralClassifier(meta, model.eval())
 
 

@@ -64,10 +64,12 @@ from .envelope import (
     envelope_model,
     healthy_background,
 )
+from .estimators import NeuralClassifier
 from .evaluation import evaluate
 from .fetch import DATASETS, RETRIES, fetch_dataset
 from .groups import read_groups, recording_groups
 from .importcli import add_import, input_errors
+from .metadata import OTHER_BEARING, bearing_mismatch, bearing_warning
 from .metrics import DEFAULT_BANDS, dataset_report, recording_decisions
 from .models import MODELS
 from .plots import plot_confusion
@@ -344,20 +346,37 @@ def _model_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
     parser.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
     parser.add_argument("--device", choices=DEVICES, default="cpu", help="default cpu")
+    _other_bearing_option(parser)
     _threads_option(parser)
+
+
+def _other_bearing_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        OTHER_BEARING,
+        action="store_true",
+        help="score a neural model on a file of another bearing than its training file's, "
+        "with a warning (default: refused, its fault lines lie at other orders)",
+    )
 
 
 def _loaded_model(args: argparse.Namespace):
     """(trained model, device) of --model and --device; warns on stderr where --data lacks
-    a band of the model's input (`missing_band`)."""
+    a band of the model's input (`missing_band`). A neural model of another bearing than
+    --data's is refused unless --other-bearing (`bearing_warning`); a classical model's
+    features are taken at the file's own fault orders, and the envelope checks its own."""
     if args.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     with input_errors():
         device = resolve_device(args.device)
         trained = load_checkpoint(args.model)
-        warning = missing_band(args.data, read_metadata(args.data).fs, trained.input_config["fs"])
-    if warning is not None:
-        print(warning, file=sys.stderr)
+        meta, fs = read_metadata(args.data), trained.input_config["fs"]
+        warnings = [missing_band(args.data, meta.fs, fs)]
+        if isinstance(trained, NeuralClassifier) and "bearing" in trained.meta:
+            mismatch = bearing_mismatch(trained.path, trained.meta["bearing"], fs, args.data, meta)
+            warnings.append(bearing_warning(mismatch, args.other_bearing))
+    for warning in warnings:
+        if warning is not None:
+            print(warning, file=sys.stderr)
     return trained, device
 
 
@@ -674,6 +693,7 @@ def _add_transfer(commands) -> None:
         help="models trained and adapted at seeds --seed, --seed + 1, ..., averaged into one "
         f"(a seed ensemble; default {TransferConfig.members})",
     )
+    _other_bearing_option(parser)
     _training_options(parser)
     parser.set_defaults(run=_transfer)
 
@@ -684,7 +704,14 @@ def _transfer(args: argparse.Namespace) -> int:
     with input_errors():
         config = _config(TransferConfig, args, training=_train_config(args, args.model))
         groups = None if args.groups is None else read_groups(args.groups)
-        metrics = transfer(args.source, args.target, args.out, config, groups=groups)
+        metrics = transfer(
+            args.source,
+            args.target,
+            args.out,
+            config,
+            groups=groups,
+            other_bearing=args.other_bearing,
+        )
     print(format_report(metrics["report"]))
     return 0
 

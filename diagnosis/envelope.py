@@ -68,12 +68,12 @@ from scipy.signal import fftconvolve
 
 from datagen.baseline import HEALTHY, choose_segments, recording_text
 from datagen.frontend import SPEED_GRID, min_band_hz, ses_orders
-from datagen.geometry import BearingGeometry, characteristic_frequencies
+from datagen.geometry import BearingGeometry
 from datagen.io import Dataset, file_sha256
 
 from .data import WindowDataset, read_metadata
 from .estimators import Classifier
-from .metadata import checkpoint_dict, data_fingerprint
+from .metadata import bearing_mismatch, checkpoint_dict, data_fingerprint, fault_orders
 
 ENVELOPE = "envelope"
 """The method's name (model name in its checkpoint, a method of `diagnosis benchmark`)."""
@@ -114,12 +114,6 @@ NOT_TRAINED = f"{ENVELOPE}: no weights to train; diagnosis envelope sets its thr
 
 def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
-
-
-def fault_orders(geometry: BearingGeometry) -> dict[str, float]:
-    """BPFO, BPFI, BSF and FTF of `geometry` in orders (multiples of the shaft speed)."""
-    rates = characteristic_frequencies(geometry, 1.0)
-    return {name: float(rates[name]) for name in ("bpfo", "bpfi", "bsf", "ftf")}
 
 
 def _subtract(segments: list[list[float]], low: float, high: float) -> list[list[float]]:
@@ -386,12 +380,12 @@ class EnvelopeClassifier(Classifier):
 
     def _check_dataset(self, dataset: WindowDataset) -> None:
         check_rpm(dataset)
-        orders = fault_orders(dataset.metadata.bearing)
-        if not np.allclose(list(orders.values()), list(self.config["orders"].values())):
-            raise ValueError(
-                f"{dataset.path}: bearing with fault orders {orders} differs from the model's "
-                f"{self.config['bearing']} ({self.config['orders']})"
-            )
+        bearing = {"name": self.config["bearing"], "orders": self.config["orders"]}
+        model = f"the {ENVELOPE} model" if self.path is None else str(self.path)
+        fs = self.input_config["fs"]
+        mismatch = bearing_mismatch(model, bearing, fs, dataset.path, dataset.metadata)
+        if mismatch is not None:  # its lines are the bearing's: nothing else can be scored
+            raise ValueError(mismatch)
 
     def with_background(self, dataset: WindowDataset) -> EnvelopeClassifier:
         """This model with thresholds from the healthy windows of `dataset` (every window

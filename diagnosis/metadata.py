@@ -1,9 +1,11 @@
-"""A model's checkpoint dict without its weights, and the fingerprint of its training file.
+"""A model's checkpoint dict without its weights, the fingerprint of its training file, and
+the checks of a file against what the model was made for.
 
 `checkpoint_dict` is what every `diagnosis.estimators.Classifier` carries as ``meta`` and
 `diagnosis.checkpoint` writes beside the weights (its keys: `diagnosis.checkpoint`);
-`data_fingerprint` identifies a dataset file in it. Below the estimators and the envelope
-method, which make the dict, and the checkpoint files, which store it.
+`data_fingerprint` identifies a dataset file in it, `bearing_record` the bearing, and
+`bearing_mismatch` compares that with a file's. Below the estimators and the envelope method,
+which make the dict, and the checkpoint files, which store it.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen import __version__
+from datagen.geometry import BearingGeometry, characteristic_frequencies
 from datagen.io import Dataset, read_dataset
 
 FORMAT = "bearingsim-diagnosis-model"
@@ -53,3 +56,47 @@ def checkpoint_dict(
         "training": dict(training),
         "data": dict(data),
     }
+
+
+def fault_orders(geometry: BearingGeometry) -> dict[str, float]:
+    """BPFO, BPFI, BSF and FTF of `geometry` in orders (multiples of the shaft speed)."""
+    rates = characteristic_frequencies(geometry, 1.0)
+    return {name: float(rates[name]) for name in ("bpfo", "bpfi", "bsf", "ftf")}
+
+
+def bearing_record(geometry: BearingGeometry) -> dict:
+    """The checkpoint's ``bearing``: the training file's bearing by name and `fault_orders`,
+    the orders its fault lines lie at in every window the model saw."""
+    return {"name": geometry.name, "orders": fault_orders(geometry)}
+
+
+def bearing_mismatch(model: str, bearing: dict, fs: float, data: str | Path, meta: Dataset):
+    """The message where dataset file `data` (metadata `meta`) holds a bearing of other fault
+    orders than `bearing` (a `bearing_record`) of `model` (its name in the message) at the
+    model's rate `fs` Hz, naming both bearings and rates; None where the orders agree (a rate
+    that differs is resampled, `diagnosis.resampling`)."""
+    orders = fault_orders(meta.bearing)
+    trained = bearing["orders"]
+    if np.allclose([orders[name] for name in trained], list(trained.values())):
+        return None
+    return (
+        f"{model} was made for bearing {bearing['name']} at {fs:g} Hz; {data} is bearing "
+        f"{meta.bearing.name} at {meta.fs:g} Hz, whose fault lines lie at other orders (BPFO "
+        f"{orders['bpfo']:.3f}, not {trained['bpfo']:.3f})"
+    )
+
+
+OTHER_BEARING = "--other-bearing"
+"""The option of evaluate, predict and transfer that scores a neural model on a file of
+another bearing, with a warning (docs/diagnosis.md)."""
+
+
+def bearing_warning(mismatch: str | None, allowed: bool) -> str | None:
+    """The warning of a `bearing_mismatch` message where `allowed` (OTHER_BEARING given);
+    None where there is no mismatch. Raises ValueError with the message otherwise: a neural
+    model reads another bearing's fault lines at orders it never saw them at."""
+    if mismatch is None:
+        return None
+    if not allowed:
+        raise ValueError(f"{mismatch}; {OTHER_BEARING} scores it anyway (a study, not a diagnosis)")
+    return f"warning: {mismatch}: scored as {OTHER_BEARING} asks"

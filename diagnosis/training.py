@@ -39,7 +39,7 @@ from .data import WindowDataset, read_metadata, split
 from .distributed import World, process_group
 from .estimators import Classifier, classifier_class
 from .fitting import Log
-from .metadata import checkpoint_dict, data_fingerprint
+from .metadata import bearing_record, checkpoint_dict, data_fingerprint
 from .metrics import DEFAULT_BANDS, dataset_report
 from .plots import plot_training_curve
 from .reports import write_json
@@ -190,8 +190,8 @@ def training_meta(
     """The checkpoint dict (no weights) of a `classifier` trained on `train_set` of file
     `data` (metadata `meta`, None: read here) with `config` (windows resolved to points);
     `given` is the config as given (window and hop in the user's units), the run's training
-    record."""
-    return checkpoint_dict(
+    record. Its ``bearing`` is the file's (`bearing_record`)."""
+    checkpoint = checkpoint_dict(
         model_name=config.model,
         model_config=classifier.model_config(config, train_set),
         label_names=train_set.label_names,
@@ -199,6 +199,7 @@ def training_meta(
         training=given.to_dict(),
         data=data_fingerprint(data, meta),
     )
+    return {**checkpoint, "bearing": bearing_record(train_set.metadata.bearing)}
 
 
 def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log_to_stderr):

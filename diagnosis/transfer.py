@@ -72,7 +72,7 @@ from .finetune import (
 from .fitting import Log
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
-from .metadata import data_fingerprint
+from .metadata import bearing_mismatch, bearing_record, bearing_warning, data_fingerprint
 from .metrics import DEFAULT_BANDS, dataset_report
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
@@ -557,6 +557,7 @@ def transfer(
     config: TransferConfig,
     log: Log = log_to_stderr,
     groups: GroupTable | None = None,
+    other_bearing: bool = False,
 ) -> dict:
     """Train on `source`, adapt by `config.method`, score on `target` and write the run
     directory `out` (module docstring): what ``diagnosis transfer`` runs.
@@ -576,6 +577,9 @@ def transfer(
     groups
         A table of the target's recordings (`diagnosis.groups.read_groups`): the report then
         has ``by_group``.
+    other_bearing
+        Whether a target of another bearing than the source's is scored (with a warning)
+        rather than refused (`diagnosis.metadata.bearing_warning`).
 
     Returns
     -------
@@ -610,6 +614,15 @@ def transfer(
     check_split_classes(source, train_samples, val_samples, log, source_meta)
     train_set = window_dataset(source, training, train_samples, source_meta)
     val_set = window_dataset(source, training, val_samples, source_meta)
+    mismatch = bearing_mismatch(
+        f"the model of --source {source}",
+        bearing_record(source_meta.bearing),
+        train_set.fs,
+        target,
+        target_meta,
+    )
+    warnings = [bearing_warning(mismatch, other_bearing)]
+    warnings.append(missing_band(target, target_meta.fs, train_set.fs))
     background = background_samples(source_meta, target)
     target_set = WindowDataset(
         target,
@@ -617,9 +630,9 @@ def transfer(
         meta=target_meta,
         **train_set.input_config,
     )
-    band_warning = missing_band(target, target_meta.fs, train_set.fs)
-    if band_warning is not None:
-        log(band_warning)
+    for warning in warnings:
+        if warning is not None:
+            log(warning)
     if background.size:
         log(
             f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "

@@ -471,3 +471,28 @@ def test_a_model_of_a_higher_rate_warns_of_the_band_the_data_lacks(small, tmp_pa
         ) in capsys.readouterr().err
     assert diagnosis(["predict", "--model", str(tmp_path / "run"), "--data", str(fast)]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_a_neural_model_of_another_bearing_is_refused_unless_asked(
+    network, small, tmp_path, capsys
+):
+    """Before: a model trained on one bearing scored a file of another without a word."""
+    data = read_dataset(small)
+    other = tmp_path / "6203.h5"
+    write_dataset(
+        other,
+        data.signals,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=data.conditions,
+        config_toml=data.config,
+        bearing=bearing("6203"),
+    )
+    trained = f"{network / TORCH_FILE} was made for bearing {data.bearing.name} at 12000 Hz"
+    for command in ("evaluate", "predict"):
+        argv = [command, "--model", network, "--data", other]
+        refused(diagnosis, argv, capsys, trained, f"{other} is bearing 6203-2RS at 12000 Hz")
+        assert diagnosis([str(arg) for arg in argv] + ["--other-bearing"]) == 0
+        assert f"warning: {trained}" in capsys.readouterr().err

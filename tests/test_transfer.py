@@ -14,6 +14,7 @@ from scipy.signal import iirpeak, lfilter
 import diagnosis.data
 import diagnosis.groups
 import diagnosis.metadata
+from datagen.geometry import bearing
 from datagen.io import read_dataset, write_dataset
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.config import TrainConfig
@@ -579,3 +580,27 @@ def test_a_source_of_a_higher_rate_warns_of_the_band_the_target_lacks(train_file
         f"warning: {train_file} is sampled at 12000 Hz, the model at 24000 Hz: the file holds "
         "nothing from 6000 to 12000 Hz"
     ) in stderr
+
+
+def test_a_target_of_another_bearing_is_refused_unless_asked(train_file, tmp_path):
+    """Before: a source of one bearing was trained and scored on a target of another."""
+    data = read_dataset(train_file)
+    other = tmp_path / "6203.h5"
+    write_dataset(
+        other,
+        data.signals,
+        fs=data.fs,
+        labels=data.labels,
+        label_names=data.label_names,
+        channels=data.channels,
+        conditions=data.conditions,
+        config_toml=data.config,
+        bearing=bearing("6203"),
+    )
+    argv = ["transfer", "--source", train_file, "--target", other, "--out", tmp_path / "run"]
+    trained = f"the model of --source {train_file} was made for bearing {data.bearing.name}"
+    status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
+    assert status == 2 and not (tmp_path / "run").exists()
+    assert trained in stderr and f"{other} is bearing 6203-2RS at 12000 Hz" in stderr
+    status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN, "--other-bearing"])
+    assert status == 0 and f"warning: {trained}" in stderr, stderr
