@@ -25,7 +25,8 @@ The dict (``FORMAT``, version ``FORMAT_VERSION``):
   config): ``WindowDataset(path, **input)`` prepares any file for the model;
 - ``training``: the hyper-parameters (`diagnosis.training.TrainConfig` as a dict), the
   window and hop as given (e.g. "10rev"; ``input`` holds the points they resolved to);
-- ``data``: the training file's fingerprint (`data_fingerprint`);
+- ``data``: the training file's fingerprint (`data_fingerprint`), and its healthy-baseline
+  record (``healthy_baseline``, `datagen.baseline`) where it has one;
 - ``bearing``: the training file's bearing (`diagnosis.metadata.bearing_record`: name and
   fault orders), which evaluate, predict and transfer compare with the data's (none in a file
   written before, or in a model.json: its config holds them);

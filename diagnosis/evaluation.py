@@ -7,12 +7,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from datagen.baseline import BASELINE_ATTR
+
 from .checkpoint import load_checkpoint
+from .data import read_metadata
 from .estimators import Classifier
+from .fitting import Log
 from .groups import GroupTable, recording_groups
+from .metadata import built_on
 from .metrics import DEFAULT_BANDS, dataset_report
+from .training import log_to_stderr
 
 
 def evaluate(
@@ -23,6 +30,7 @@ def evaluate(
     groups: GroupTable | None = None,
     batch_size: int = 256,
     device: str | torch.device = "cpu",
+    log: Log = log_to_stderr,
 ) -> dict:
     """Score a trained model on a labelled dataset file: what ``diagnosis evaluate`` runs.
 
@@ -43,6 +51,8 @@ def evaluate(
         Windows per forward pass of a neural model.
     device
         Where a neural model runs (``"cpu"``, ``"cuda"``).
+    log
+        Where the warning goes that names the samples kept out of the scores.
 
     Returns
     -------
@@ -51,6 +61,9 @@ def evaluate(
         ``false_alarm_rate``, ``accuracy``, ``macro_f1``, ``per_class``, ``confusion``,
         ``by_condition``, ``by_group``, and ``recordings`` (the same scores of one decision
         per recording, the mean probability of its windows); `format_report` prints it.
+        Where the model's training file was built on samples of `data` (the healthy-baseline
+        mode, `datagen.baseline`: the checkpoint's ``data`` records them), those are not
+        scored, and ``excluded`` lists them (``samples``, ``windows``, ``reason``).
 
     Raises
     ------
@@ -61,6 +74,28 @@ def evaluate(
     """
     target_groups = None if groups is None else recording_groups(groups, data)
     trained = model if isinstance(model, Classifier) else load_checkpoint(model)
-    dataset = trained.dataset(data)
+    files = trained.meta["data"].get("members", [trained.meta["data"]])  # an ensemble's: each
+    used = built_on([file.get(BASELINE_ATTR) for file in files], data)
+    scored = None
+    if used.size:
+        scored = np.setdiff1d(np.arange(read_metadata(data).shape[0]), used)
+        if not scored.size:
+            raise ValueError(
+                f"{data}: every sample is a healthy segment the model's training file was built "
+                "on: none is left to score"
+            )
+        excluded = {
+            "samples": used.tolist(),
+            "windows": len(trained.dataset(data, samples=used)),
+            "reason": "healthy segments the model's training file was built on",
+        }
+        log(
+            f"warning: {data}: samples {', '.join(map(str, used))} ({excluded['windows']} "
+            f"windows) are the {excluded['reason']}: not scored"
+        )
+    dataset = trained.dataset(data, samples=scored)
     proba = trained.predict_proba(dataset, batch_size=batch_size, device=device)
-    return dataset_report(dataset, proba, trained.label_names, bands, target_groups)
+    report = dataset_report(dataset, proba, trained.label_names, bands, target_groups)
+    if used.size:
+        report["excluded"] = excluded
+    return report

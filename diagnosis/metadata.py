@@ -4,8 +4,9 @@ the checks of a file against what the model was made for.
 `checkpoint_dict` is what every `diagnosis.estimators.Classifier` carries as ``meta`` and
 `diagnosis.checkpoint` writes beside the weights (its keys: `diagnosis.checkpoint`);
 `data_fingerprint` identifies a dataset file in it, `bearing_record` the bearing, and
-`bearing_mismatch` compares that with a file's. Below the estimators and the envelope method,
-which make the dict, and the checkpoint files, which store it.
+`bearing_mismatch` compares that with a file's. `built_on` gives the samples of a file that a
+healthy-baseline training file was built from (`datagen.baseline`). Below the estimators and
+the envelope method, which make the dict, and the checkpoint files, which store it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from datagen import __version__
 from datagen.geometry import BearingGeometry, characteristic_frequencies
-from datagen.io import Dataset, read_dataset
+from datagen.io import Dataset, file_sha256, read_dataset
 
 FORMAT = "bearingsim-diagnosis-model"
 FORMAT_VERSION = 1
@@ -100,3 +101,13 @@ def bearing_warning(mismatch: str | None, allowed: bool) -> str | None:
     if not allowed:
         raise ValueError(f"{mismatch}; {OTHER_BEARING} scores it anyway (a study, not a diagnosis)")
     return f"warning: {mismatch}: scored as {OTHER_BEARING} asks"
+
+
+def built_on(records, data: str | Path) -> np.ndarray:
+    """The sorted samples of dataset file `data` that healthy-baseline files were built on:
+    the union over `records` (each a `datagen.baseline.BASELINE_ATTR` record or None) of
+    those whose ``sha256`` is the file's; empty where none is."""
+    records = [record for record in records if record is not None]
+    sha256 = file_sha256(data) if records else None
+    used = {sample for r in records if r["sha256"] == sha256 for sample in r["samples"]}
+    return np.array(sorted(used), dtype=np.int64)

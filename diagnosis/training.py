@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from datagen.baseline import BASELINE_ATTR, baseline_samples
 from datagen.io import Dataset
 
 from .checkpoint import save_checkpoint
@@ -190,16 +191,21 @@ def training_meta(
     """The checkpoint dict (no weights) of a `classifier` trained on `train_set` of file
     `data` (metadata `meta`, None: read here) with `config` (windows resolved to points);
     `given` is the config as given (window and hop in the user's units), the run's training
-    record. Its ``bearing`` is the file's (`bearing_record`)."""
+    record. Its ``bearing`` is the file's (`bearing_record`), and its ``data`` holds the
+    file's healthy-baseline record (`datagen.baseline.BASELINE_ATTR`) where it has one, so
+    that the real samples it was built on are known wherever the model is scored."""
+    trained_on = train_set.metadata
+    baseline = baseline_samples(trained_on.attrs)
+    extra = {} if baseline is None else {BASELINE_ATTR: baseline}
     checkpoint = checkpoint_dict(
         model_name=config.model,
         model_config=classifier.model_config(config, train_set),
         label_names=train_set.label_names,
         input_config=train_set.input_config,
         training=given.to_dict(),
-        data=data_fingerprint(data, meta),
+        data={**data_fingerprint(data, meta), **extra},
     )
-    return {**checkpoint, "bearing": bearing_record(train_set.metadata.bearing)}
+    return {**checkpoint, "bearing": bearing_record(trained_on.bearing)}
 
 
 def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log_to_stderr):

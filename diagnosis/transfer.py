@@ -72,7 +72,7 @@ from .finetune import (
 from .fitting import Log
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
-from .metadata import bearing_mismatch, bearing_record, bearing_warning, data_fingerprint
+from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
 from .metrics import DEFAULT_BANDS, dataset_report
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
@@ -537,10 +537,7 @@ def background_samples(source_meta: Dataset, target: Path) -> np.ndarray:
     """The target samples that the healthy-baseline source file (metadata `source_meta`) is
     built on (`datagen.baseline`, its `BASELINE_ATTR` record) where `target` is that very file
     (same sha256); empty otherwise."""
-    record = baseline_samples(source_meta.attrs)
-    if record is None or record["sha256"] != file_sha256(target):
-        return np.array([], dtype=np.int64)
-    return np.array(sorted(record["samples"]), dtype=np.int64)
+    return built_on([baseline_samples(source_meta.attrs)], target)
 
 
 def _target_samples(target_meta: Dataset, excluded: np.ndarray) -> np.ndarray | None:
@@ -621,12 +618,16 @@ def transfer(
         target,
         target_meta,
     )
-    warnings = [bearing_warning(mismatch, other_bearing)]
-    warnings.append(missing_band(target, target_meta.fs, train_set.fs))
+    warnings = [
+        bearing_warning(mismatch, other_bearing),
+        missing_band(target, target_meta.fs, train_set.fs),
+    ]
     background = background_samples(source_meta, target)
+    same = file_sha256(source) == file_sha256(target)  # else its training windows are scored
+    trained_on = train_samples if same else np.array([], dtype=np.int64)
     target_set = WindowDataset(
         target,
-        samples=_target_samples(target_meta, background),
+        samples=_target_samples(target_meta, np.union1d(background, trained_on)),
         meta=target_meta,
         **train_set.input_config,
     )
@@ -637,6 +638,12 @@ def transfer(
         log(
             f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "
             f"segments {source.name} is built on: kept out of adaptation and test"
+        )
+    if trained_on.size:
+        log(
+            f"warning: {target} is the source file: its {trained_on.size} training samples "
+            f"({len(train_set)} windows) kept out of adaptation and test, its "
+            f"{val_samples.size} validation samples scored"
         )
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if method.unsupervised and len(target_set) < 2:
@@ -728,6 +735,7 @@ def transfer(
             "adaptation_windows": len(target_set) if method.unsupervised else 0,
             "classes_without_windows": untested,
             "background_samples": background.tolist(),
+            **({"source_training_samples": trained_on.tolist()} if trained_on.size else {}),
         },
         "source_only_balanced_accuracy": source_only_report["balanced_accuracy"],
         "source_only_accuracy": source_only_report["accuracy"],

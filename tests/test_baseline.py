@@ -263,3 +263,29 @@ def test_transfer_keeps_the_background_segments_out_of_its_test_set(tmp_path, on
     assert metrics["test"]["background_samples"] == record["samples"]
     assert not set(metrics["test"]["samples"]) & set(record["samples"])
     assert set(record["held_out"]) <= set(metrics["test"]["samples"])
+
+
+@pytest.mark.slow
+def test_evaluate_leaves_out_the_segments_the_training_file_was_built_on(tmp_path, capsys):
+    """Before: evaluate scored the real healthy segments the model's training file is made of."""
+    from diagnosis.cli import main as diagnosis
+
+    real = write_real(tmp_path / "real.h5", healthy_recordings=(4,), seconds=4.0)
+    source = tmp_path / "sim.h5"
+    status, _, stderr = generate(options(real, source, "--samples", "16"))
+    assert status == 0, stderr
+    used = json.loads(read_dataset(source).attrs[BASELINE_ATTR])["samples"]
+    run, report = tmp_path / "rf", tmp_path / "report.json"
+    train = ["train", "--data", source, "--out", run, "--model", "rf", "--window", 2048]
+    assert diagnosis([str(arg) for arg in train]) == 0
+    capsys.readouterr()
+    evaluate = ["evaluate", "--model", run, "--data", real, "--report", report]
+    assert diagnosis([str(arg) for arg in evaluate]) == 0
+    excluded = json.loads(report.read_text())["excluded"]
+    windows = 5 * len(used)  # 5 windows of 2048 points in a 1 s sample
+    assert excluded["samples"] == used and excluded["windows"] == windows
+    assert json.loads(report.read_text())["per_class"]["healthy"]["support"] == 5 * (4 - 2)
+    assert (
+        f"warning: {real}: samples {', '.join(map(str, used))} ({windows} windows) are the "
+        "healthy segments the model's training file was built on: not scored"
+    ) in capsys.readouterr().err

@@ -4,6 +4,7 @@ model there; finetune keeps its labelled recordings out of the test set; classes
 name; input errors (exit status 2, nothing written)."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -604,3 +605,19 @@ def test_a_target_of_another_bearing_is_refused_unless_asked(train_file, tmp_pat
     assert trained in stderr and f"{other} is bearing 6203-2RS at 12000 Hz" in stderr
     status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN, "--other-bearing"])
     assert status == 0 and f"warning: {trained}" in stderr, stderr
+
+
+def test_a_target_that_is_the_source_is_scored_on_its_validation_samples_only(train_file, tmp_path):
+    """Before: the source's training windows were scored as target windows, without a word."""
+    lines = []
+    training = replace(TRAINING, epochs=1)
+    config = TransferConfig("none", training=training, members=1)
+    metrics = transfer(train_file, train_file, tmp_path / "run", config, log=lines.append)
+    trained = metrics["source"]["train_samples"]
+    assert metrics["test"]["source_training_samples"] == trained
+    assert metrics["test"]["samples"] == metrics["source"]["validation_samples"]
+    warning = (
+        f"warning: {train_file} is the source file: its {len(trained)} training samples "
+        f"({metrics['source']['train_windows']} windows) kept out of adaptation and test"
+    )
+    assert any(line.startswith(warning) for line in lines), lines
