@@ -419,6 +419,7 @@ class EnvelopeClassifier(Classifier):
                 thresholds[family] = self.model[family] * scale
         record = {
             "file": dataset.path.name,
+            "sha256": file_sha256(dataset.path),  # evaluate leaves these samples out of its scores
             "samples": dataset.samples.tolist(),
             "windows": len(dataset),
             "median": dict(zip(FAMILIES, np.median(values, axis=0).tolist(), strict=True)),
@@ -427,6 +428,13 @@ class EnvelopeClassifier(Classifier):
         config["threshold"]["background"] = record
         meta = {**self.meta, "model": {"name": ENVELOPE, "config": config}}
         return type(self)(meta, thresholds, self.path, log=self.log)
+
+    @property
+    def made_from(self):
+        """The background its thresholds were set from (`with_background`'s record, whose
+        sha256 a model.json written before lacks), if any."""
+        background = self.config["threshold"]["background"]
+        return [] if background is None else [background]
 
     @classmethod
     def model_config(cls, config, dataset):

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from datagen.baseline import BASELINE_ATTR
 from datagen.io import Dataset
 
 from .classical import (
@@ -111,6 +112,15 @@ class Classifier(ABC):
     @property
     def input_config(self) -> dict:
         return self.meta["input"]
+
+    @property
+    def made_from(self) -> list[dict]:
+        """The records of the real samples the model was made from, each with the ``sha256``
+        of their file and their ``samples`` (`diagnosis.metadata.built_on` reads them): the
+        healthy-baseline records of its training files (the checkpoint's ``data``, an
+        ensemble's per member)."""
+        files = self.meta["data"].get("members", [self.meta["data"]])
+        return [file[BASELINE_ATTR] for file in files if BASELINE_ATTR in file]
 
     def dataset(self, path: str | Path, samples=None, meta: Dataset | None = None) -> WindowDataset:
         """The windows of dataset file `path` as the model reads them.

@@ -10,8 +10,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from datagen.baseline import BASELINE_ATTR
-
 from .checkpoint import load_checkpoint
 from .data import read_metadata
 from .estimators import Classifier
@@ -61,9 +59,10 @@ def evaluate(
         ``false_alarm_rate``, ``accuracy``, ``macro_f1``, ``per_class``, ``confusion``,
         ``by_condition``, ``by_group``, and ``recordings`` (the same scores of one decision
         per recording, the mean probability of its windows); `format_report` prints it.
-        Where the model's training file was built on samples of `data` (the healthy-baseline
-        mode, `datagen.baseline`: the checkpoint's ``data`` records them), those are not
-        scored, and ``excluded`` lists them (``samples``, ``windows``, ``reason``).
+        Where the model was made from samples of `data` (`Classifier.made_from`: those a
+        healthy-baseline training file was built on, `datagen.baseline`, or the envelope's
+        background), those are not scored, and ``excluded`` lists them (``samples``,
+        ``windows``, ``reason``).
 
     Raises
     ------
@@ -74,20 +73,19 @@ def evaluate(
     """
     target_groups = None if groups is None else recording_groups(groups, data)
     trained = model if isinstance(model, Classifier) else load_checkpoint(model)
-    files = trained.meta["data"].get("members", [trained.meta["data"]])  # an ensemble's: each
-    used = built_on([file.get(BASELINE_ATTR) for file in files], data)
+    used = built_on(trained.made_from, data)
     scored = None
     if used.size:
         scored = np.setdiff1d(np.arange(read_metadata(data).shape[0]), used)
         if not scored.size:
             raise ValueError(
-                f"{data}: every sample is a healthy segment the model's training file was built "
-                "on: none is left to score"
+                f"{data}: every sample is a healthy segment the model was made from: none is "
+                "left to score"
             )
         excluded = {
             "samples": used.tolist(),
             "windows": len(trained.dataset(data, samples=used)),
-            "reason": "healthy segments the model's training file was built on",
+            "reason": "healthy segments the model was made from",
         }
         log(
             f"warning: {data}: samples {', '.join(map(str, used))} ({excluded['windows']} "

@@ -104,10 +104,11 @@ def bearing_warning(mismatch: str | None, allowed: bool) -> str | None:
 
 
 def built_on(records, data: str | Path) -> np.ndarray:
-    """The sorted samples of dataset file `data` that healthy-baseline files were built on:
-    the union over `records` (each a `datagen.baseline.BASELINE_ATTR` record or None) of
-    those whose ``sha256`` is the file's; empty where none is."""
+    """The sorted samples of dataset file `data` that a model or file was built on: the union
+    over `records` (each None or a dict of ``samples`` and the ``sha256`` of their file, e.g.
+    a `datagen.baseline.BASELINE_ATTR` record) of those whose ``sha256`` is the file's; empty
+    where none is."""
     records = [record for record in records if record is not None]
     sha256 = file_sha256(data) if records else None
-    used = {sample for r in records if r["sha256"] == sha256 for sample in r["samples"]}
+    used = {sample for r in records if r.get("sha256") == sha256 for sample in r["samples"]}
     return np.array(sorted(used), dtype=np.int64)

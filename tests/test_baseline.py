@@ -287,5 +287,5 @@ def test_evaluate_leaves_out_the_segments_the_training_file_was_built_on(tmp_pat
     assert json.loads(report.read_text())["per_class"]["healthy"]["support"] == 5 * (4 - 2)
     assert (
         f"warning: {real}: samples {', '.join(map(str, used))} ({windows} windows) are the "
-        "healthy segments the model's training file was built on: not scored"
+        "healthy segments the model was made from: not scored"
     ) in capsys.readouterr().err

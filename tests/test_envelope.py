@@ -289,3 +289,20 @@ def test_an_edited_threshold_is_refused_naming_the_file(tmp_path, capsys):
     path.write_text(json.dumps(content, indent=2))
     assert quiet(load_checkpoint(run)).model["outer"] == content["thresholds"]["outer"]
     assert f"warning: {path}: no checkpoint_sha256" in capsys.readouterr().err
+
+
+def test_evaluate_leaves_out_the_background_windows_the_thresholds_came_from(tmp_path, capsys):
+    """Before: evaluate on the --background file scored the windows its thresholds were set
+    from (the envelope command itself keeps them out)."""
+    noise_file = gaussian_noise(tmp_path / "noise.h5", 40)
+    out, report = tmp_path / "run", tmp_path / "report.json"
+    args = ["--data", str(noise_file), "--background", str(noise_file), "--out", str(out)]
+    assert main(["envelope", *args, "--false-alarm", "0.05"]) == 0
+    capsys.readouterr()
+    argv = ["evaluate", "--model", str(out), "--data", str(noise_file), "--report", str(report)]
+    assert main(argv) == 0
+    evaluated = json.loads(report.read_text())
+    excluded = evaluated.pop("excluded")
+    assert excluded["samples"] == list(range(20)) and excluded["windows"] == 40  # 2 a sample
+    assert evaluated == json.loads((out / "metrics.json").read_text())["report"]
+    assert f"warning: {noise_file}: samples 0, 1, 2, 3" in capsys.readouterr().err
