@@ -574,7 +574,8 @@ def test_a_source_of_a_higher_rate_warns_of_the_band_the_target_lacks(train_file
         config_toml=data.config,
         bearing=data.bearing,
     )
-    argv = ["transfer", "--source", fast, "--target", train_file, "--out", tmp_path / "run"]
+    argv = ["transfer", "--source", fast, "--target", train_file, "--method", "none"]
+    argv += ["--out", tmp_path / "run"]
     status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
     assert status == 0, stderr
     assert (
@@ -598,7 +599,8 @@ def test_a_target_of_another_bearing_is_refused_unless_asked(train_file, tmp_pat
         config_toml=data.config,
         bearing=bearing("6203"),
     )
-    argv = ["transfer", "--source", train_file, "--target", other, "--out", tmp_path / "run"]
+    argv = ["transfer", "--source", train_file, "--target", other, "--method", "none"]
+    argv += ["--out", tmp_path / "run"]
     trained = f"the model of --source {train_file} was made for bearing {data.bearing.name}"
     status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
     assert status == 2 and not (tmp_path / "run").exists()
