@@ -119,10 +119,10 @@ class TransferConfig:
     Parameters
     ----------
     method : str
-        One of `TRANSFER_METHODS` (default ``none``, the best measured on the development
-        rigs, docs/experiments.md): ``none`` (the source-only model), ``adabn``, ``coral``,
-        ``mmd``, ``dann`` (unsupervised, on the unlabelled target windows) or ``finetune``
-        (on `target_labels` labelled target windows per class); module docstring.
+        One of `TRANSFER_METHODS` (default ``selftrain``, chosen by the development-set rule,
+        docs/experiments.md V9): ``none`` (the source-only model), ``adabn``, ``coral``,
+        ``mmd``, ``dann``, ``selftrain`` (unsupervised, on the unlabelled target windows) or
+        ``finetune`` (on `target_labels` labelled target windows per class); module docstring.
     training : TrainConfig
         The source training, of a neural model (`channels` None: the channels both files
         have, in the source's order).
@@ -152,7 +152,7 @@ class TransferConfig:
         are averaged into one model (a seed ensemble, `diagnosis.checkpoint.
         ensemble_checkpoint`), which is scored and saved. Default 3: on the development rigs
         it raised the balanced accuracy and the healthy recall over one model
-        (docs/experiments.md, V8).
+        (docs/experiments.md, V8 and V9).
 
     Raises
     ------
@@ -172,7 +172,7 @@ class TransferConfig:
        2016: ``dann``.
     """
 
-    method: str = "none"
+    method: str = "selftrain"
     training: TrainConfig = field(default_factory=TrainConfig)
     target_labels: int | None = None
     adapt_weight: float = 1.0
