@@ -70,7 +70,7 @@ from .groups import read_groups, recording_groups
 from .importcli import add_import, input_errors
 from .metrics import DEFAULT_BANDS, dataset_report, recording_decisions
 from .models import MODELS
-from .plots import plot_confusion
+from .plots import plot_confusion, plot_recordings, recording_plot_names
 from .reports import format_report, prediction_rows, recording_rows, split_warning, write_json
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
@@ -439,7 +439,7 @@ def _add_predict(commands) -> None:
         "rate), the file's label, the predicted label and one probability per model class; "
         "with --per-recording one row per recording instead: its id, windows, label, the "
         "class of the highest mean probability and the mean probabilities. Printed as a "
-        "table, or written as CSV with --out.",
+        "table, or written as CSV with --out; --plots draws each recording's evidence.",
     )
     _model_options(parser)
     parser.add_argument("--out", type=Path, help="CSV file (default: print a table)")
@@ -449,16 +449,27 @@ def _add_predict(commands) -> None:
         help="one row per recording (condition 'recording'; without it, per sample): the mean "
         "probabilities of its windows",
     )
+    parser.add_argument(
+        "--plots",
+        type=Path,
+        metavar="DIR",
+        help="with --per-recording: one PNG per recording in DIR (created if missing): its "
+        "squared envelope spectrum in orders with BPFO, BPFI, 2xBSF and their sidebands "
+        "marked, the verdict, the model's mean probabilities and the envelope's line "
+        "statistics (the file needs the condition rpm)",
+    )
     overwrite_option(parser)
     parser.set_defaults(run=_predict)
 
 
 def _predict(args: argparse.Namespace) -> int:
-    check_outputs(
-        [("--out", args.out)],
-        [*_model_inputs("--model", args.model), ("--data", args.data)],
-        args.overwrite,
-    )
+    inputs = [*_model_inputs("--model", args.model), ("--data", args.data)]
+    check_outputs([("--out", args.out)], inputs, args.overwrite)
+    if args.plots is not None:
+        if not args.per_recording:
+            raise UsageError("--plots draws recordings: give --per-recording too")
+        if args.plots.exists() and not args.plots.is_dir():
+            raise UsageError(f"--plots {str(args.plots)!r} is a file; expected a directory")
     trained, device = _loaded_model(args)
     with input_errors():
         dataset = trained.dataset(args.data)
@@ -470,6 +481,8 @@ def _predict(args: argparse.Namespace) -> int:
             print(split_warning(decisions.split), file=sys.stderr)
         header, rows = recording_rows(decisions, dataset.label_names, trained.label_names)
         written = f"{len(rows)} {header[0]}s of {len(dataset)} windows"
+        if args.plots is not None:
+            _plot_recordings(args, inputs, dataset, decisions, trained.label_names)
     else:
         header, rows = prediction_rows(dataset, proba, trained.label_names)
         written = f"{len(rows)} windows"
@@ -485,6 +498,17 @@ def _predict(args: argparse.Namespace) -> int:
         writer.writerows(rows)
     print(f"wrote {args.out}: {written}", file=sys.stderr)
     return 0
+
+
+def _plot_recordings(args, inputs, dataset, decisions, model_labels) -> None:
+    """predict --plots: one picture per recording, refused where one would replace a file."""
+    names = recording_plot_names(decisions, dataset.label_names)
+    paths = [args.plots / name for name in names]
+    args.plots.mkdir(exist_ok=True)
+    check_outputs([("--plots", path) for path in paths], inputs, args.overwrite)
+    with input_errors():
+        plot_recordings(dataset, decisions, model_labels, paths)
+    print(f"wrote {len(paths)} pictures into {args.plots}", file=sys.stderr)
 
 
 def _add_ensemble(commands) -> None:

@@ -234,12 +234,17 @@ def null_median(cells) -> float:
     return analytic_threshold(cells, 0.5)
 
 
-def family_statistics(spectra: np.ndarray, order_axis: np.ndarray, lines: dict) -> np.ndarray:
-    """[len(FAMILIES)] statistics T of one window's spectra [C, n_bins] at `order_axis`
-    (module docstring): heights over the local floor, largest over the channels."""
+def floor_heights(spectra: np.ndarray, order_axis: np.ndarray) -> np.ndarray:
+    """One window's spectra [C, n_bins] at `order_axis` in units of their local floor (the
+    running median over +/- FLOOR_ORDERS, module docstring)."""
     step = order_axis[1] - order_axis[0]
     floor = median_filter(spectra, size=(1, 2 * round(FLOOR_ORDERS / step) + 1), mode="nearest")
-    heights = spectra / np.where(floor > 0, floor, 1.0)
+    return spectra / np.where(floor > 0, floor, 1.0)
+
+
+def family_statistics(heights: np.ndarray, order_axis: np.ndarray, lines: dict) -> np.ndarray:
+    """[len(FAMILIES)] statistics T of one window's `floor_heights` [C, n_bins] at
+    `order_axis` (module docstring), largest over the channels."""
     result = np.empty(len(FAMILIES))
     for f, family in enumerate(FAMILIES):
         terms = [heights[:, _searched(order_axis, line)].max(axis=1) for line in lines[family]]
@@ -344,18 +349,30 @@ class EnvelopeClassifier(Classifier):
     def config(self) -> dict:
         return self.meta["model"]["config"]
 
+    @property
+    def order_axis(self) -> np.ndarray:
+        """The orders of the front end's spectrum bins."""
+        front = self.config["front_end"]
+        return np.linspace(0.0, front["max_order"], front["n_bins"])
+
     def statistics(self, dataset: WindowDataset) -> np.ndarray:
         """[M, len(FAMILIES)] family statistics of the windows of `dataset` (raw windows, as
         `dataset()` gives them); warns (`log`) naming the recordings scored at the stated
         speed. Raises ValueError naming the file where it has no positive rpm, another
         bearing, or a window the front end cannot take."""
+        return self.evidence(dataset)[1]
+
+    def evidence(self, dataset: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
+        """(heights [M, n_bins]: each window's `floor_heights` at `order_axis`, largest over
+        the channels; its family statistics [M, len(FAMILIES)]), as `statistics`."""
         self._check_dataset(dataset)
         front = self.config["front_end"]
-        order_axis = np.linspace(0.0, front["max_order"], front["n_bins"])
+        order_axis = self.order_axis
         search = front["speed_search"]
         edge = math.inf if search is None else search * (1 - 1 / (SPEED_GRID - 1))
         stated = []
         result = np.empty((len(dataset), len(FAMILIES)))
+        heights = np.empty((len(dataset), order_axis.size))
         for i in range(len(dataset)):
             window = dataset[i][0].numpy().astype(np.float64)
             rpm = float(dataset.conditions["rpm"][i])
@@ -375,14 +392,16 @@ class EnvelopeClassifier(Classifier):
                 if speed.found:  # the comb's best fit at the search's edge: not trusted
                     spectra, _, _ = spectrum_at(speed_search=None)
                 stated.append(i)
-            result[i] = family_statistics(spectra, order_axis, self.config["lines"])
+            window_heights = floor_heights(spectra, order_axis)
+            heights[i] = window_heights.max(axis=0)
+            result[i] = family_statistics(window_heights, order_axis, self.config["lines"])
         if stated:
             self.log(
                 f"warning: {dataset.path}: {len(stated)} of {len(dataset)} windows scored at the "
                 f"stated speed (no shaft comb within +/- {100 * search:g} %, or at its edge): "
                 f"recordings {_recordings_text(dataset, stated)}"
             )
-        return result
+        return heights, result
 
     def _check_dataset(self, dataset: WindowDataset) -> None:
         check_rpm(dataset)
@@ -526,6 +545,32 @@ def envelope_model(
         )
     except ValueError as error:
         raise ValueError(f"{data}: {error}") from None
+
+
+def aligned_envelope(
+    dataset: WindowDataset, rpm: float | None = None, false_alarm: float = 0.01
+) -> tuple[EnvelopeClassifier, WindowDataset]:
+    """(the analytic envelope model, its raw windows) of the very windows of `dataset` (a
+    model's: its samples, window, hop, rate and channels), so that its line evidence sits
+    beside that model's predictions window by window; `rpm` and `false_alarm` as in
+    `envelope_model`. Raises ValueError naming the file where the windows do not align."""
+    meta = dataset.metadata
+    model = envelope_model(
+        dataset.path,
+        window=dataset.window,
+        hop=dataset.hop,
+        channels=dataset.channels,
+        fs=dataset.fs,
+        rpm=rpm,
+        false_alarm=false_alarm,
+        meta=meta,
+    )
+    raw = model.dataset(dataset.path, samples=np.unique(dataset.samples), meta=meta)
+    if not (
+        np.array_equal(raw.samples, dataset.samples) and np.array_equal(raw.starts, dataset.starts)
+    ):
+        raise ValueError(f"{dataset.path}: the envelope windows do not align with the model's")
+    return model, raw
 
 
 def healthy_background(

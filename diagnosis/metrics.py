@@ -239,6 +239,8 @@ class RecordingDecisions:
     """[R, K]: the mean of its windows' class probabilities."""
     split: list[int | float]
     """The ids of recordings whose windows carry several labels, one decision per label."""
+    members: np.ndarray
+    """[M] int64: the decision each window of the dataset belongs to (an index into `ids`)."""
 
 
 def recording_decisions(dataset: WindowDataset, proba: np.ndarray) -> RecordingDecisions:
@@ -263,6 +265,7 @@ def recording_decisions(dataset: WindowDataset, proba: np.ndarray) -> RecordingD
         windows=windows,
         proba=sums / windows[:, None],
         split=[plain_id(value) for value in recordings[labels_each > 1]],
+        members=inverse.astype(np.int64),
     )
 
 

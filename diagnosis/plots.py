@@ -6,6 +6,9 @@
 - `plot_benchmark`: accuracy vs added noise per method (``benchmark.png``);
 - `plot_embedding`: a 2-D PCA of the features of source and target windows
   (``embedding.png`` of transfer).
+- `plot_recording`: one recording's squared envelope spectrum in orders with the fault
+  lines marked, the verdict, the model's class probabilities and the envelope's line
+  statistics; `plot_recordings` draws one per recording (``predict --per-recording --plots``).
 
 They draw on a `matplotlib.figure.Figure` of their own (no pyplot: no global figure state,
 no backend to select). matplotlib is imported by each function, so that the commands load it
@@ -24,6 +27,9 @@ from torch.utils.data import DataLoader, Subset
 from datagen.io import atomic_output
 
 from .data import WindowDataset
+from .envelope import FAMILIES, aligned_envelope
+from .groups import plain_id
+from .metrics import RecordingDecisions
 from .reports import share_text
 
 EMBEDDING_WINDOWS = 500
@@ -240,3 +246,152 @@ def plot_embedding(
     ]
     axes[0][-1].legend(handles=handles, loc="best", fontsize="small")
     _save(fig, path)
+
+
+FAMILY_COLOURS = {"inner": "tab:red", "outer": "tab:blue", "ball": "tab:green"}
+
+
+def plot_recording(
+    path: str | Path,
+    *,
+    title: str,
+    order_axis: np.ndarray,
+    heights: np.ndarray,
+    lines: dict[str, list[dict]],
+    excluded: list[dict],
+    class_names: list[str],
+    proba: np.ndarray,
+    statistics: np.ndarray,
+    thresholds: dict[str, float],
+):
+    """What a practitioner looks at before trusting a recording's verdict, as a PNG.
+
+    Parameters
+    ----------
+    path
+        The PNG to write.
+    title
+        The recording, its label where known and the verdict.
+    order_axis, heights
+        The squared envelope spectrum's orders [n_bins] and the mean over the recording's
+        windows of its heights over the local floor [n_bins]
+        (`diagnosis.envelope.EnvelopeClassifier.evidence`).
+    lines, excluded
+        The envelope model's lines per family and the lines it excludes
+        (`diagnosis.envelope.fault_lines`): each family's lines drawn in its colour, the
+        excluded ones dotted grey.
+    class_names, proba
+        The model's classes and the recording's mean probability of each.
+    statistics, thresholds
+        The family statistics T of its windows [M, families] and each family's threshold: the
+        bars are the median T / threshold, annotated with the share of windows above it.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure written (its first axes hold the spectrum and the marked lines).
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 6.5))
+    grid = fig.add_gridspec(2, 2, height_ratios=[2.2, 1])
+    spectrum = fig.add_subplot(grid[0, :])
+    spectrum.plot(order_axis, heights, color="black", linewidth=0.7)
+    top = max(float(heights.max()), 1.0)
+    for family, family_lines in lines.items():
+        for line in family_lines:
+            spectrum.axvline(line["order"], color=FAMILY_COLOURS[family], linewidth=0.8, alpha=0.7)
+            spectrum.text(
+                line["order"],
+                top,
+                line["name"],
+                rotation=90,
+                va="top",
+                ha="right",
+                fontsize=6,
+                color=FAMILY_COLOURS[family],
+            )
+    for line in excluded:
+        spectrum.axvline(line["order"], color="grey", linestyle=":", linewidth=0.8)
+    spectrum.set_xlim(0.0, float(order_axis[-1]))
+    spectrum.set_xlabel("order (multiples of the shaft speed)")
+    spectrum.set_ylabel("squared envelope / local floor")
+    spectrum.set_title(title)
+    handles = [
+        spectrum.plot([], [], color=colour, label=family)[0]
+        for family, colour in FAMILY_COLOURS.items()
+        if family in lines
+    ]
+    handles += spectrum.plot([], [], color="grey", linestyle=":", label="excluded (collides)")
+    spectrum.legend(handles=handles, loc="upper right", fontsize=7)
+
+    probabilities = fig.add_subplot(grid[1, 0])
+    probabilities.bar(class_names, proba, color="tab:purple")
+    probabilities.set_ylim(0.0, 1.0)
+    probabilities.set_ylabel("mean probability")
+    probabilities.set_title("the model's classes")
+
+    evidence = fig.add_subplot(grid[1, 1])
+    families = list(thresholds)
+    limits = np.array([thresholds[family] for family in families])
+    ratios = np.median(statistics / limits, axis=0)
+    bars = evidence.bar(families, ratios, color=[FAMILY_COLOURS[f] for f in families])
+    evidence.axhline(1.0, color="black", linestyle="--", linewidth=0.8)
+    for bar, share in zip(bars, (statistics > limits).mean(axis=0), strict=True):
+        evidence.annotate(
+            f"{100 * share:.0f} % of windows",
+            (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
+    evidence.set_ylabel("median T / threshold")
+    evidence.set_title("the envelope's line statistics")
+    _save(fig, path)
+    return fig
+
+
+def recording_plot_names(decisions: RecordingDecisions, label_names: list[str]) -> list[str]:
+    """The PNG name of each decision: ``recording_<id>.png`` (``sample_<index>.png`` in a
+    file without recordings), the label appended where a recording's windows carry several."""
+    split = set(decisions.split)
+    names = []
+    for ident, label in zip(decisions.ids, decisions.labels, strict=True):
+        suffix = f"_{label_names[label]}" if plain_id(ident) in split else ""
+        names.append(f"{decisions.key}_{plain_id(ident)}{suffix}.png")
+    return names
+
+
+def plot_recordings(
+    dataset: WindowDataset,
+    decisions: RecordingDecisions,
+    model_labels: list[str],
+    paths: list[Path],
+) -> None:
+    """One `plot_recording` per decision of `decisions` (of `dataset`, a model's windows) at
+    `paths` (`recording_plot_names`): the envelope analysis of the same windows
+    (`diagnosis.envelope.aligned_envelope`, analytic thresholds at its default false-alarm
+    probability) beside the model's mean probabilities. Raises ValueError naming the file
+    where the envelope analysis cannot read it (no rpm, a window too short for the lines)."""
+    envelope, raw = aligned_envelope(dataset)
+    heights, statistics = envelope.evidence(raw)
+    config = envelope.config
+    verdicts = decisions.proba.argmax(axis=1)
+    for r, path in enumerate(paths):
+        mine = decisions.members == r
+        label = dataset.label_names[decisions.labels[r]]
+        plot_recording(
+            path,
+            title=(
+                f"{path.stem}: label {label}, verdict {model_labels[verdicts[r]]} "
+                f"({int(mine.sum())} windows, {config['bearing']}, {config['rpm']:.0f} rpm)"
+            ),
+            order_axis=envelope.order_axis,
+            heights=heights[mine].mean(axis=0),
+            lines=config["lines"],
+            excluded=config["excluded"],
+            class_names=list(model_labels),
+            proba=decisions.proba[r],
+            statistics=statistics[mine],
+            thresholds={family: envelope.model[family] for family in FAMILIES},
+        )

@@ -25,7 +25,7 @@ from torch.utils.data import ConcatDataset
 from datagen.baseline import HEALTHY
 
 from .data import WindowDataset
-from .envelope import FAMILIES, envelope_model
+from .envelope import FAMILIES, aligned_envelope
 from .finetune import Relabelled
 
 
@@ -35,24 +35,8 @@ def line_evidence(
     """(present [M, len(FAMILIES)]: whether each family's lines pass the analytic threshold of
     the envelope method in each window of `target_set`, the envelope model's threshold record).
     The envelope method reads the same windows (samples, window, hop, rate, channels) raw."""
-    meta = target_set.metadata
-    model = envelope_model(
-        target_set.path,
-        window=target_set.window,
-        hop=target_set.hop,
-        channels=target_set.channels,
-        fs=target_set.fs,
-        rpm=rpm,
-        false_alarm=false_alarm,
-        meta=meta,
-    )
+    model, raw = aligned_envelope(target_set, rpm, false_alarm)
     model.log = log
-    raw = model.dataset(target_set.path, samples=np.unique(target_set.samples), meta=meta)
-    if not (
-        np.array_equal(raw.samples, target_set.samples)
-        and np.array_equal(raw.starts, target_set.starts)
-    ):
-        raise ValueError(f"{target_set.path}: the envelope windows do not align with the model's")
     thresholds = np.array([model.model[family] for family in FAMILIES])
     return model.statistics(raw) > thresholds, {
         "false_alarm": false_alarm,

@@ -269,3 +269,59 @@ def test_more_harmonics_than_the_band_holds_are_refused_naming_the_option(tmp_pa
     error = capsys.readouterr().err
     assert "--harmonics 20: lines up to" in error and "fs/2 = 6000 Hz" in error
     assert "kurtogram" not in error
+
+
+def test_predict_plots_each_recordings_evidence_with_the_fault_lines_marked(
+    tmp_path, capsys, monkeypatch
+):
+    """predict --per-recording --plots DIR: one picture per recording of the real excerpt, its
+    spectrum axes marking every line of the envelope model at its order (k BPFO, k BPFI and
+    their shaft sidebands, BSF, k 2 BSF and their cage sidebands) and titled with the verdict;
+    refused without --per-recording, and an existing picture kept without --overwrite."""
+    import diagnosis.plots as plots
+
+    drawn = {}
+    draw = plots.plot_recording
+
+    def recorded(path, **kwargs):
+        drawn[path.name] = draw(path, **kwargs)
+        return drawn[path.name]
+
+    monkeypatch.setattr(plots, "plot_recording", recorded)
+    run = tmp_path / "envelope"
+    assert main(["envelope", "--data", "data/cwru_excerpt.h5", "--out", str(run)]) == 0
+    capsys.readouterr()
+    argv = ["predict", "--model", str(run), "--data", "data/cwru_excerpt.h5", "--per-recording"]
+    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 0
+    table = capsys.readouterr().out.splitlines()[1:]
+    recordings = {row.split()[0]: row.split()[3] for row in table}  # id -> predicted
+    assert sorted(drawn) == sorted(f"recording_{r}.png" for r in recordings)
+    assert all((tmp_path / "plots" / name).stat().st_size > 0 for name in drawn)
+
+    config = json.loads((run / "model.json").read_text())["model"]["config"]
+    orders = config["orders"]
+    wanted = {
+        "1xBPFO": orders["bpfo"],
+        "2xBPFO": 2 * orders["bpfo"],
+        "1xBPFI+1": orders["bpfi"] + 1,
+        "2xBSF": 2 * orders["bsf"],
+        "2xBSF-FTF": 2 * orders["bsf"] - orders["ftf"],
+    }
+    marked_somewhere = {line["name"] for family in config["lines"].values() for line in family}
+    assert set(wanted) <= marked_somewhere | {line["name"] for line in config["excluded"]}
+    for name, figure in drawn.items():
+        spectrum = figure.axes[0]
+        marked = {text.get_text(): text.get_position()[0] for text in spectrum.texts}
+        for line, order in wanted.items():
+            if line in marked_somewhere:
+                assert marked[line] == pytest.approx(order)
+        verticals = [line.get_xdata()[0] for line in spectrum.lines[1:] if len(line.get_xdata())]
+        assert np.isclose(verticals, orders["bpfo"]).any()
+        assert f"verdict {recordings[name[len('recording_') : -len('.png')]]}" in (
+            spectrum.get_title()
+        )
+
+    assert main([*argv[:-1], "--plots", str(tmp_path / "x")]) == 2
+    assert "give --per-recording too" in capsys.readouterr().err
+    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
