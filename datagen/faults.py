@@ -18,6 +18,10 @@ FAULTS = ("healthy", "inner", "outer", "ball", "compound")
 of `datagen generate`."""
 CLASS_ALIASES = {"healthy": (), "compound": ("ball", "outer")}
 """Classes that are not a '+'-joined list of their defect kinds."""
+UNKNOWN = "unknown"
+"""The label of a sample whose class nobody knows (an unlabelled recording of a user's
+machine, `diagnosis import manifest`): a label name that is no class, so nothing is scored
+against it and `datagen generate --match` simulates every class for it."""
 SIZE_KEYS = {"outer": "width", "inner": "width", "ball": "diameter"}
 """The size (m) of each defect kind: a race spall's chord `width`, a ball pit's `diameter`; the
 key of its [defects.KIND] section and the field of its defect dataclass."""

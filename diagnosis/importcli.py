@@ -100,15 +100,22 @@ def _add_import_manifest(sources) -> None:
     """``import manifest``: the user's own recordings listed in a CSV file."""
     manifest = sources.add_parser(
         "manifest",
-        help="your own recordings (.mat, .npy, .csv, .wav) listed in a CSV file",
+        help="your own recordings (.mat, .npy, .csv, .wav; .tdms, .uff with the daq extra) "
+        "listed in a CSV file",
         description="Every row of FILE.csv is one recording. Columns: path (relative to the "
         "CSV's folder), label (healthy/inner/outer/ball or an alias: normal, inner race, ir, "
-        "outer race, or, b, rolling element...), fs (Hz, the same on every row), rpm; "
-        "optional: variable (.mat, v5 or v7.3), column (.csv: header name or 0-based index), "
-        "channel (0-based, multi-channel .mat/.npy/.wav), recording (an integer or a text id "
+        "outer race, or, b, rolling element...; empty or 'unknown' where nobody knows: stored "
+        "as the label 'unknown': predict and transfer give verdicts for its recordings, no "
+        "score), fs (Hz, the same on every row; may be empty for .wav/.tdms/.uff, which state "
+        "their rate), rpm; optional: variable (.mat, v5 or v7.3), column (.csv: header name or "
+        "0-based index), channel (0-based, multi-channel .mat/.npy/.wav; .tdms/.uff: the "
+        "channel's name or 0-based index), recording (an integer or a text id "
         "such as B_1000, default the row number; the files of rows sharing an id are joined "
         "into one recording), units (m/s^2, the default, or g; WAV integer PCM is first scaled to "
-        "[-1, 1]) and bearing (a catalogue name, e.g. 6205; or --bearing). Header names in any "
+        "[-1, 1]; a .tdms/.uff channel's own unit is used), sensitivity (units per stored value: "
+        "required for integer counts) and bearing (a catalogue name, e.g. 6205; or --bearing). "
+        "LabVIEW .tdms and UFF type-58 .uff/.unv files need the daq extra "
+        f"({importers.INSTALL_DAQ}). Header names in any "
         "case, ',' or ';' between cells, UTF-8 with or without a byte order mark. A bad row "
         "(also a constant signal, or one file listed twice) is an error naming the row and "
         "its file, and nothing is written.",

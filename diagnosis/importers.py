@@ -20,15 +20,18 @@ import csv
 import hashlib
 import io
 import json
+import logging
+import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import scipy.io
 
-from datagen.faults import LABEL_ALIASES, alias_class
+from datagen.faults import LABEL_ALIASES, UNKNOWN, alias_class
 from datagen.geometry import BearingGeometry, bearing
 from datagen.io import DEFAULT_COMPRESSION, read_dataset, write_dataset
 
@@ -82,7 +85,8 @@ class Recording:
     recording: an id unique within the import; conditions: further name -> (value, units),
     constant over the recording; source: where it came from (e.g. the file name, or the
     files joined by " + "); name: the id as a manifest wrote it where that is not an integer
-    (e.g. ``B_1000``; `recording` then numbers the recordings), else empty."""
+    (e.g. ``B_1000``; `recording` then numbers the recordings), else empty; channel: the name
+    of the channel read where the file names its channels (TDMS, UFF), else empty."""
 
     signal: np.ndarray
     fs: float
@@ -92,6 +96,7 @@ class Recording:
     conditions: dict[str, tuple[float, str]] = field(default_factory=dict)
     source: str = ""
     name: str = ""
+    channel: str = ""
 
 
 def _toml_value(value) -> str:
@@ -120,7 +125,8 @@ def write_recordings(
     Conditions per sample: ``recording`` (id), ``rpm``, ``offset_s`` (start of the sample in its
     recording) and each recording's own conditions (NaN where a recording lacks one). Root
     attributes: ``source``, ``recordings`` (JSON: id, source, label, samples per recording,
-    and the text id ``name`` of a recording that has one) and `extra_attrs`. All recordings
+    the text id ``name`` and the file's ``channel`` name of a recording that has one) and
+    `extra_attrs`. All recordings
     must share one rate. `compression`: as in `datagen.io.write_dataset`."""
     if not recordings:
         raise ValueError(f"{path}: no recordings to write")
@@ -162,7 +168,8 @@ def write_recordings(
         for index in range(count):
             rows.append({**values, "offset_s": index * length / fs})
         entry = {"recording": r.recording, "source": r.source, "label": r.label, "samples": count}
-        summary.append({**entry, "name": r.name} if r.name else entry)
+        named = {key: value for key, value in (("name", r.name), ("channel", r.channel)) if value}
+        summary.append({**entry, **named})
     conditions = {
         name: (np.array([row.get(name, np.nan) for row in rows], dtype=np.float64), unit)
         for name, unit in units.items()
@@ -469,24 +476,59 @@ def import_mfpt(
 
 MANIFEST_REQUIRED = ("path", "label", "fs", "rpm")
 """Columns every manifest must have."""
-MANIFEST_OPTIONAL = ("variable", "column", "channel", "recording", "bearing", "units")
+MANIFEST_OPTIONAL = (
+    "variable",
+    "column",
+    "channel",
+    "recording",
+    "bearing",
+    "units",
+    "sensitivity",
+)
 """Further columns a manifest may have (an empty cell means "not given")."""
-MANIFEST_FORMATS = (".mat", ".npy", ".csv", ".wav")
+DAQ_FORMATS = {".tdms": "nptdms", ".uff": "pyuff", ".unv": "pyuff"}
+"""Formats of data acquisition systems (LabVIEW TDMS, Universal File Format type 58) -> the
+module of pyproject.toml's daq extra that reads them; they name their channels and state their
+rate and units."""
+MANIFEST_FORMATS = (".mat", ".npy", ".csv", ".wav", *DAQ_FORMATS)
+RATED_FORMATS = (".wav", *DAQ_FORMATS)
+"""Formats whose files state their rate: a row's fs may stay empty (else it must agree)."""
+INSTALL_DAQ = 'pip install "bearingsim[daq]"'
 MANIFEST_SOURCE = "user recordings listed in a manifest"
 UNIT_SCALES = {"": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "m/s**2": 1.0, "g": STANDARD_GRAVITY}
 """`units` cell (lower case) -> factor to m/s^2; an absent or empty cell means m/s^2."""
 
 
 def manifest_label(text: str) -> str:
-    """The class name of a manifest label (`datagen.faults.LABEL_ALIASES`), or ValueError
-    naming the allowed names."""
+    """The class name of a manifest label (`datagen.faults.LABEL_ALIASES`); `UNKNOWN` for an
+    empty cell or 'unknown' (a recording nobody has labelled); else ValueError naming the
+    allowed names."""
+    if text.strip().lower() in ("", UNKNOWN):
+        return UNKNOWN
     name = alias_class(text)
     if name is None:
         raise ValueError(
             f"unknown label {text!r}; allowed: {', '.join(LABEL_NAMES)} "
-            f"(or {', '.join(repr(a) for a in LABEL_ALIASES if a not in LABEL_NAMES)})"
+            f"(or {', '.join(repr(a) for a in LABEL_ALIASES if a not in LABEL_NAMES)}), "
+            f"or empty / {UNKNOWN!r} where nobody knows"
         )
     return name
+
+
+def _file_units(path: Path, unit: str | None, what: str, units: str) -> str:
+    """The `UNIT_SCALES` key of the unit a file states (`unit`; None or empty: the row's
+    `units`). Raises ImportFileError naming a unit that is no acceleration, or one the row's
+    units cell contradicts."""
+    if not unit:
+        return units
+    key = unit.strip().lower().replace("\u00b2", "^2").replace(" ", "")
+    if key not in UNIT_SCALES or not key:
+        raise ImportFileError(
+            f"{path}: {what} is in {unit!r}; allowed: an acceleration in m/s^2 or g"
+        )
+    if units and UNIT_SCALES[units] != UNIT_SCALES[key]:
+        raise ImportFileError(f"{path}: {what} is in {unit!r}, the row's units say {units!r}")
+    return key
 
 
 def _pick_channel(path: Path, array: np.ndarray, channel: int | None, what: str) -> np.ndarray:
@@ -665,6 +707,145 @@ def _read_npy(path: Path, channel: int | None) -> np.ndarray:
     return _pick_channel(path, data, channel, "the array")
 
 
+@dataclass(frozen=True)
+class _DaqChannel:
+    """A channel read from a data acquisition file: its values as stored, its name, its rate
+    (Hz) and its unit as the file states it (empty: none stated)."""
+
+    values: np.ndarray
+    name: str
+    fs: float
+    unit: str
+
+
+def _daq_module(path: Path):
+    """The module of the daq extra that reads `path` (`DAQ_FORMATS`), or ImportFileError saying
+    how to install it."""
+    name = DAQ_FORMATS[path.suffix.lower()]
+    try:
+        return __import__(name)
+    except ModuleNotFoundError:
+        raise ImportFileError(
+            f"{path}: reading {path.suffix} files needs the {name} library of the daq extra: "
+            f"{INSTALL_DAQ}"
+        ) from None
+
+
+def _named_channel(path: Path, names: Sequence[str], channel: str | None) -> int:
+    """The index among the file's channel `names` that the row's channel cell picks: a name,
+    for TDMS also without its group (``Accel`` for ``Group/Accel``), or a 0-based index;
+    nothing where the file has one channel."""
+    listed = ", ".join(repr(name) for name in names)
+    if channel is None:
+        if len(names) != 1:
+            raise ImportFileError(
+                f"{path}: {len(names)} channels ({listed}); say which in the 'channel' column "
+                "(its name or 0-based index)"
+            )
+        return 0
+    found = [i for i, name in enumerate(names) if channel in (name, name.rpartition("/")[2])]
+    if len(found) == 1:
+        return found[0]
+    if found:
+        raise ImportFileError(
+            f"{path}: several channels named {channel!r}; give the group too or the 0-based index"
+        )
+    if _INTEGER.fullmatch(channel) and 0 <= int(channel) < len(names):
+        return int(channel)
+    raise ImportFileError(f"{path}: no channel {channel!r}; the file has {listed}")
+
+
+@contextmanager
+def _logged_warnings(name: str) -> Iterator[list[str]]:
+    """The messages logger `name` emits inside the block, kept off stderr (nptdms logs a
+    truncated file as warnings and reads what is there)."""
+    messages: list[str] = []
+    handler = logging.Handler(logging.WARNING)
+    handler.emit = lambda record: messages.append(record.getMessage())
+    logger = logging.getLogger(name)
+    logger.addHandler(handler)
+    propagate, logger.propagate = logger.propagate, False
+    try:
+        yield messages
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
+def _read_tdms(path: Path, channel: str | None) -> _DaqChannel:
+    """A channel of a LabVIEW TDMS file (named ``group/channel``, the groups' channels in file
+    order): its data (scaled as the file says), rate 1 / ``wf_increment`` and
+    ``unit_string``."""
+    nptdms = _daq_module(path)
+    try:
+        with _logged_warnings("nptdms") as warnings:
+            file = nptdms.TdmsFile.read(path)
+        if warnings:
+            raise ValueError(warnings[0])
+        channels = [c for group in file.groups() for c in group.channels() if len(c)]
+        names = [f"{c.group_name}/{c.name}" for c in channels]
+    except Exception as error:  # nptdms raises ValueError, KeyError, struct errors
+        raise ImportFileError(f"{path}: not a readable TDMS file (truncated?): {error}") from None
+    if not channels:
+        raise ImportFileError(f"{path}: no channel with data")
+    index = _named_channel(path, names, channel)
+    properties = channels[index].properties
+    increment = properties.get("wf_increment")
+    if not (isinstance(increment, int | float) and increment > 0):
+        raise ImportFileError(
+            f"{path}: channel {names[index]!r} has no wf_increment > 0 (seconds per sample), "
+            f"got {increment!r}"
+        )
+    return _DaqChannel(
+        channels[index][:],
+        names[index],
+        float(f"{1 / increment:.12g}"),  # 1 / (1 / fs) comes back as fs, not fs + 2 ulp
+        str(properties.get("unit_string", "")),
+    )
+
+
+UFF_TIME_RESPONSE = 1
+"""Function type of a UFF type-58 record that holds a time signal (others: spectra, FRFs)."""
+UFF_EVEN_SPACING = 1
+UFF_NONE = "NONE"
+"""What pyuff writes and reads for an empty UFF text field."""
+
+
+def _read_uff(path: Path, channel: str | None) -> _DaqChannel:
+    """A type-58 time-response record of a Universal File Format file (.uff, .unv), its
+    channels named by the records' ``id1``: its data, rate 1 / ``abscissa_inc`` and
+    ``ordinate_axis_units_lab``."""
+    pyuff = _daq_module(path)
+    try:
+        sets = pyuff.UFF(str(path)).read_sets()
+    except Exception as error:  # pyuff raises bare Exceptions on damaged files
+        raise ImportFileError(f"{path}: not a readable UFF file (truncated?): {error}") from None
+    records = [r for r in ([sets] if isinstance(sets, dict) else sets) if r.get("type") == 58]
+    if not records:
+        raise ImportFileError(f"{path}: no type-58 record (a function at a nodal DOF)")
+    names = [str(r.get("id1", "")).strip() for r in records]
+    index = _named_channel(path, names, channel)
+    record, name = records[index], names[index]
+    values = np.asarray(record.get("data"))
+    if (
+        record.get("func_type") != UFF_TIME_RESPONSE
+        or record.get("abscissa_spacing") != UFF_EVEN_SPACING
+        or values.dtype.kind not in "iuf"
+    ):
+        raise ImportFileError(
+            f"{path}: record {name!r} is no evenly spaced, real time response (func_type "
+            f"{record.get('func_type')}, abscissa_spacing {record.get('abscissa_spacing')}, "
+            f"{values.dtype} data); need func_type 1, abscissa_spacing 1"
+        )
+    increment = record.get("abscissa_inc")
+    if not (isinstance(increment, int | float) and increment > 0):
+        raise ImportFileError(f"{path}: record {name!r} has no abscissa_inc > 0, got {increment!r}")
+    unit = str(record.get("ordinate_axis_units_lab", "")).strip()
+    return _DaqChannel(
+        values, name, float(f"{1 / increment:.12g}"), "" if unit == UFF_NONE else unit
+    )
+
+
 def _cell(row: dict, name: str) -> str | None:
     value = row.get(name)
     value = "" if value is None else value.strip()
@@ -735,11 +916,16 @@ def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
     path = _row_path(row, directory)
     suffix = path.suffix.lower()
     label = manifest_label(_cell(row, "label") or "")
-    fs, rpm = _number(row, "fs"), _number(row, "rpm")
-    channel = None if _cell(row, "channel") is None else _number(row, "channel", int)
+    rated = suffix in RATED_FORMATS and _cell(row, "fs") is None  # the file's rate then
+    fs, rpm = None if rated else _number(row, "fs"), _number(row, "rpm")
+    if suffix in DAQ_FORMATS or _cell(row, "channel") is None:  # DAQ files name channels
+        channel = _cell(row, "channel")
+    else:
+        channel = _number(row, "channel", int)
     units = (_cell(row, "units") or "").lower()
     if units not in UNIT_SCALES:
         raise ValueError(f"unknown units {units!r}; allowed: m/s^2 (the default) or g")
+    sensitivity = None if _cell(row, "sensitivity") is None else _number(row, "sensitivity")
     bearing_name = _cell(row, "bearing")
     try:
         geometry = None if bearing_name is None else bearing(bearing_name)
@@ -753,6 +939,7 @@ def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
         raise ImportFileError(f"{path}: unknown format; allowed: {', '.join(MANIFEST_FORMATS)}")
     if not path.is_file():
         raise ImportFileError(f"{path}: no such file")
+    rate, channel_name = None, ""
     if suffix == ".mat":
         data, what = read_mat_variable(path, _cell(row, "variable"))
         signal = _pick_channel(path, np.squeeze(data) if data.ndim > 2 else data, channel, what)
@@ -760,20 +947,40 @@ def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
         signal, what = _read_npy(path, channel), "the array"
     elif suffix == ".csv":
         signal, what = _read_text_csv(path, _cell(row, "column"))
-    else:
+    elif suffix == ".wav":
         signal, rate = _read_wav(path, channel)
         what = "the WAV file"
-        if rate != fs:
-            raise ImportFileError(
-                f"{path}: the WAV file's rate is {rate:g} Hz, the row says {fs:g}"
-            )
+    else:
+        _check_readable(path)
+        read_daq = _read_tdms if suffix == ".tdms" else _read_uff
+        daq = read_daq(path, channel)
+        signal, rate, channel_name = daq.values, daq.fs, daq.name
+        what = f"channel {daq.name!r}"
+        units = _file_units(path, daq.unit, what, units)
+    if rate is not None:
+        if fs is None:
+            fs = rate
+        elif not math.isclose(rate, fs, rel_tol=1e-9):
+            raise ImportFileError(f"{path}: {what}'s rate is {rate:g} Hz, the row says {fs:g}")
+    if np.asarray(signal).dtype.kind in "iu" and sensitivity is None:
+        raise ImportFileError(
+            f"{path}: {what} holds integers ({np.asarray(signal).dtype}), a recorder's counts, "
+            "not an acceleration: give the 'sensitivity' column (the row's units per count, "
+            "e.g. 0.0012 for m/s^2)"
+        )
     read = _signal(path, signal, what)
-    signal = read * UNIT_SCALES[units]
+    signal = read * ((sensitivity or 1.0) * UNIT_SCALES[units])
     _check_varies(path, signal, what)
     return _ManifestRow(
         number=number,
         recording=Recording(
-            signal=signal, fs=fs, label=label, rpm=rpm, recording=number, source=name
+            signal=signal,
+            fs=fs,
+            label=label,
+            rpm=rpm,
+            recording=number,
+            source=name,
+            channel=channel_name,
         ),
         recording_id=_cell(row, "recording") or str(number),
         bearing_name=bearing_name,
@@ -881,6 +1088,7 @@ def _join_recordings(
                 recording=key if numeric else number,
                 source=" + ".join(row.recording.source for row in group),
                 name="" if numeric else key,
+                channel=" + ".join(dict.fromkeys(c for r in group if (c := r.recording.channel))),
             ),
             group,
         )
@@ -893,19 +1101,24 @@ def read_manifest(
 ) -> tuple[list[Recording], BearingGeometry]:
     """The recordings a manifest CSV lists and their bearing.
 
-    Columns: ``path`` (relative to the manifest's folder; .mat v5 or v7.3, .npy, .csv, .wav),
-    ``label`` (a class name or an alias, `LABEL_ALIASES`), ``fs`` (Hz), ``rpm``; optional
-    ``variable`` (.mat), ``column`` (.csv: header name or 0-based index), ``channel``
-    (0-based, a multi-channel .mat/.npy/.wav), ``recording`` (an id, default the row number,
-    1-based: an integer, or any text such as a file name or ``B_1000``; rows of one id are
-    one recording, their files joined in row order), ``units`` (m/s^2, the default, or g)
-    and ``bearing`` (a catalogue name, the same on every row that gives one; `bearing_name`
-    where no row does). The file: UTF-8 (a byte order mark is fine), ',' or ';' between
-    cells, header names in any case. WAV integer PCM is scaled to [-1, 1] before `units`
-    applies. All rows must share one rate; each recording must hold `length` points (default
-    1 s). Refused with an ImportFileError naming the manifest, the row and the file: any
-    unreadable cell or file, a constant (e.g. all-zero) signal, one signal listed twice,
-    rows of one recording with another label or rpm."""
+    Columns: ``path`` (relative to the manifest's folder; .mat v5 or v7.3, .npy, .csv, .wav,
+    and with the daq extra LabVIEW .tdms and UFF type-58 .uff / .unv), ``label`` (a class
+    name or an alias, `LABEL_ALIASES`; empty or ``unknown``: `UNKNOWN`), ``fs`` (Hz; may be
+    empty for the `RATED_FORMATS`, which state their rate, else it must agree), ``rpm``;
+    optional ``variable`` (.mat), ``column`` (.csv: header name or 0-based index),
+    ``channel`` (0-based, a multi-channel .mat/.npy/.wav; .tdms/.uff: the channel's name or
+    0-based index), ``recording`` (an id, default the row number, 1-based: an integer, or
+    any text such as a file name or ``B_1000``; rows of one id are one recording, their
+    files joined in row order), ``units`` (m/s^2, the default, or g; a .tdms/.uff channel's
+    own unit is used and must agree), ``sensitivity`` (the units per stored value: required
+    for integer counts) and ``bearing`` (a catalogue name, the same on every row that gives
+    one; `bearing_name` where no row does). The file: UTF-8 (a byte order mark is fine), ','
+    or ';' between cells, header names in any case. WAV integer PCM is scaled to [-1, 1]
+    before `sensitivity` and `units` apply. All rows must share one rate; each recording
+    must hold `length` points (default 1 s). Refused with an ImportFileError naming the
+    manifest, the row and the file: any unreadable cell or file, integers without a
+    sensitivity, a constant (e.g. all-zero) signal, one signal listed twice, rows of one
+    recording with another label or rpm."""
     manifest = Path(manifest)
     rows = manifest_table(manifest)
     if bearing_name is not None:
@@ -970,9 +1183,10 @@ def import_manifest(
     Parameters
     ----------
     manifest : str or pathlib.Path
-        The CSV file: one row per recording file, columns ``path``, ``label``, ``fs`` (Hz),
-        ``rpm`` and optional ``variable``, ``column``, ``channel``, ``recording``, ``units``
-        (m/s^2 or g), ``bearing`` (`read_manifest`, docs/diagnosis.md).
+        The CSV file: one row per recording file, columns ``path``, ``label`` (empty where
+        nobody knows), ``fs`` (Hz), ``rpm`` and optional ``variable``, ``column``,
+        ``channel``, ``recording``, ``units`` (m/s^2 or g), ``sensitivity``, ``bearing``
+        (`read_manifest`, docs/diagnosis.md).
     out : str or pathlib.Path
         The dataset file to write.
     bearing_name : str or None
@@ -988,7 +1202,8 @@ def import_manifest(
     pathlib.Path
         `out`: a dataset file (docs/schema.md) of one channel ``y`` in m/s^2, written
         atomically, with the conditions ``rpm`` and ``recording`` (keep recordings whole with
-        a by-condition split on ``recording``, ``split_bins`` 0).
+        a by-condition split on ``recording``, ``split_bins`` 0). Label names: `LABEL_NAMES`,
+        and `UNKNOWN` after them where a row has no label.
 
     Raises
     ------
@@ -996,12 +1211,14 @@ def import_manifest(
         (a ValueError) naming the bad file and what is wrong; nothing is written.
     """
     recordings, geometry = read_manifest(manifest, bearing_name=bearing_name, length=length)
+    unlabelled = any(r.label == UNKNOWN for r in recordings)
     return write_recordings(
         out,
         recordings,
         bearing=geometry,
         source=MANIFEST_SOURCE,
         length=length,
+        label_names=(*LABEL_NAMES, UNKNOWN) if unlabelled else LABEL_NAMES,
         extra_attrs={"manifest": Path(manifest).name},
         compression=compression,
     )

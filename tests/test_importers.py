@@ -5,7 +5,9 @@ the one-line errors for bad files (exit status 2, the file named, nothing writte
 import contextlib
 import csv
 import io
+import json
 import os
+import sys
 from pathlib import Path
 
 import h5py
@@ -289,3 +291,138 @@ def test_excerpt_split_by_recording_keeps_recordings_whole():
     train, test = split(EXCERPT, method="by-condition", condition="recording", test_fraction=0.3)
     recordings = read_dataset(EXCERPT, load_signals=False).conditions["recording"][0]
     assert test.size and not set(recordings[train]) & set(recordings[test])
+
+
+# --- the formats data acquisition systems write (issue 28, item 5) ----------------------------
+
+DAQ_FS = 1000.0
+
+
+def daq_tone(frequency: float) -> np.ndarray:
+    return 0.5 * np.sin(2 * np.pi * frequency * np.arange(2000) / DAQ_FS)
+
+
+def import_daq(directory: Path, *rows: str) -> tuple[int, str, Path]:
+    """`diagnosis import manifest` of `rows` (path,label,fs,rpm,channel,units,bearing)."""
+    manifest = directory / "manifest.csv"
+    manifest.write_text("\n".join(["path,label,fs,rpm,channel,units,bearing", *rows]) + "\n")
+    out = directory / "out.h5"
+    status, _, stderr = run(["import", "manifest", manifest, "--out", out])
+    assert not (status and out.exists())
+    return status, stderr, out
+
+
+def write_tdms(path: Path, channels: dict[str, tuple[np.ndarray, str]], fs=DAQ_FS) -> None:
+    """A LabVIEW TDMS file of group 'Rig', one channel per entry: name -> (values, unit)."""
+    nptdms = pytest.importorskip("nptdms")
+    objects = [
+        nptdms.ChannelObject(
+            "Rig", name, values, properties={"wf_increment": 1 / fs, "unit_string": unit}
+        )
+        for name, (values, unit) in channels.items()
+    ]
+    with nptdms.TdmsWriter(path) as writer:
+        writer.write_segment(objects)
+
+
+def write_uff(path: Path, records: dict[str, tuple[np.ndarray, str]], fs=DAQ_FS) -> None:
+    """A Universal File Format file of type-58 time responses: id1 -> (values, unit)."""
+    pyuff = pytest.importorskip("pyuff")
+    sets = [
+        pyuff.prepare_58(
+            binary=0,
+            func_type=1,
+            id1=name,
+            rsp_node=node,
+            rsp_dir=3,
+            ref_node=node,
+            ref_dir=3,
+            ord_data_type=4,
+            num_pts=values.size,
+            abscissa_spacing=1,
+            abscissa_min=0.0,
+            abscissa_inc=1 / fs,
+            abscissa_spec_data_type=17,
+            ordinate_spec_data_type=12,
+            ordinate_axis_units_lab=unit,
+            orddenom_spec_data_type=0,
+            data=values,
+            x=np.arange(values.size) / fs,
+        )
+        for node, (name, (values, unit)) in enumerate(records.items(), start=1)
+    ]
+    pyuff.UFF(str(path)).write_sets(sets, mode="overwrite")
+
+
+def test_a_tdms_channel_imports_by_name_with_its_rate_and_units(tmp_path):
+    accel, tacho = daq_tone(10), daq_tone(3)
+    write_tdms(tmp_path / "run.tdms", {"Accel": (accel, "g"), "Tacho": (tacho, "V")})
+    write_tdms(tmp_path / "si.tdms", {"Accel": (daq_tone(20), "m/s\u00b2")})
+    status, stderr, out = import_daq(
+        tmp_path, "run.tdms,healthy,,1500,Accel,,6205", "si.tdms,inner,1000,1500,,,"
+    )
+    assert status == 0, stderr
+    data = read_dataset(out)
+    assert data.fs == DAQ_FS and data.shape == (4, 1, 1000)
+    signals = data.signals[:, 0].astype(np.float64)
+    np.testing.assert_allclose(signals[:2].reshape(-1), accel * STANDARD_GRAVITY, rtol=1e-6)
+    np.testing.assert_allclose(signals[2:].reshape(-1), daq_tone(20), rtol=1e-6, atol=1e-7)
+    channels = [entry["channel"] for entry in json.loads(data.attrs["recordings"])]
+    assert channels == ["Rig/Accel", "Rig/Accel"]
+    # by index, or group and name, the same channel
+    for channel in ("0", "Rig/Accel"):
+        (tmp_path / "out.h5").unlink()
+        status, stderr, _ = import_daq(tmp_path, f"run.tdms,healthy,1000,1500,{channel},,6205")
+        assert status == 0, stderr
+
+
+def test_a_uff_time_record_imports_by_name_with_its_rate_and_units(tmp_path):
+    z, x = daq_tone(10), daq_tone(30)
+    write_uff(tmp_path / "test.uff", {"Point1 +Z": (z, "g"), "Point1 +X": (x, "m/s^2")})
+    status, stderr, out = import_daq(
+        tmp_path, "test.uff,,,1500,Point1 +X,,6205", "test.uff,outer,,1500,0,g,"
+    )
+    assert status == 0, stderr
+    data = read_dataset(out)
+    assert data.fs == DAQ_FS and data.label_names[-1] == "unknown"
+    signals = data.signals[:, 0].astype(np.float64)
+    np.testing.assert_allclose(signals[:2].reshape(-1), x, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(signals[2:].reshape(-1), z * STANDARD_GRAVITY, rtol=1e-6)
+    channels = [entry["channel"] for entry in json.loads(data.attrs["recordings"])]
+    assert channels == ["Point1 +X", "Point1 +Z"]
+
+
+@pytest.mark.parametrize(
+    ("row", "message"),
+    [
+        ("run.tdms,healthy,,1500,,,6205", "2 channels ('Rig/Accel', 'Rig/Tacho'); say which"),
+        ("run.tdms,healthy,,1500,Speed,,6205", "no channel 'Speed'; the file has 'Rig/Accel'"),
+        ("run.tdms,healthy,,1500,Tacho,,6205", "channel 'Rig/Tacho' is in 'V'; allowed: an"),
+        ("run.tdms,healthy,,1500,Accel,m/s^2,6205", "is in 'g', the row's units say 'm/s^2'"),
+        ("run.tdms,healthy,2000,1500,Accel,,6205", "rate is 1000 Hz, the row says 2000"),
+        ("test.uff,healthy,,1500,,,6205", "2 channels ('Point1 +Z', 'Point1 +X')"),
+        ("test.uff,healthy,,1500,Point1 +Z,,6205", "'Point1 +Z' is in 'mV'; allowed: an"),
+        ("broken.tdms,healthy,,1500,Accel,,6205", "not a readable TDMS file (truncated?)"),
+        ("run.npy,healthy,,1500,,,6205", "no 'fs' given"),
+        ("empty.tdms,healthy,,1500,,,6205", "empty.tdms: no channel with data"),
+    ],
+)
+def test_daq_files_that_cannot_be_right_are_refused_naming_the_channel(tmp_path, row, message):
+    write_tdms(tmp_path / "run.tdms", {"Accel": (daq_tone(10), "g"), "Tacho": (daq_tone(3), "V")})
+    write_uff(
+        tmp_path / "test.uff", {"Point1 +Z": (daq_tone(1), "mV"), "Point1 +X": (daq_tone(2), "g")}
+    )
+    (tmp_path / "broken.tdms").write_bytes((tmp_path / "run.tdms").read_bytes()[:-1000])
+    write_tdms(tmp_path / "empty.tdms", {})
+    np.save(tmp_path / "run.npy", daq_tone(10))
+    status, stderr, _ = import_daq(tmp_path, row)
+    assert status == 2 and stderr.count("\n") == 1 and "manifest.csv row 1 (" in stderr
+    assert message in stderr, stderr
+
+
+def test_a_missing_daq_library_names_the_extra(tmp_path, monkeypatch):
+    write_tdms(tmp_path / "run.tdms", {"Accel": (daq_tone(10), "g")})
+    monkeypatch.setitem(sys.modules, "nptdms", None)  # as if not installed
+    status, stderr, _ = import_daq(tmp_path, "run.tdms,healthy,,1500,,,6205")
+    assert status == 2 and "run.tdms: reading .tdms files needs the nptdms library" in stderr
+    assert 'of the daq extra: pip install "bearingsim[daq]"' in stderr

@@ -19,7 +19,7 @@ import scipy.io.wavfile
 from datagen.geometry import bearing
 from datagen.io import read_dataset
 from diagnosis.cli import main
-from diagnosis.importers import STANDARD_GRAVITY, manifest_label
+from diagnosis.importers import LABEL_NAMES, STANDARD_GRAVITY, manifest_label
 
 FS = 1000.0
 N = 2000  # two 1 s samples per recording
@@ -163,6 +163,10 @@ def _two_column_csv(path: Path) -> None:
     path.write_text("a,b\n" + "1,2\n" * N)
 
 
+def _counts(path: Path) -> None:
+    np.save(path, np.round(1000 * tone(5)).astype(np.int16))
+
+
 # (file name, how to make it, its manifest row after the path, expected message)
 BAD_ROWS = [
     ("x.mat", None, "healthy,1000,600,acc,,6205", "no such file"),
@@ -170,6 +174,7 @@ BAD_ROWS = [
     ("x.mat", _truncated_mat, "healthy,1000,600,acc,,6205", "not a readable MATLAB file"),
     ("x.mat", _good_mat, "healthy,1000,600,vib,,6205", "no variable 'vib'"),
     ("x.npy", _truncated_npy, "healthy,1000,600,,,6205", "not a readable .npy file"),
+    ("x.npy", _counts, "healthy,1000,600,,,6205", "holds integers (int16), a recorder's counts"),
     ("x.wav", _truncated_wav, "healthy,1000,600,,,6205", "not a readable WAV file"),
     ("x.wav", lambda p: _good_wav(p, 8000), "healthy,1000,600,,,6205", "rate is 8000 Hz"),
     ("x.csv", _two_column_csv, "healthy,1000,600,,,6205", "say which in the 'column'"),
@@ -456,3 +461,44 @@ def test_diagnosis_import_runs_without_torch(tmp_path):
         [str(arg) for arg in blocked], capture_output=True, text=True, env=environment
     )
     assert refused.returncode == 2 and "needs the diagnosis extra" in refused.stderr
+
+
+def test_rows_without_a_label_import_as_unknown_after_the_classes(tmp_path):
+    for name, frequency in (("a", 5), ("b", 7), ("c", 9)):
+        np.save(tmp_path / f"{name}.npy", tone(frequency))
+    manifest = write_manifest(
+        tmp_path,
+        "path,label,fs,rpm,bearing",
+        "a.npy,,1000,600,6205",
+        "b.npy, Unknown ,1000,600,",
+        "c.npy,healthy,1000,600,",
+    )
+    out = tmp_path / "out.h5"
+    status, _, stderr = run(["import", "manifest", manifest, "--out", out])
+    assert status == 0, stderr
+    assert "from 3 recordings (2 healthy, 4 unknown)" in stderr
+    data = read_dataset(out, load_signals=False)
+    assert data.label_names == [*LABEL_NAMES, "unknown"]
+    assert data.labels.tolist() == [4, 4, 4, 4, 0, 0]
+    recordings = json.loads(data.attrs["recordings"])
+    assert [entry["label"] for entry in recordings] == ["unknown", "unknown", "healthy"]
+
+
+def test_integer_counts_are_scaled_by_the_rows_sensitivity(tmp_path):
+    counts = np.round(1000 * tone(5)).astype(np.int16)
+    np.save(tmp_path / "counts.npy", counts)
+    scipy.io.savemat(tmp_path / "counts.mat", {"acc": 2 * counts[:, None]})
+    manifest = write_manifest(
+        tmp_path,
+        "path,label,fs,rpm,units,sensitivity,bearing",
+        "counts.npy,healthy,1000,600,,0.002,6205",
+        "counts.mat,inner,1000,600,g,0.5,",
+    )
+    out = tmp_path / "out.h5"
+    status, _, stderr = run(["import", "manifest", manifest, "--out", out])
+    assert status == 0, stderr
+    signals = read_dataset(out).signals[:, 0].astype(np.float64)
+    np.testing.assert_allclose(signals[:2].reshape(-1), 0.002 * counts, rtol=1e-6)
+    np.testing.assert_allclose(
+        signals[2:].reshape(-1), 0.5 * STANDARD_GRAVITY * 2 * counts, rtol=1e-6
+    )
