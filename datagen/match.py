@@ -2,13 +2,14 @@
 dataset file (docs/schema.md, e.g. from `diagnosis import cwru|mfpt|manifest`).
 
 What the file states is taken over: the bearing geometry, the sampling rate, the speed range,
-the channels and the classes; the resonance range is kept inside the file's band. From the
-signals, without their labels, it reads the rig (datagen/rigpath.py): its transfer path, the
-spectral envelope of all its recordings (``rig.path_cepstrum``, which replaces the drawn
-housing resonances), and the kurtosis of its windows (``rig.kurtosis``, which sets each
-sample's SNR). The values are `--set` overrides (`as_overrides`), applied after the
-`--config` file and before the user's own `--set` options (``--set rig.path_cepstrum=[]
---set rig.kurtosis=[]`` keeps the drawn resonances and SNR).
+the channels and the classes (every class of `datagen.faults.FAULTS` where a sample's label is
+`datagen.faults.UNKNOWN`: an unlabelled recording may be any); the resonance range is kept
+inside the file's band. From the signals, without their labels, it reads the rig
+(datagen/rigpath.py): its transfer path, the spectral envelope of all its recordings
+(``rig.path_cepstrum``, which replaces the drawn housing resonances), and the kurtosis of its
+windows (``rig.kurtosis``, which sets each sample's SNR). The values are `--set` overrides
+(`as_overrides`), applied after the `--config` file and before the user's own `--set` options
+(``--set rig.path_cepstrum=[] --set rig.kurtosis=[]`` keeps the drawn resonances and SNR).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 
 from .config import CHANNELS, GEOMETRY_KEYS, ConfigError, geometry_from_table, load_config
 from .contact import combined_contact_constant
-from .faults import FAULTS, class_defects
+from .faults import FAULTS, UNKNOWN, class_defects
 from .geometry import BearingGeometry, bearing
 from .io import DatasetError, file_sha256, read_dataset
 from .rigpath import kurtosis_quantiles, rig_cepstrum
@@ -83,8 +84,11 @@ def _rpm_range(data, where: str) -> list[float]:
 
 
 def _classes(data, where: str) -> list[str]:
-    """The simulator classes (FAULTS order, then '+' combinations) of the file's samples."""
+    """The simulator classes (FAULTS order, then '+' combinations) of the file's samples;
+    every class of `FAULTS` where a sample is `UNKNOWN`: an unlabelled recording may be any."""
     present = [data.label_names[i] for i in np.unique(data.labels)]
+    if UNKNOWN in present:
+        return list(FAULTS)
     known = []
     for name in present:
         try:

@@ -474,10 +474,7 @@ def _predict(args: argparse.Namespace) -> int:
         header, rows = prediction_rows(dataset, proba, trained.label_names)
         written = f"{len(rows)} windows"
     if args.out is None:
-        cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
-        widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
-        for line in [header, *cells]:
-            print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
+        _print_table(header, rows)
         return 0
     with atomic_output(args.out) as temporary, open(temporary, "w", newline="") as stream:
         writer = csv.writer(stream)
@@ -485,6 +482,14 @@ def _predict(args: argparse.Namespace) -> int:
         writer.writerows(rows)
     print(f"wrote {args.out}: {written}", file=sys.stderr)
     return 0
+
+
+def _print_table(header: list[str], rows: list[list]) -> None:
+    """Rows as a right-aligned table under `header` (floats to 4 decimals)."""
+    cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
+    widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
+    for line in [header, *cells]:
+        print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
 
 
 def _add_ensemble(commands) -> None:
@@ -602,7 +607,10 @@ def _add_transfer(commands) -> None:
         "windows, transductive; finetune: --target-labels K labelled target windows per class from "
         "whole recordings held out of the test set) and score on the --target, classes "
         "matched by name (with --groups, also per group of recordings). Writes model.pt, "
-        "metrics.json, confusion.png and embedding.png into --out.",
+        "metrics.json, confusion.png and embedding.png into --out. A target with unlabelled "
+        "recordings (label 'unknown') gets no score: the verdict and mean probabilities of "
+        "each recording are printed as predict --per-recording prints them, metrics.json's "
+        "report says scored: false, and no confusion.png is written.",
     )
     _groups_option(parser)
     parser.add_argument("--source", type=Path, required=True, help="labelled source (HDF5)")
@@ -685,7 +693,12 @@ def _transfer(args: argparse.Namespace) -> int:
         config = _config(TransferConfig, args, training=_train_config(args, args.model))
         groups = None if args.groups is None else read_groups(args.groups)
         metrics = transfer(args.source, args.target, args.out, config, groups=groups)
-    print(format_report(metrics["report"]))
+    report = metrics["report"]
+    if report.get("scored", True):
+        print(format_report(report))
+    else:  # an unlabelled target: the verdict per recording, as predict --per-recording
+        verdicts = report["recordings"]
+        _print_table(list(verdicts[0]), [list(row.values()) for row in verdicts])
     return 0
 
 

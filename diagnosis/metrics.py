@@ -34,6 +34,10 @@ or ``sample`` where the file has none: each sample is then a recording), ``count
 recordings whose windows carry several labels, a hand-made file: each label's windows are then
 decided apart, and the summary warns). The mean needs one window, which every sample has: a
 window longer than the signals is refused when the windows are cut (`WindowDataset`).
+
+Windows labelled `datagen.faults.UNKNOWN` (an unlabelled recording) have nothing to be scored
+against: `dataset_report` refuses them (`unlabelled_windows` counts them), and
+`diagnosis.reports.verdict_report` gives their per-recording verdicts instead.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support, recall_score
 
-from datagen.faults import canonical_label
+from datagen.faults import UNKNOWN, canonical_label
 
 from .data import WindowDataset, condition_groups
 from .groups import RECORDING_CONDITION, check_finite_ids, plain_id
@@ -282,6 +286,13 @@ def _recording_report(
     }
 
 
+def unlabelled_windows(dataset: WindowDataset) -> int:
+    """How many of `dataset`'s windows are labelled `UNKNOWN` (of an unlabelled recording)."""
+    if UNKNOWN not in dataset.label_names:
+        return 0
+    return int(np.count_nonzero(dataset.labels == dataset.label_names.index(UNKNOWN)))
+
+
 def dataset_report(
     dataset: WindowDataset,
     proba: np.ndarray,
@@ -291,7 +302,15 @@ def dataset_report(
 ) -> dict:
     """`classification_report` of the probabilities `proba` [M, K] of `dataset`'s windows
     (groups: group name -> recording ids, `diagnosis.groups.recording_groups` of its file),
-    with ``recordings``: the decisions per recording scored (module docstring)."""
+    with ``recordings``: the decisions per recording scored (module docstring). Raises
+    ValueError naming the file where a window is unlabelled: nothing to score it against."""
+    unlabelled = unlabelled_windows(dataset)
+    if unlabelled:
+        raise ValueError(
+            f"{dataset.path}: {unlabelled} of {len(dataset)} windows are unlabelled "
+            f"({UNKNOWN!r}): there is nothing to score them against; `diagnosis predict "
+            "--per-recording` gives the verdict and probabilities of each recording"
+        )
     report = classification_report(
         dataset.labels,
         dataset.label_names,

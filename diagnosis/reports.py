@@ -2,8 +2,9 @@
 
 `format_report` is what ``diagnosis evaluate`` and ``diagnosis transfer`` print;
 `prediction_rows` and `recording_rows` the table of ``diagnosis predict`` (per window, per
-recording); `write_json` writes any report or metrics file; `share_text` is a share as the
-text and figures show it.
+recording), `verdict_report` the same per recording as the report of an unlabelled target
+(``diagnosis transfer``); `write_json` writes any report or metrics file; `share_text` is a
+share as the text and figures show it.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from datagen.io import atomic_output
 
 from .data import WindowDataset
 from .groups import RECORDING_CONDITION, UNGROUPED, plain_id
-from .metrics import HEALTHY, RecordingDecisions
+from .metrics import HEALTHY, RecordingDecisions, recording_decisions, unlabelled_windows
 
 
 def write_json(path: str | Path, content) -> None:
@@ -190,3 +191,17 @@ def recording_rows(
         for r in range(decisions.ids.size)
     ]
     return header, rows
+
+
+def verdict_report(dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]) -> dict:
+    """The report of windows some of which are unlabelled (`unlabelled_windows`), which no
+    score can be given: ``scored`` false, ``unlabelled_windows``, and ``recordings``, the rows
+    of `recording_rows` as dicts (id, windows, label, predicted, ``p_<class>``)."""
+    header, rows = recording_rows(
+        recording_decisions(dataset, proba), dataset.label_names, model_labels
+    )
+    return {
+        "scored": False,
+        "unlabelled_windows": unlabelled_windows(dataset),
+        "recordings": [dict(zip(header, row, strict=True)) for row in rows],
+    }

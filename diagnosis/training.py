@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from datagen.faults import UNKNOWN
 from datagen.io import Dataset
 
 from .checkpoint import save_checkpoint
@@ -300,7 +301,8 @@ def thread_text() -> str:
 def check_split_classes(
     data: Path, train_samples, val_samples, log: Log | None, meta: Dataset | None = None
 ) -> None:
-    """Refuse a training split of fewer than two classes (ValueError naming the file and the
+    """Refuse a file with unlabelled samples (`UNKNOWN`: nothing to learn from them) and a
+    training split of fewer than two classes (ValueError naming the file and the
     classes present). A class without validation samples, or without training samples, is
     only a warning (to `log`, unless None): real data with one recording of a class, split by
     recording, cannot have both, and the model still learns what training holds; the warning
@@ -312,6 +314,12 @@ def check_split_classes(
         return [meta.label_names[label] for label in np.unique(meta.labels[samples])]
 
     trained, validated = classes(train_samples), classes(val_samples)
+    if UNKNOWN in meta.label_names and (meta.labels == meta.label_names.index(UNKNOWN)).any():
+        raise ValueError(
+            f"{data}: holds unlabelled samples ({UNKNOWN!r}), which a classifier cannot learn "
+            "from: train on a labelled file (e.g. simulated with datagen generate --match) and "
+            "give this one as the target of diagnosis transfer or to diagnosis predict"
+        )
     if len(trained) < 2:
         in_file = classes(np.arange(meta.shape[0]))
         if len(in_file) < 2:

@@ -30,7 +30,11 @@ Methods (`TRANSFER_METHODS`):
   source batch, batch-norm statistics kept at the source's.
 
 The unsupervised methods are transductive (the standard protocol): the unlabelled windows they
-adapt to are the target windows they are scored on; their labels are never read. The run
+adapt to are the target windows they are scored on; their labels are never read. A target
+with unlabelled recordings (`datagen.faults.UNKNOWN`: a machine whose state nobody knows)
+gets no score: its report is `diagnosis.reports.verdict_report` (a verdict and the mean
+probabilities per recording), its source-only figures are null and no confusion.png is
+written; finetune, which learns from target labels, refuses it. The run
 directory gets ``model.pt`` (a `diagnosis train` checkpoint plus a ``transfer`` record),
 ``metrics.json``, ``confusion.png`` and ``embedding.png``, each written atomically once the
 run succeeded, the model last.
@@ -73,10 +77,10 @@ from .fitting import Log
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import data_fingerprint
-from .metrics import DEFAULT_BANDS, dataset_report
+from .metrics import DEFAULT_BANDS, dataset_report, unlabelled_windows
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
-from .reports import write_json
+from .reports import verdict_report, write_json
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
@@ -453,6 +457,13 @@ class FineTuning(TransferMethod):
         }
 
     def hold_out(self, run):
+        unlabelled = unlabelled_windows(run.target_set)
+        if unlabelled:
+            raise ValueError(
+                f"{run.target_set.path}: method 'finetune' learns from labelled target "
+                f"windows; {unlabelled} are unlabelled: use an unsupervised method (e.g. "
+                f"{TransferConfig.method})"
+            )
         self.labelled, held_out, held_recordings = finetune_split(
             run.target_set,
             target_recordings(run.target_set.path, run.target_set.metadata),
@@ -621,6 +632,12 @@ def transfer(
             f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "
             f"segments {source.name} is built on: kept out of adaptation and test"
         )
+    labelled = not unlabelled_windows(target_set)
+    if not labelled and groups is not None:
+        raise ValueError(
+            f"--groups {groups.path}: scores groups of recordings, and {target} is unlabelled: "
+            "nothing to score"
+        )
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if method.unsupervised and len(target_set) < 2:
         raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
@@ -676,9 +693,10 @@ def transfer(
     adaptation.update(held_record)
     adaptation.update(prepared_record)
 
-    report = _report(adapted, test_set, device, target_groups)
+    judge = _report if labelled else _verdicts
+    report = judge(adapted, test_set, device, target_groups)
     source_only_report = (
-        report if adapted is source_only else _report(source_only, test_set, device, target_groups)
+        report if adapted is source_only else judge(source_only, test_set, device, target_groups)
     )
     record = {
         "method": config.method,
@@ -712,9 +730,10 @@ def transfer(
             "classes_without_windows": untested,
             "background_samples": background.tolist(),
         },
-        "source_only_balanced_accuracy": source_only_report["balanced_accuracy"],
-        "source_only_accuracy": source_only_report["accuracy"],
-        "source_only_macro_f1": source_only_report["macro_f1"],
+        # null for an unlabelled target (a verdict report has no scores)
+        "source_only_balanced_accuracy": source_only_report.get("balanced_accuracy"),
+        "source_only_accuracy": source_only_report.get("accuracy"),
+        "source_only_macro_f1": source_only_report.get("macro_f1"),
         "source_only_report": source_only_report,
         "groups": None if groups is None else groups.path.name,
         "adaptation": adaptation,
@@ -724,7 +743,8 @@ def transfer(
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / METRICS_FILE, metrics)
     title = f"{training.model} {config.method}: {source.name} -> {target.name}"
-    plot_confusion(report, out / CONFUSION_FILE, title=title)
+    if labelled:
+        plot_confusion(report, out / CONFUSION_FILE, title=title)
     panels = [("source only (none)", source_only.model, source_only.model)]
     if adapted is not source_only:
         source_view = source_only if method.source_statistics else adapted
@@ -733,11 +753,18 @@ def transfer(
     model_file = save_checkpoint(
         out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
     )
-    log(
-        f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
-        f"{report['accuracy']:.4f} (source only: {source_only_report['balanced_accuracy']:.4f}, "
-        f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
-    )
+    if labelled:
+        log(
+            f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
+            f"{report['accuracy']:.4f} (source only: "
+            f"{source_only_report['balanced_accuracy']:.4f}, "
+            f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
+        )
+    else:
+        log(
+            f"target unlabelled: a verdict for each of its {len(report['recordings'])} "
+            f"recordings, no score; wrote {model_file}"
+        )
     return metrics
 
 
@@ -746,3 +773,10 @@ def _report(trained: NeuralClassifier, test_set: WindowDataset, device, groups) 
     recording ids, or None)."""
     proba = trained.predict_proba(test_set, device=device)
     return dataset_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)
+
+
+def _verdicts(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
+    """The verdict report of `trained` on an unlabelled target's test windows (`groups`: None,
+    as `transfer` checks; the argument matches `_report`'s)."""
+    proba = trained.predict_proba(test_set, device=device)
+    return verdict_report(test_set, proba, trained.label_names)

@@ -13,6 +13,7 @@ import pytest
 from datagen.cli import main
 from datagen.config import build_spec, load_config, output_channels
 from datagen.dataset import write_range
+from datagen.faults import FAULTS
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
 from datagen.io import read_dataset, write_dataset
@@ -101,6 +102,13 @@ def test_classes_follow_the_simulator_order_and_skip_unknown_labels(tmp_path):
     names = ["healthy", "inner", "outer", "ball"]
     values = matched(real_like(tmp_path / "two.h5", labels={"outer": 1.0e3}, label_names=names))
     assert values["dataset.classes"] == ["outer"]
+
+
+def test_unlabelled_recordings_match_every_class_the_simulator_has(tmp_path):
+    # an unknown sample may be any class: all of them, whatever the labelled ones are
+    for labels in ({"unknown": 1750.0}, {"outer": 1750.0, "unknown": 1760.0}):
+        values = matched(real_like(tmp_path / f"{len(labels)}.h5", labels=labels))
+        assert values["dataset.classes"] == list(FAULTS)
 
 
 def test_class_weights_of_the_config_are_kept_by_name(real):

@@ -555,3 +555,60 @@ def test_a_one_class_source_is_refused_naming_the_file_and_its_class(train_file,
     assert f"one.h5: only class {name} is present; a classifier needs samples of at least 2" in (
         stderr
     )
+
+
+def test_an_unlabelled_manifest_goes_from_import_to_verdicts_per_recording(train_file, tmp_path):
+    """A machine whose state nobody knows: rows without a label import as 'unknown'; transfer
+    adapts to them and prints a verdict per recording (no score), predict --per-recording of
+    its model the same table; evaluate and a training on them are refused."""
+    data = read_dataset(train_file)
+    rows = []
+    for k, name in enumerate(CLASSES):  # one sample of each class, as a recording of its own
+        sample = int(np.flatnonzero(data.labels == k)[0])
+        np.save(tmp_path / f"{name}.npy", data.signals[sample, data.channels.index("y")])
+        rows.append(f"{name}.npy,,{data.fs:g},{float(data.conditions['rpm'][0][sample])!r}")
+    (tmp_path / "manifest.csv").write_text("path,label,fs,rpm\n" + "\n".join(rows) + "\n")
+    target = tmp_path / "machine.h5"
+    options = ["--length", data.shape[2], "--bearing", data.bearing.name]
+    status, _, stderr = run(
+        ["import", "manifest", tmp_path / "manifest.csv", "--out", target, *options]
+    )
+    assert status == 0, stderr
+    assert read_dataset(target, load_signals=False).label_names[-1] == "unknown"
+
+    out = tmp_path / "run"
+    argv = ["transfer", "--source", train_file, "--target", target, "--method", "adabn"]
+    status, stdout, stderr = run([*argv, "--out", out, *QUICK, *WDCNN])
+    assert status == 0, stderr
+    assert "target unlabelled: a verdict for each of its 3 recordings, no score" in stderr
+    lines = stdout.splitlines()
+    assert lines[0].split() == ["recording", "windows", "label", "predicted"] + [
+        f"p_{name}" for name in CLASSES
+    ]
+    assert [line.split()[2] for line in lines[1:]] == ["unknown"] * 3
+    assert "accuracy" not in stdout and sorted(p.name for p in out.iterdir()) == [
+        "embedding.png",
+        "metrics.json",
+        "model.pt",
+    ]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] > 0
+    assert metrics["source_only_balanced_accuracy"] is None
+    assert [row["label"] for row in metrics["report"]["recordings"]] == ["unknown"] * 3
+    # the saved model says the same of each recording
+    status, predicted, stderr = run(
+        ["predict", "--model", out, "--data", target, "--per-recording"]
+    )
+    assert status == 0, stderr
+    assert predicted == stdout
+
+    status, _, stderr = run(["evaluate", "--model", out, "--data", target])
+    assert status == 2 and len(stderr.strip().splitlines()) == 1
+    assert "machine.h5: " in stderr and "nothing to score" in stderr
+    assert "predict --per-recording" in stderr
+    status, _, stderr = run(["train", "--data", target, "--out", tmp_path / "t", *QUICK[:6]])
+    assert status == 2 and "machine.h5: holds unlabelled samples ('unknown')" in stderr
+    status, _, stderr = run(
+        [*argv, "--out", tmp_path / "f", *QUICK, "--method", "finetune", "--target-labels", 1]
+    )
+    assert status == 2 and "method 'finetune' learns from labelled target windows" in stderr
