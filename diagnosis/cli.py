@@ -68,10 +68,18 @@ from .evaluation import evaluate
 from .fetch import DATASETS, RETRIES, fetch_dataset
 from .groups import read_groups, recording_groups
 from .importcli import add_import, input_errors
-from .metrics import DEFAULT_BANDS, dataset_report, recording_decisions
+from .metrics import DEFAULT_BANDS, recording_decisions
 from .models import MODELS
 from .plots import plot_confusion
-from .reports import format_report, prediction_rows, recording_rows, split_warning, write_json
+from .reports import (
+    format_report,
+    is_scored,
+    prediction_rows,
+    recording_rows,
+    split_warning,
+    window_report,
+    write_json,
+)
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
 from .threads import set_threads
@@ -693,13 +701,18 @@ def _transfer(args: argparse.Namespace) -> int:
         config = _config(TransferConfig, args, training=_train_config(args, args.model))
         groups = None if args.groups is None else read_groups(args.groups)
         metrics = transfer(args.source, args.target, args.out, config, groups=groups)
-    report = metrics["report"]
-    if report.get("scored", True):
+    _print_report(metrics["report"])
+    return 0
+
+
+def _print_report(report: dict) -> None:
+    """`format_report`, or of unlabelled windows (`window_report`) the verdict per recording
+    as the table of predict --per-recording."""
+    if is_scored(report):
         print(format_report(report))
-    else:  # an unlabelled target: the verdict per recording, as predict --per-recording
+    else:
         verdicts = report["recordings"]
         _print_table(list(verdicts[0]), [list(row.values()) for row in verdicts])
-    return 0
 
 
 def _add_envelope(commands) -> None:
@@ -711,7 +724,9 @@ def _add_envelope(commands) -> None:
         "local floor, with thresholds for the false-alarm probability --false-alarm: from a "
         "noise model, or from the healthy windows of --background (the windows used are kept "
         "out of the scored ones). Writes model.json, metrics.json (the report per window and "
-        "per recording) and confusion.png into --out; prints the report.",
+        "per recording) and confusion.png into --out; prints the report. An unlabelled file "
+        "(label 'unknown') gets the verdict per recording, no score and no confusion.png, as in "
+        "transfer.",
     )
     parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
     parser.add_argument("--out", type=Path, required=True, help="run directory")
@@ -798,7 +813,7 @@ def _envelope(args: argparse.Namespace) -> int:
                 scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
         dataset = model.dataset(args.data, samples=scored)
         proba = model.predict_proba(dataset)
-    report = dataset_report(dataset, proba, model.label_names, args.bands, groups)
+        report = window_report(dataset, proba, model.label_names, args.bands, groups)
     metrics = {
         "model": ENVELOPE,
         "windows": windows,
@@ -810,9 +825,10 @@ def _envelope(args: argparse.Namespace) -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / METRICS_FILE, metrics)
-    plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
+    if is_scored(report):
+        plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
     path = save_checkpoint(args.out, model)
-    print(format_report(report))
+    _print_report(report)
     print(
         f"wrote {path}: thresholds {model.config['threshold']['method']} for a false-alarm "
         f"probability {args.false_alarm:g} per window, {window_text(windows)}",

@@ -2,9 +2,10 @@
 
 `format_report` is what ``diagnosis evaluate`` and ``diagnosis transfer`` print;
 `prediction_rows` and `recording_rows` the table of ``diagnosis predict`` (per window, per
-recording), `verdict_report` the same per recording as the report of an unlabelled target
-(``diagnosis transfer``); `write_json` writes any report or metrics file; `share_text` is a
-share as the text and figures show it.
+recording), `verdict_report` the same per recording as the report of unlabelled windows
+(`window_report`: what ``diagnosis transfer`` and ``diagnosis envelope`` report);
+`write_json` writes any report or metrics file; `share_text` is a share as the text and figures
+show it.
 """
 
 from __future__ import annotations
@@ -19,7 +20,13 @@ from datagen.io import atomic_output
 
 from .data import WindowDataset
 from .groups import RECORDING_CONDITION, UNGROUPED, plain_id
-from .metrics import HEALTHY, RecordingDecisions, recording_decisions, unlabelled_windows
+from .metrics import (
+    HEALTHY,
+    RecordingDecisions,
+    dataset_report,
+    recording_decisions,
+    unlabelled_windows,
+)
 
 
 def write_json(path: str | Path, content) -> None:
@@ -205,3 +212,33 @@ def verdict_report(dataset: WindowDataset, proba: np.ndarray, model_labels: Sequ
         "unlabelled_windows": unlabelled_windows(dataset),
         "recordings": [dict(zip(header, row, strict=True)) for row in rows],
     }
+
+
+def is_scored(report: dict) -> bool:
+    """Whether `report` holds scores (`dataset_report`), not verdicts (`verdict_report`)."""
+    return report.get("scored", True)
+
+
+def refuse_unlabelled_groups(path: Path, groups) -> None:
+    """ValueError naming the file of unlabelled windows where `groups` (a group table, or
+    None) asks for the scores of groups."""
+    if groups is not None:
+        raise ValueError(
+            f"--groups scores groups of recordings, and {path} holds unlabelled recordings: "
+            "nothing to score"
+        )
+
+
+def window_report(
+    dataset: WindowDataset,
+    proba: np.ndarray,
+    model_labels: Sequence[str],
+    bands: int,
+    groups: dict[str, Sequence] | None = None,
+) -> dict:
+    """The `dataset_report` of windows that are all labelled, else their `verdict_report`
+    (`groups` must then be None, `refuse_unlabelled_groups`)."""
+    if not unlabelled_windows(dataset):
+        return dataset_report(dataset, proba, model_labels, bands, groups)
+    refuse_unlabelled_groups(dataset.path, groups)
+    return verdict_report(dataset, proba, model_labels)

@@ -77,10 +77,10 @@ from .fitting import Log
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import data_fingerprint
-from .metrics import DEFAULT_BANDS, dataset_report, unlabelled_windows
+from .metrics import DEFAULT_BANDS, unlabelled_windows
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
-from .reports import verdict_report, write_json
+from .reports import is_scored, refuse_unlabelled_groups, window_report, write_json
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
@@ -632,12 +632,8 @@ def transfer(
             f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "
             f"segments {source.name} is built on: kept out of adaptation and test"
         )
-    labelled = not unlabelled_windows(target_set)
-    if not labelled and groups is not None:
-        raise ValueError(
-            f"--groups {groups.path}: scores groups of recordings, and {target} is unlabelled: "
-            "nothing to score"
-        )
+    if unlabelled_windows(target_set):  # refused now, not after the training
+        refuse_unlabelled_groups(target, groups)
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if method.unsupervised and len(target_set) < 2:
         raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
@@ -693,10 +689,9 @@ def transfer(
     adaptation.update(held_record)
     adaptation.update(prepared_record)
 
-    judge = _report if labelled else _verdicts
-    report = judge(adapted, test_set, device, target_groups)
+    report = _report(adapted, test_set, device, target_groups)
     source_only_report = (
-        report if adapted is source_only else judge(source_only, test_set, device, target_groups)
+        report if adapted is source_only else _report(source_only, test_set, device, target_groups)
     )
     record = {
         "method": config.method,
@@ -743,7 +738,7 @@ def transfer(
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / METRICS_FILE, metrics)
     title = f"{training.model} {config.method}: {source.name} -> {target.name}"
-    if labelled:
+    if is_scored(report):
         plot_confusion(report, out / CONFUSION_FILE, title=title)
     panels = [("source only (none)", source_only.model, source_only.model)]
     if adapted is not source_only:
@@ -753,7 +748,7 @@ def transfer(
     model_file = save_checkpoint(
         out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
     )
-    if labelled:
+    if is_scored(report):
         log(
             f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
             f"{report['accuracy']:.4f} (source only: "
@@ -770,13 +765,6 @@ def transfer(
 
 def _report(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
     """The evaluation report of `trained` on the target's test windows (groups: group name ->
-    recording ids, or None)."""
+    recording ids, or None; `window_report`: the verdicts of an unlabelled target)."""
     proba = trained.predict_proba(test_set, device=device)
-    return dataset_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)
-
-
-def _verdicts(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
-    """The verdict report of `trained` on an unlabelled target's test windows (`groups`: None,
-    as `transfer` checks; the argument matches `_report`'s)."""
-    proba = trained.predict_proba(test_set, device=device)
-    return verdict_report(test_set, proba, trained.label_names)
+    return window_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)

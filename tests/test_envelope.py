@@ -13,7 +13,7 @@ from datagen.config import load_config
 from datagen.dataset import write_range
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
-from datagen.io import write_dataset
+from datagen.io import read_dataset, write_dataset
 from diagnosis.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from diagnosis.cli import main
 from diagnosis.envelope import (
@@ -269,3 +269,34 @@ def test_more_harmonics_than_the_band_holds_are_refused_naming_the_option(tmp_pa
     error = capsys.readouterr().err
     assert "--harmonics 20: lines up to" in error and "fs/2 = 6000 Hz" in error
     assert "kurtogram" not in error
+
+
+def test_an_unlabelled_file_gets_a_verdict_per_recording_and_no_score(tmp_path, capsys):
+    """Before: its windows were scored against "unknown" as a class, every one an error."""
+    labelled = gaussian_noise(tmp_path / "noise.h5", 20)
+    data = read_dataset(labelled)
+    unlabelled = write_dataset(
+        tmp_path / "unknown.h5",
+        data.signals,
+        fs=FS,
+        labels=np.zeros(20, dtype=int),
+        label_names=["unknown"],
+        channels=["y"],
+        conditions=data.conditions,
+        config_toml="",
+        bearing=bearing("6205"),
+    )
+    out = tmp_path / "run"
+    assert main(["envelope", "--data", str(unlabelled), "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:4] == ["recording", "windows", "label", "predicted"]
+    assert [line.split()[2] for line in lines[1:]] == ["unknown", "unknown"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] == 40
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "model.json"]
+    groups = tmp_path / "groups.csv"
+    groups.write_text("recording,group\n0,a\n")
+    args = ["envelope", "--data", str(unlabelled), "--out", str(tmp_path / "g")]
+    assert main([*args, "--groups", str(groups)]) == 2
+    assert "--groups scores groups of recordings" in capsys.readouterr().err
+    assert not (tmp_path / "g").exists()
