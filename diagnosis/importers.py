@@ -126,8 +126,8 @@ def write_recordings(
     recording) and each recording's own conditions (NaN where a recording lacks one). Root
     attributes: ``source``, ``recordings`` (JSON: id, source, label, samples per recording,
     the text id ``name`` and the file's ``channel`` name of a recording that has one) and
-    `extra_attrs`. All recordings
-    must share one rate. `compression`: as in `datagen.io.write_dataset`."""
+    `extra_attrs`. All recordings must share one rate. `compression`: as in
+    `datagen.io.write_dataset`."""
     if not recordings:
         raise ValueError(f"{path}: no recordings to write")
     rates = sorted({float(r.fs) for r in recordings})
@@ -519,10 +519,10 @@ def _file_units(path: Path, unit: str | None, what: str, units: str) -> str:
     """The `UNIT_SCALES` key of the unit a file states (`unit`; None or empty: the row's
     `units`). Raises ImportFileError naming a unit that is no acceleration, or one the row's
     units cell contradicts."""
-    if not unit:
+    if not (unit and unit.strip()):
         return units
     key = unit.strip().lower().replace("\u00b2", "^2").replace(" ", "")
-    if key not in UNIT_SCALES or not key:
+    if key not in UNIT_SCALES:
         raise ImportFileError(
             f"{path}: {what} is in {unit!r}; allowed: an acceleration in m/s^2 or g"
         )

@@ -201,8 +201,8 @@ def recording_rows(
 
 
 def verdict_report(dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]) -> dict:
-    """The report of windows some of which are unlabelled (`unlabelled_windows`), which no
-    score can be given: ``scored`` false, ``unlabelled_windows``, and ``recordings``, the rows
+    """The report of windows some of which are unlabelled (`unlabelled_windows`): no score
+    can be given, so ``scored`` false, ``unlabelled_windows``, and ``recordings``, the rows
     of `recording_rows` as dicts (id, windows, label, predicted, ``p_<class>``)."""
     header, rows = recording_rows(
         recording_decisions(dataset, proba), dataset.label_names, model_labels

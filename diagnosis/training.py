@@ -302,8 +302,8 @@ def check_split_classes(
     data: Path, train_samples, val_samples, log: Log | None, meta: Dataset | None = None
 ) -> None:
     """Refuse a file with unlabelled samples (`UNKNOWN`: nothing to learn from them) and a
-    training split of fewer than two classes (ValueError naming the file and the
-    classes present). A class without validation samples, or without training samples, is
+    training split of fewer than two classes (ValueError naming the file and the classes
+    present). A class without validation samples, or without training samples, is
     only a warning (to `log`, unless None): real data with one recording of a class, split by
     recording, cannot have both, and the model still learns what training holds; the warning
     says which classes the validation figures and early stopping leave out. `meta`: the
