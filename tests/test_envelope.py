@@ -294,6 +294,16 @@ def test_an_unlabelled_file_gets_a_verdict_per_recording_and_no_score(tmp_path, 
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] == 40
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "model.json"]
+    # its model says the same per recording, and evaluate has nothing to score
+    assert main(["predict", "--model", str(out), "--data", str(unlabelled), "--per-recording"]) == 0
+    assert capsys.readouterr().out.splitlines() == lines
+    assert main(["evaluate", "--model", str(out), "--data", str(unlabelled)]) == 2
+    error = capsys.readouterr().err
+    assert "unknown.h5: 40 of 40 windows are unlabelled ('unknown'): there is nothing to score" in (
+        error
+    )
+    assert "`diagnosis predict --per-recording` gives" in error
+    assert error.splitlines()[-1].startswith("diagnosis: error: ")  # after noise's speed warning
     groups = tmp_path / "groups.csv"
     groups.write_text("recording,group\n0,a\n")
     args = ["envelope", "--data", str(unlabelled), "--out", str(tmp_path / "g")]
