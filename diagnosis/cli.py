@@ -70,10 +70,18 @@ from .fetch import DATASETS, RETRIES, fetch_dataset
 from .groups import read_groups, recording_groups
 from .importcli import add_import, input_errors
 from .metadata import OTHER_BEARING, bearing_mismatch, bearing_warning
-from .metrics import DEFAULT_BANDS, dataset_report, recording_decisions
+from .metrics import DEFAULT_BANDS, recording_decisions
 from .models import MODELS
 from .plots import plot_confusion, plot_recordings, recording_plot_names
-from .reports import format_report, prediction_rows, recording_rows, split_warning, write_json
+from .reports import (
+    format_report,
+    is_scored,
+    prediction_rows,
+    recording_rows,
+    split_warning,
+    window_report,
+    write_json,
+)
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
 from .threads import set_threads
@@ -506,10 +514,7 @@ def _predict(args: argparse.Namespace) -> int:
         header, rows = prediction_rows(dataset, proba, trained.label_names)
         written = f"{len(rows)} windows"
     if args.out is None:
-        cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
-        widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
-        for line in [header, *cells]:
-            print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
+        _print_table(header, rows)
         return 0
     with atomic_output(args.out) as temporary, open(temporary, "w", newline="") as stream:
         writer = csv.writer(stream)
@@ -528,6 +533,14 @@ def _plot_recordings(args, inputs, dataset, decisions, model_labels) -> None:
     with input_errors():
         plot_recordings(dataset, decisions, model_labels, paths)
     print(f"wrote {len(paths)} pictures into {args.plots}", file=sys.stderr)
+
+
+def _print_table(header: list[str], rows: list[list]) -> None:
+    """Rows as a right-aligned table under `header` (floats to 4 decimals)."""
+    cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
+    widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
+    for line in [header, *cells]:
+        print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
 
 
 def _add_ensemble(commands) -> None:
@@ -645,7 +658,10 @@ def _add_transfer(commands) -> None:
         "windows, transductive; finetune: --target-labels K labelled target windows per class from "
         "whole recordings held out of the test set) and score on the --target, classes "
         "matched by name (with --groups, also per group of recordings). Writes model.pt, "
-        "metrics.json, confusion.png and embedding.png into --out.",
+        "metrics.json, confusion.png and embedding.png into --out. A target with unlabelled "
+        "recordings (label 'unknown') gets no score: the verdict and mean probabilities of "
+        "each recording are printed as predict --per-recording prints them, metrics.json's "
+        "report says scored: false, and no confusion.png is written.",
     )
     _groups_option(parser)
     parser.add_argument("--source", type=Path, required=True, help="labelled source (HDF5)")
@@ -736,8 +752,18 @@ def _transfer(args: argparse.Namespace) -> int:
             groups=groups,
             other_bearing=args.other_bearing,
         )
-    print(format_report(metrics["report"]))
+    _print_report(metrics["report"])
     return 0
+
+
+def _print_report(report: dict) -> None:
+    """`format_report`, or of unlabelled windows (`window_report`) the verdict per recording
+    as the table of predict --per-recording."""
+    if is_scored(report):
+        print(format_report(report))
+    else:
+        verdicts = report["recordings"]
+        _print_table(list(verdicts[0]), [list(row.values()) for row in verdicts])
 
 
 def _add_envelope(commands) -> None:
@@ -749,7 +775,9 @@ def _add_envelope(commands) -> None:
         "local floor, with thresholds for the false-alarm probability --false-alarm: from a "
         "noise model, or from the healthy windows of --background (the windows used are kept "
         "out of the scored ones). Writes model.json, metrics.json (the report per window and "
-        "per recording) and confusion.png into --out; prints the report.",
+        "per recording) and confusion.png into --out; prints the report. An unlabelled file "
+        "(label 'unknown') gets the verdict per recording, no score and no confusion.png, as in "
+        "transfer.",
     )
     parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
     parser.add_argument("--out", type=Path, required=True, help="run directory")
@@ -836,7 +864,7 @@ def _envelope(args: argparse.Namespace) -> int:
                 scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
         dataset = model.dataset(args.data, samples=scored)
         proba = model.predict_proba(dataset)
-    report = dataset_report(dataset, proba, model.label_names, args.bands, groups)
+        report = window_report(dataset, proba, model.label_names, args.bands, groups)
     metrics = {
         "model": ENVELOPE,
         "windows": windows,
@@ -848,9 +876,10 @@ def _envelope(args: argparse.Namespace) -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / METRICS_FILE, metrics)
-    plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
+    if is_scored(report):
+        plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
     path = save_checkpoint(args.out, model)
-    print(format_report(report))
+    _print_report(report)
     print(
         f"wrote {path}: thresholds {model.config['threshold']['method']} for a false-alarm "
         f"probability {args.false_alarm:g} per window, {window_text(windows)}",

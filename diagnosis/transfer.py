@@ -30,7 +30,11 @@ Methods (`TRANSFER_METHODS`):
   source batch, batch-norm statistics kept at the source's.
 
 The unsupervised methods are transductive (the standard protocol): the unlabelled windows they
-adapt to are the target windows they are scored on; their labels are never read. The run
+adapt to are the target windows they are scored on; their labels are never read. A target
+with unlabelled recordings (`datagen.faults.UNKNOWN`: a machine whose state nobody knows)
+gets no score: its report is `diagnosis.reports.verdict_report` (a verdict and the mean
+probabilities per recording), its source-only figures are null and no confusion.png is
+written; finetune, which learns from target labels, refuses it. The run
 directory gets ``model.pt`` (a `diagnosis train` checkpoint plus a ``transfer`` record),
 ``metrics.json``, ``confusion.png`` and ``embedding.png``, each written atomically once the
 run succeeded, the model last.
@@ -73,10 +77,10 @@ from .fitting import Log
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
-from .metrics import DEFAULT_BANDS, dataset_report
+from .metrics import DEFAULT_BANDS, unlabelled_windows
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
-from .reports import write_json
+from .reports import is_scored, refuse_unlabelled_groups, window_report, write_json
 from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
@@ -454,6 +458,13 @@ class FineTuning(TransferMethod):
         }
 
     def hold_out(self, run):
+        unlabelled = unlabelled_windows(run.target_set)
+        if unlabelled:
+            raise ValueError(
+                f"{run.target_set.path}: method 'finetune' learns from labelled target "
+                f"windows; {unlabelled} are unlabelled: use an unsupervised method (e.g. "
+                f"{TransferConfig.method})"
+            )
         self.labelled, held_out, held_recordings = finetune_split(
             run.target_set,
             target_recordings(run.target_set.path, run.target_set.metadata),
@@ -645,6 +656,8 @@ def transfer(
             f"({len(train_set)} windows) kept out of adaptation and test, its "
             f"{val_samples.size} validation samples scored"
         )
+    if unlabelled_windows(target_set):  # refused now, not after the training
+        refuse_unlabelled_groups(target, groups)
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if method.unsupervised and len(target_set) < 2:
         raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
@@ -737,9 +750,10 @@ def transfer(
             "background_samples": background.tolist(),
             **({"source_training_samples": trained_on.tolist()} if trained_on.size else {}),
         },
-        "source_only_balanced_accuracy": source_only_report["balanced_accuracy"],
-        "source_only_accuracy": source_only_report["accuracy"],
-        "source_only_macro_f1": source_only_report["macro_f1"],
+        # null for an unlabelled target (a verdict report has no scores)
+        "source_only_balanced_accuracy": source_only_report.get("balanced_accuracy"),
+        "source_only_accuracy": source_only_report.get("accuracy"),
+        "source_only_macro_f1": source_only_report.get("macro_f1"),
         "source_only_report": source_only_report,
         "groups": None if groups is None else groups.path.name,
         "adaptation": adaptation,
@@ -749,7 +763,8 @@ def transfer(
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / METRICS_FILE, metrics)
     title = f"{training.model} {config.method}: {source.name} -> {target.name}"
-    plot_confusion(report, out / CONFUSION_FILE, title=title)
+    if is_scored(report):
+        plot_confusion(report, out / CONFUSION_FILE, title=title)
     panels = [("source only (none)", source_only.model, source_only.model)]
     if adapted is not source_only:
         source_view = source_only if method.source_statistics else adapted
@@ -758,16 +773,23 @@ def transfer(
     model_file = save_checkpoint(
         out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
     )
-    log(
-        f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
-        f"{report['accuracy']:.4f} (source only: {source_only_report['balanced_accuracy']:.4f}, "
-        f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
-    )
+    if is_scored(report):
+        log(
+            f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
+            f"{report['accuracy']:.4f} (source only: "
+            f"{source_only_report['balanced_accuracy']:.4f}, "
+            f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
+        )
+    else:
+        log(
+            f"target unlabelled: a verdict for each of its {len(report['recordings'])} "
+            f"recordings, no score; wrote {model_file}"
+        )
     return metrics
 
 
 def _report(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
     """The evaluation report of `trained` on the target's test windows (groups: group name ->
-    recording ids, or None)."""
+    recording ids, or None; `window_report`: the verdicts of an unlabelled target)."""
     proba = trained.predict_proba(test_set, device=device)
-    return dataset_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)
+    return window_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)
