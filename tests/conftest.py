@@ -11,6 +11,7 @@ from datagen.dataset import write_range
 from datagen.defects import BallDefect, InnerRaceDefect, OuterRaceDefect
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
+from datagen.io import read_dataset, write_dataset
 from datagen.spec import OperatingPoint
 
 PAPER_OUTER = OuterRaceDefect(width=1.2e-3, depth=0.25e-3)
@@ -108,3 +109,20 @@ REPORT_KEYS = [  # the keys of an evaluation report, in order
 DATASET_REPORT_KEYS = [*REPORT_KEYS, "recordings"]
 """The keys of a report of a dataset file (evaluate, transfer, validation): the decisions per
 recording after the window-level ones."""
+
+
+def rewritten(source, path, **changes):
+    """The dataset file `source` written again to `path` with the `write_dataset` arguments in
+    `changes` replaced (fs, bearing, signals, ...): a file that differs in one field."""
+    data = read_dataset(source)
+    fields = {
+        "fs": data.fs,
+        "labels": data.labels,
+        "label_names": data.label_names,
+        "channels": data.channels,
+        "conditions": data.conditions,
+        "config_toml": data.config,
+        "bearing": data.bearing,
+    }
+    write_dataset(path, changes.pop("signals", data.signals), **{**fields, **changes})
+    return path

@@ -33,6 +33,7 @@ from datagen.resources import bundled_config_names, config_path
 from diagnosis.checkpoint import TORCH_FILE, CheckpointError, load_checkpoint
 from diagnosis.cli import main as diagnosis
 
+from .conftest import rewritten
 from .test_dataset import content
 from .test_reliability import (
     KILL_RUN,
@@ -478,18 +479,7 @@ def test_a_neural_model_of_another_bearing_is_refused_unless_asked(
 ):
     """Before: a model trained on one bearing scored a file of another without a word."""
     data = read_dataset(small)
-    other = tmp_path / "6203.h5"
-    write_dataset(
-        other,
-        data.signals,
-        fs=data.fs,
-        labels=data.labels,
-        label_names=data.label_names,
-        channels=data.channels,
-        conditions=data.conditions,
-        config_toml=data.config,
-        bearing=bearing("6203"),
-    )
+    other = rewritten(small, tmp_path / "6203.h5", bearing=bearing("6203"))
     trained = f"{network / TORCH_FILE} was made for bearing {data.bearing.name} at 12000 Hz"
     for command in ("evaluate", "predict"):
         argv = [command, "--model", network, "--data", other]

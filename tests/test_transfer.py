@@ -25,7 +25,7 @@ from diagnosis.groups import RECORDING_CONDITION, UNGROUPED, read_groups
 from diagnosis.losses import coral_loss, dann_coefficient, multi_kernel_mmd
 from diagnosis.transfer import TRANSFER_METHODS, AdaBN, TransferConfig, transfer
 
-from .conftest import CLASSES, DATASET_REPORT_KEYS, WINDOW
+from .conftest import CLASSES, DATASET_REPORT_KEYS, WINDOW, rewritten
 from .test_diagnosis_cli import run
 from .test_training import quiet
 
@@ -561,19 +561,7 @@ def test_a_one_class_source_is_refused_naming_the_file_and_its_class(train_file,
 
 def test_a_source_of_a_higher_rate_warns_of_the_band_the_target_lacks(train_file, tmp_path):
     """Before: a 24 kHz source on a 12 kHz target said nothing (predict warns)."""
-    data = read_dataset(train_file)
-    fast = tmp_path / "fast.h5"
-    write_dataset(
-        fast,
-        data.signals,
-        fs=2 * data.fs,
-        labels=data.labels,
-        label_names=data.label_names,
-        channels=data.channels,
-        conditions=data.conditions,
-        config_toml=data.config,
-        bearing=data.bearing,
-    )
+    fast = rewritten(train_file, tmp_path / "fast.h5", fs=2 * read_dataset(train_file).fs)
     argv = ["transfer", "--source", fast, "--target", train_file, "--method", "none"]
     argv += ["--out", tmp_path / "run"]
     status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
@@ -587,18 +575,7 @@ def test_a_source_of_a_higher_rate_warns_of_the_band_the_target_lacks(train_file
 def test_a_target_of_another_bearing_is_refused_unless_asked(train_file, tmp_path):
     """Before: a source of one bearing was trained and scored on a target of another."""
     data = read_dataset(train_file)
-    other = tmp_path / "6203.h5"
-    write_dataset(
-        other,
-        data.signals,
-        fs=data.fs,
-        labels=data.labels,
-        label_names=data.label_names,
-        channels=data.channels,
-        conditions=data.conditions,
-        config_toml=data.config,
-        bearing=bearing("6203"),
-    )
+    other = rewritten(train_file, tmp_path / "6203.h5", bearing=bearing("6203"))
     argv = ["transfer", "--source", train_file, "--target", other, "--method", "none"]
     argv += ["--out", tmp_path / "run"]
     trained = f"the model of --source {train_file} was made for bearing {data.bearing.name}"
