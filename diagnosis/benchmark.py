@@ -35,11 +35,11 @@ from .classical import CLASSICAL
 from .config import METHODS, NEURAL_INPUT_OPTIONS, TrainConfig
 from .envelope import ENVELOPE, envelope_model
 from .estimators import classifier_class
+from .fitting import log_to_stderr
 from .metrics import DEFAULT_BANDS, dataset_report
 from .plots import plot_benchmark
 from .reports import write_json
 from .training import (
-    log_to_stderr,
     resolve_device,
     resolve_windows,
     train,

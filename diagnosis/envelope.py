@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -73,6 +72,7 @@ from datagen.io import Dataset, file_sha256
 
 from .data import WindowDataset, read_metadata
 from .estimators import Classifier
+from .fitting import log_to_stderr
 from .metadata import bearing_mismatch, checkpoint_dict, data_fingerprint, fault_orders
 
 ENVELOPE = "envelope"
@@ -110,10 +110,6 @@ one minus a sum of its law's bins, is exact to about 1e-14 (its floor in double 
 and the probability is split over up to 3 families x the channels."""
 THRESHOLD_METHODS = ("analytic", "empirical", "scaled")
 NOT_TRAINED = f"{ENVELOPE}: no weights to train; diagnosis envelope sets its thresholds"
-
-
-def _stderr(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
 
 
 def _subtract(segments: list[list[float]], low: float, high: float) -> list[list[float]]:
@@ -279,7 +275,7 @@ class EnvelopeClassifier(Classifier):
     weights_key = "thresholds"
     distributed = False
 
-    def __init__(self, meta, model=None, path=None, log: Callable[[str], None] = _stderr):
+    def __init__(self, meta, model=None, path=None, log: Callable[[str], None] = log_to_stderr):
         super().__init__(meta, model, path, log=log)
 
     @classmethod

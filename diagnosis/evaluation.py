@@ -13,11 +13,10 @@ import torch
 from .checkpoint import load_checkpoint
 from .data import read_metadata
 from .estimators import Classifier
-from .fitting import Log
+from .fitting import Log, log_to_stderr
 from .groups import GroupTable, recording_groups
 from .metadata import built_on
 from .metrics import DEFAULT_BANDS, dataset_report
-from .training import log_to_stderr
 
 
 def evaluate(

@@ -14,6 +14,7 @@ decision. Only rank 0 logs.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
 
@@ -27,6 +28,11 @@ from .distributed import World, share_rank0_buffers, sum_over_world
 from .models import build_model
 
 Log = Callable[[str], None]
+
+
+def log_to_stderr(message: str) -> None:
+    """The default `Log`: one line on stderr, flushed (progress shows while a run goes on)."""
+    print(message, file=sys.stderr, flush=True)
 
 
 def fit_network(

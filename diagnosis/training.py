@@ -24,7 +24,6 @@ a world of one.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -40,7 +39,7 @@ from .config import DEVICES, MIN_WINDOW, TrainConfig, windowing
 from .data import WindowDataset, read_metadata, split
 from .distributed import World, process_group
 from .estimators import Classifier, classifier_class
-from .fitting import Log
+from .fitting import Log, log_to_stderr
 from .metadata import bearing_record, checkpoint_dict, data_fingerprint
 from .metrics import DEFAULT_BANDS, dataset_report
 from .plots import plot_training_curve
@@ -48,10 +47,6 @@ from .reports import write_json
 
 METRICS_FILE = "metrics.json"
 CURVE_FILE = "training_curve.png"
-
-
-def log_to_stderr(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
 
 
 def median_rpm(data: str | Path, name: str = "window", meta: Dataset | None = None) -> float:

@@ -73,7 +73,7 @@ from .finetune import (
     offset_windows,
     target_recordings,
 )
-from .fitting import Log
+from .fitting import Log, log_to_stderr
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
@@ -86,7 +86,6 @@ from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
     check_split_classes,
-    log_to_stderr,
     resolve_device,
     resolve_windows,
     split_samples,
