@@ -83,7 +83,7 @@ def main() -> None:
             run(
                 [tool("diagnosis"), "benchmark", "--train", str(train), "--test", str(test)]
                 + ["--methods", methods, "--input", representation, "--snr", args.snr]
-                + ["--out", str(results), *FIT, *MODEL_INPUT, *options]
+                + ["--out", str(results), "--overwrite", *FIT, *MODEL_INPUT, *options]
             )
             tables.append((representation, (results / "benchmark.md").read_text()))
         recalls = _recalls(work / "benchmark_raw")
@@ -95,7 +95,7 @@ def main() -> None:
             generate(timed, samples, 2, TRAIN_BAND)
             seconds = run(
                 [tool("diagnosis"), "train", "--data", str(timed), "--out"]
-                + [str(work / "timed"), "--epochs", str(TIMED_EPOCHS)]
+                + [str(work / "timed"), "--overwrite", "--epochs", str(TIMED_EPOCHS)]
                 + ["--patience", str(TIMED_EPOCHS), *TIMED_INPUT, AUGMENT]
             )
             metrics = json.loads((work / "timed" / "metrics.json").read_text())

@@ -229,7 +229,9 @@ def _with_ensembles(rows: dict, targets: dict[str, Target], work: Path) -> dict:
             continue
         out = work / f"run_{targets[name].prefix}_{stem}_ensemble"
         start = time.perf_counter()
-        run([tool("diagnosis"), "ensemble", *(r.run_dir for r in runs), "--out", out])
+        run(
+            [tool("diagnosis"), "ensemble", *(r.run_dir for r in runs), "--out", out, "--overwrite"]
+        )
         report = score(out, targets[name], samples)
         combined[(name, f"{stem} ensemble")] = [
             Run(report, time.perf_counter() - start, out, samples)

@@ -9,12 +9,14 @@ status 130; a closed stdout pipe (``datagen inspect FILE | head -1``) a quiet st
 Outputs (`datagen.cliutil.check_outputs`, shared with ``diagnosis``): an existing output
 file is replaced only with --overwrite, an output that is one of the command's inputs (same
 path, or the same file through a link) never, and an output path that is a directory is
-refused, all before any work.
+refused, all before any work; ``compare --out`` writes a run directory as one unit
+(`datagen.cliutil.run_directory`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from collections.abc import Iterator
@@ -35,6 +37,7 @@ from .cliutil import (
     compression_option,
     overwrite_option,
     run_command,
+    run_directory,
     stopped_by,
 )
 from .config import (
@@ -452,9 +455,9 @@ def _add_compare(commands) -> None:
         "--out",
         type=Path,
         metavar="DIR",
-        help="write the report here (created if needed; its other files are left alone)",
+        help="write the report into this run directory, as one unit when it is complete",
     )
-    overwrite_option(parser)
+    overwrite_option(parser, directory=True)
     parser.set_defaults(run=_compare)
 
 
@@ -462,23 +465,24 @@ def _compare(args: argparse.Namespace) -> int:
     from . import compare
     from .io import DatasetError
 
+    inputs = [("SIM.h5", args.sim), ("REAL.h5", args.real)]
+    names = []
     try:
-        if args.out is not None and args.out.exists() and not args.out.is_dir():
-            raise UsageError(f"--out {str(args.out)!r} is a file, not a directory")
-        if args.out is not None and args.out.is_dir():  # refuse earlier outputs before the work
-            classes = compare.common_classes(args.sim, args.real)
-            check_outputs(
-                [("--out", args.out / name) for name in compare.output_names(classes)],
-                [("SIM.h5", args.sim), ("REAL.h5", args.real)],
-                args.overwrite,
-            )
-        report, orders, spectra = compare.compare(args.sim, args.real)
+        with contextlib.ExitStack() as stack:
+            if args.out is not None:  # refused before the work where it would lose a file
+                written = compare.output_names(compare.common_classes(args.sim, args.real))
+                run = run_directory(args.out, written, inputs, args.overwrite, "compare")
+                folder = stack.enter_context(run)
+            report, orders, spectra = compare.compare(args.sim, args.real)
+            print(compare.report_text(report), end="")
+            if args.out is not None:
+                names = [
+                    path.name for path in compare.write_report(report, orders, spectra, folder)
+                ]
     except (DatasetError, compare.CompareError) as error:
         raise UsageError(str(error)) from None
-    print(compare.report_text(report), end="")
-    if args.out is not None:
-        for path in compare.write_report(report, orders, spectra, args.out):
-            print(f"wrote {path}")
+    for name in names:
+        print(f"wrote {args.out / name}")
     return 0
 
 

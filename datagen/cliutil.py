@@ -4,9 +4,10 @@ output paths and the way a command's errors end it.
 - `Parser`: an `argparse.ArgumentParser` whose errors raise `UsageError`, so that every input
   error gets the same one-line report;
 - `check_outputs`, `check_run_directory`: refuse, before any work, outputs that would lose a
-  file (an existing output file is replaced only with --overwrite, an output that is one of
-  the command's inputs, same path or the same file through a link, never, and an output path
-  that is a directory is refused);
+  file (an existing output file or run directory is replaced only with --overwrite, an output
+  that is one of the command's inputs, same path or the same file through a link, or a run
+  directory holding one, never, and an output path that is a directory is refused);
+- `run_directory`: a run directory written as one unit, under a lock;
 - `overwrite_option`, `compression_option`: the options of the commands that write files;
 - `run_command`: runs a command and turns its errors into one line on stderr and the exit
   status: input errors 2, the command's failures 1, Ctrl-C 130, SIGTERM 143, a closed stdout
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import os
 import signal
 import sys
@@ -25,7 +27,13 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from .io import COMPRESSIONS, DEFAULT_COMPRESSION, NAME_MAX, OutputBusyError
+from .io import (
+    COMPRESSIONS,
+    DEFAULT_COMPRESSION,
+    NAME_MAX,
+    OutputBusyError,
+    atomic_directory,
+)
 
 
 class UsageError(Exception):
@@ -64,13 +72,16 @@ Paths = Iterable[tuple[str, Path | None]]
 """(option, path) pairs; a None path (an option not given) is skipped."""
 
 
-def overwrite_option(parser: argparse.ArgumentParser) -> None:
-    """Add ``--overwrite`` (replace an existing output file) to `parser`."""
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace an existing output file (never one of the command's inputs)",
+def overwrite_option(parser: argparse.ArgumentParser, directory: bool = False) -> None:
+    """Add ``--overwrite`` (replace an existing output file, or with `directory` the run
+    directory) to `parser`."""
+    what = (
+        "an existing run directory, once this run is complete (never one holding an input or "
+        "files the command does not write)"
+        if directory
+        else "an existing output file (never one of the command's inputs)"
     )
+    parser.add_argument("--overwrite", action="store_true", help=f"replace {what}")
 
 
 def compression_option(parser: argparse.ArgumentParser) -> None:
@@ -129,37 +140,101 @@ def check_outputs(outputs: Paths, inputs: Paths, overwrite: bool) -> None:
             raise UsageError(f"{option} {str(path)!r} exists; pass --overwrite to replace it")
 
 
-def check_run_directory(out: Path, written: Iterable[str], inputs: Paths) -> None:
-    """Refuse a run directory `out` that is a file, or whose files the command writes include
-    one of `inputs`. An existing run directory is fine: the command replaces the files it
-    writes there.
+def check_run_directory(
+    out: Path, written: list[str], inputs: Paths, overwrite: bool, command: str
+) -> None:
+    """Refuse a run directory `out` that would lose a file: a file or a symbolic link, the
+    current directory or one above it, one that holds one of `inputs`, an existing one that
+    is not empty unless `overwrite`, and one that holds anything but what `command` writes
+    (even with `overwrite`: it replaces the whole directory).
 
     Parameters
     ----------
     out
         The run directory (--out).
     written
-        The names, relative to `out`, of the files or directories the command writes.
+        The names of the files or directories `command` writes in `out`.
     inputs
         (option, path) pairs of the command's inputs.
+    overwrite
+        Whether an existing run directory may be replaced (--overwrite).
+    command
+        The command's name, for the messages.
 
     Raises
     ------
     UsageError
-        Naming the input the command would replace.
+        Naming the option and the path refused.
     """
+    if out.is_symlink():
+        raise UsageError(f"--out {str(out)!r} is a symbolic link; name the directory itself")
+    if out.resolve() in (Path.cwd(), *Path.cwd().parents):
+        raise UsageError(f"--out {str(out)!r} is the current directory or one above it")
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} is a file, not a run directory")
-    for name in written:
-        target = out / name
-        for option, source in inputs:
-            if source is not None and (
-                _same_file(source, target) or target.resolve() in source.resolve().parents
-            ):
-                raise UsageError(
-                    f"--out {str(out)!r}: writing {str(target)!r} would replace the input "
-                    f"{option} {str(source)!r}; choose another run directory"
-                )
+    for option, source in inputs:
+        if source is not None and (
+            _same_file(source, out) or out.resolve() in source.resolve().parents
+        ):
+            raise UsageError(
+                f"--out {str(out)!r} holds the input {option} {str(source)!r}, and a run "
+                "replaces its whole directory; choose another run directory"
+            )
+    entries = sorted(entry.name for entry in out.iterdir()) if out.is_dir() else []
+    if entries and not overwrite:
+        raise UsageError(f"--out {str(out)!r} exists; pass --overwrite to replace it")
+    foreign = [name for name in entries if name not in written]
+    if foreign:
+        raise UsageError(
+            f"--out {str(out)!r} holds {', '.join(foreign)}, which {command} does not write: "
+            "not replaced (--overwrite replaces a run directory as a whole); move them, or "
+            "choose another --out"
+        )
+
+
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
+"""The errors of a write that found no space (the disk, or the user's quota)."""
+
+
+@contextmanager
+def run_directory(
+    out: Path,
+    written: list[str],
+    inputs: Paths,
+    overwrite: bool,
+    command: str,
+    writes: bool = True,
+) -> Iterator[Path]:
+    """The folder a command writes its run directory `out` in, published as one unit when
+    the block succeeds (`datagen.io.atomic_directory`), after `check_run_directory` (its
+    arguments): before anything is created, and again under the run's lock (a run that
+    ended meanwhile may have written `out`).
+
+    A second run into `out` meanwhile, Ctrl-C and a full disk each end the command with one
+    line (UsageError naming the process; `Interrupted`; an OSError naming the disk space),
+    `out` left as it was. `writes` False (torchrun's processes but rank 0): the checks only,
+    and the folder yielded is `out`, which the block must not write.
+    """
+    check_run_directory(out, written, inputs, overwrite, command)
+    if not writes:
+        yield out
+        return
+    kept = f"this run's files discarded, {out} left as it was"
+    try:
+        with atomic_directory(out) as folder:
+            check_run_directory(out, written, inputs, overwrite, command)
+            yield folder
+    except OutputBusyError as error:
+        raise UsageError(f"--out {str(out)!r}: {error}") from None
+    except KeyboardInterrupt:
+        raise Interrupted(f"{stopped_by()}: {kept}") from None
+    except OSError as error:
+        if error.errno not in DISK_FULL:
+            raise
+        raise OSError(
+            f"{out}: out of disk space in {out.resolve().parent} ({error.strerror}): {kept}; "
+            "free some space and run again"
+        ) from None
 
 
 def report_error(prog: str, error: Exception, status: int) -> int:

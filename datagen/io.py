@@ -21,11 +21,13 @@ the process), so a second run on the same output is refused instead of taking it
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
 import os
 import secrets
+import shutil
 import time
 import tomllib
 from collections.abc import Iterator
@@ -150,12 +152,14 @@ def lock_holder(path: str | Path) -> int | None:
     return None
 
 
-def busy_message(partial: str | Path, pid: int) -> str:
-    """What a run refused on an output another run is writing is told."""
+def busy_message(partial: str | Path, pid: int, resumable: bool = True) -> str:
+    """What a run refused on an output another run is writing is told (`resumable`: the
+    output is a dataset file, which --resume continues)."""
     holder = f"process {pid}" if pid else "another process"
+    stop = "or stop it, then continue it with --resume" if resumable else "or stop it"
     return (
         f"{partial} is in use by {holder}, a run writing the same output now: wait for it to "
-        "end (or stop it, then continue it with --resume), or choose another --out"
+        f"end ({stop}), or choose another --out"
     )
 
 
@@ -163,9 +167,10 @@ LOCK_WAIT = 1.0
 """Seconds a writer retries a lock held briefly (`lock_holder` takes one for an instant)."""
 
 
-def _open_locked(partial: Path) -> int:
+def _open_locked(partial: Path, resumable: bool = True) -> int:
     """A descriptor of `partial` (created empty where missing) under an exclusive flock,
-    held until it is closed. Raises OutputBusyError naming the process that holds it."""
+    held until it is closed. Raises OutputBusyError naming the process that holds it
+    (`busy_message`)."""
     deadline = time.monotonic() + LOCK_WAIT
     while True:
         fd = os.open(partial, os.O_RDWR | os.O_CREAT, 0o666)
@@ -175,7 +180,7 @@ def _open_locked(partial: Path) -> int:
             pid = _proc_locks_pid(fd)
             os.close(fd)
             if time.monotonic() > deadline:
-                raise OutputBusyError(busy_message(partial, pid)) from None
+                raise OutputBusyError(busy_message(partial, pid, resumable)) from None
             time.sleep(0.05)
             continue
         try:  # the holder before us may have renamed or removed it: lock the file named now
@@ -302,6 +307,48 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+
+
+@contextmanager
+def atomic_directory(path: str | Path) -> Iterator[Path]:
+    """Yield an empty hidden folder next to `path` (a run directory, its parents created),
+    under an exclusive lock: another run into `path` meanwhile raises OutputBusyError naming
+    this process. When the block succeeds the folder takes the name `path` (an existing
+    `path` is moved aside first and removed only once the new one carries the name); when it
+    fails the folder and the parents made for it are removed and `path` is left as it was."""
+    path = Path(path)
+    made = [parent for parent in path.parents if not parent.exists()]  # deepest first
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock_file = hidden_name(path, ".lock")
+    partial, replaced = hidden_name(path, ".partial"), hidden_name(path, ".replaced")
+    lock = _open_locked(lock_file, resumable=False)
+    try:
+        _undo_unfinished(path, partial, replaced)  # of a run killed (kill -9) holding the lock
+        partial.mkdir()
+        yield partial
+        if os.path.lexists(path):
+            os.rename(path, replaced)
+        os.rename(partial, path)
+        shutil.rmtree(replaced, ignore_errors=True)
+    except BaseException:
+        _undo_unfinished(path, partial, replaced)
+        raise
+    finally:
+        lock_file.unlink(missing_ok=True)  # still locked: a run waiting for it locks anew
+        os.close(lock)
+        for parent in made:  # left empty by a failed run (one that succeeded fills them)
+            with contextlib.suppress(OSError):
+                parent.rmdir()
+
+
+def _undo_unfinished(path: Path, partial: Path, replaced: Path) -> None:
+    """What a run into `path` that did not finish left, undone: its `partial` folder removed,
+    and the earlier run it had moved aside (`replaced`) put back, or removed where the new
+    run already took its place."""
+    if replaced.exists() and not path.exists():  # stopped between its two renames
+        os.rename(replaced, path)
+    shutil.rmtree(replaced, ignore_errors=True)
+    shutil.rmtree(partial, ignore_errors=True)
 
 
 def _set_attr(attrs: h5py.AttributeManager, name: str, value) -> None:

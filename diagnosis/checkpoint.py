@@ -141,6 +141,12 @@ def save_checkpoint(directory: str | Path, trained: Classifier) -> Path:
     return path
 
 
+def _dump_torch(content: dict, path: Path) -> None:
+    # through a Python file: a full disk is then an OSError (ENOSPC), not torch's RuntimeError
+    with open(path, "wb") as stream:
+        torch.save(content, stream)
+
+
 def _dump_skops(content: dict, path: Path) -> None:
     import skops.io
 
@@ -151,7 +157,7 @@ def _dump_json(content: dict, path: Path) -> None:
     path.write_text(json.dumps(content, indent=2) + "\n")
 
 
-_WRITERS = {".pt": torch.save, ".skops": _dump_skops, ".json": _dump_json}
+_WRITERS = {".pt": _dump_torch, ".skops": _dump_skops, ".json": _dump_json}
 """Model file suffix -> the writer of its checkpoint dict."""
 
 

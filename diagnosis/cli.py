@@ -7,9 +7,11 @@ files, a checkpoint of another format version, an input the file cannot provide)
 as one line ``diagnosis: error: ...`` on stderr with exit status 2, before any output is
 written; an unwritable output gives status 1, Ctrl-C status 130 (one line). Output files
 (import, predict, evaluate --report) are replaced only with --overwrite and never when they are
-one of the command's inputs; a run directory (train, transfer, ensemble, benchmark) may exist,
-and the files the command writes there are replaced, but never an input
-(`datagen.cliutil.check_outputs`, `check_run_directory`). Progress goes to stderr, results to
+one of the command's inputs; a run directory (train, transfer, envelope, ensemble, benchmark)
+is written as one unit, in a hidden folder beside it renamed when the run is complete, under a
+lock that refuses a second run into it: an existing one is replaced only with --overwrite, and
+never when it holds an input or files the command does not write
+(`datagen.cliutil.check_outputs`, `run_directory`). Progress goes to stderr, results to
 stdout.
 """
 
@@ -31,9 +33,9 @@ from datagen.cliutil import (
     Parser,
     UsageError,
     check_outputs,
-    check_run_directory,
     overwrite_option,
     run_command,
+    run_directory,
 )
 from datagen.io import atomic_output
 
@@ -56,6 +58,7 @@ from .checkpoint import (
 )
 from .config import DEFAULT_INPUTS, DEVICES, LR_SCHEDULES, METHODS, TrainConfig
 from .data import SPLIT_METHODS, read_metadata
+from .distributed import World
 from .envelope import (
     ENVELOPE,
     HARMONICS,
@@ -318,6 +321,7 @@ def _add_train(commands) -> None:
     )
     parser.add_argument("--data", type=Path, required=True, help="training dataset (HDF5)")
     parser.add_argument("--out", type=Path, required=True, help="run directory")
+    overwrite_option(parser, directory=True)
     parser.add_argument(
         "--model", choices=METHODS, default=DEFAULTS["model"], help=f"default {DEFAULTS['model']}"
     )
@@ -326,9 +330,15 @@ def _add_train(commands) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    check_run_directory(args.out, TRAIN_FILES, [("--data", args.data)])
-    with input_errors():
-        train(args.data, args.out, _train_config(args, args.model))
+    rank0 = World.from_env().rank == 0  # under torchrun only rank 0 writes
+    inputs = [("--data", args.data)]
+    with (
+        run_directory(args.out, TRAIN_FILES, inputs, args.overwrite, "train", rank0) as folder,
+        input_errors(),
+    ):
+        train(args.data, folder, _train_config(args, args.model))
+    if rank0:
+        print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 
@@ -541,19 +551,21 @@ def _add_ensemble(commands) -> None:
     )
     parser.add_argument("models", type=Path, nargs="+", metavar="RUN", help="2 or more models")
     parser.add_argument("--out", type=Path, required=True, help="run directory to write")
+    overwrite_option(parser, directory=True)
     parser.set_defaults(run=_ensemble, threads=None)
 
 
 def _ensemble(args: argparse.Namespace) -> int:
     members = [file for path in args.models for file in _model_inputs("RUN", path)]
-    check_run_directory(args.out, [TORCH_FILE], members)
-    with input_errors():
-        members = [load_checkpoint(path) for path in args.models]
-        ensemble = ensemble_checkpoint(members)
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = save_checkpoint(args.out, ensemble)
+    with run_directory(args.out, [TORCH_FILE], members, args.overwrite, "ensemble") as folder:
+        with input_errors():
+            ensemble = ensemble_checkpoint([load_checkpoint(path) for path in args.models])
+        name = save_checkpoint(folder, ensemble).name
     names = ", ".join(member["name"] for member in ensemble.meta["model"]["config"]["members"])
-    print(f"wrote {path}: the average of {len(args.models)} models ({names})", file=sys.stderr)
+    print(
+        f"wrote {args.out / name}: the average of {len(args.models)} models ({names})",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -580,6 +592,7 @@ def _add_benchmark(commands) -> None:
         help=f"added-noise levels, dB (default {DEFAULT_SNR})",
     )
     parser.add_argument("--out", type=Path, required=True, help="results directory")
+    overwrite_option(parser, directory=True)
     _training_options(parser, {**DEFAULTS, **BENCHMARK_DEFAULTS})
     parser.set_defaults(run=_benchmark)
 
@@ -589,10 +602,13 @@ def _benchmark(args: argparse.Namespace) -> int:
     trained = [name for name in args.methods if name != ENVELOPE] or [DEFAULTS["model"]]
     model = next((name for name in trained if name in MODELS), trained[0])
     written = [TABLE_FILE, CSV_FILE, PLOT_FILE, *args.methods]  # a run directory per method
-    check_run_directory(args.out, written, [("--train", args.train), ("--test", args.test)])
-    with input_errors():
+    inputs = [("--train", args.train), ("--test", args.test)]
+    with (
+        run_directory(args.out, written, inputs, args.overwrite, "benchmark") as folder,
+        input_errors(),
+    ):
         rows = benchmark(
-            args.train, args.test, args.methods, args.snr, args.out, _train_config(args, model)
+            args.train, args.test, args.methods, args.snr, folder, _train_config(args, model)
         )
     print(markdown_table(rows))
     return 0
@@ -657,6 +673,7 @@ def _add_transfer(commands) -> None:
         help=f"default {TransferConfig.method} (the best measured: docs/experiments.md)",
     )
     parser.add_argument("--out", type=Path, required=True, help="run directory")
+    overwrite_option(parser, directory=True)
     parser.add_argument(
         "--model", choices=MODELS, default=DEFAULTS["model"], help=f"default {DEFAULTS['model']}"
     )
@@ -724,19 +741,22 @@ def _add_transfer(commands) -> None:
 
 def _transfer(args: argparse.Namespace) -> int:
     inputs = [("--source", args.source), ("--target", args.target), ("--groups", args.groups)]
-    check_run_directory(args.out, TRANSFER_FILES, inputs)
-    with input_errors():
+    with (
+        run_directory(args.out, TRANSFER_FILES, inputs, args.overwrite, "transfer") as folder,
+        input_errors(),
+    ):
         config = _config(TransferConfig, args, training=_train_config(args, args.model))
         groups = None if args.groups is None else read_groups(args.groups)
         metrics = transfer(
             args.source,
             args.target,
-            args.out,
+            folder,
             config,
             groups=groups,
             other_bearing=args.other_bearing,
         )
     print(format_report(metrics["report"]))
+    print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 
@@ -753,6 +773,7 @@ def _add_envelope(commands) -> None:
     )
     parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
     parser.add_argument("--out", type=Path, required=True, help="run directory")
+    overwrite_option(parser, directory=True)
     parser.add_argument(
         "--false-alarm",
         type=float,
@@ -800,60 +821,65 @@ def _add_envelope(commands) -> None:
 
 def _envelope(args: argparse.Namespace) -> int:
     inputs = [("--data", args.data), ("--background", args.background), ("--groups", args.groups)]
-    check_run_directory(args.out, ENVELOPE_FILES, inputs)
     if args.background_recordings is not None and args.background is None:
         raise UsageError("--background-recordings needs --background")
-    with input_errors():
-        groups = (
-            None if args.groups is None else recording_groups(read_groups(args.groups), args.data)
-        )
-        config, windows = resolve_windows(TrainConfig(window=args.window, hop=args.hop), args.data)
-        given = {
-            "window": args.window,
-            "hop": args.hop,
+    with run_directory(args.out, ENVELOPE_FILES, inputs, args.overwrite, "envelope") as folder:
+        with input_errors():
+            groups = (
+                None
+                if args.groups is None
+                else recording_groups(read_groups(args.groups), args.data)
+            )
+            config, windows = resolve_windows(
+                TrainConfig(window=args.window, hop=args.hop), args.data
+            )
+            given = {
+                "window": args.window,
+                "hop": args.hop,
+                "false_alarm": args.false_alarm,
+                "speed_search": args.speed_search,
+            }
+            model = envelope_model(
+                args.data,
+                window=config.window,
+                hop=config.hop,
+                rpm=windows["rpm"],
+                channels=args.channels,
+                false_alarm=args.false_alarm,
+                harmonics=args.harmonics,
+                speed_search=args.speed_search or None,
+                training={
+                    **given,
+                    "background": None if args.background is None else args.background.name,
+                },
+            )
+            scored = None
+            if args.background is not None:
+                used, same = healthy_background(
+                    args.background, args.data, args.background_recordings
+                )
+                model = model.with_background(model.dataset(args.background, samples=used))
+                if same:
+                    scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
+            dataset = model.dataset(args.data, samples=scored)
+            proba = model.predict_proba(dataset)
+        report = dataset_report(dataset, proba, model.label_names, args.bands, groups)
+        metrics = {
+            "model": ENVELOPE,
+            "windows": windows,
             "false_alarm": args.false_alarm,
-            "speed_search": args.speed_search,
+            "threshold": model.config["threshold"],
+            "thresholds": model.model,
+            "test": {"samples": np.unique(dataset.samples).tolist(), "windows": len(dataset)},
+            "report": report,
         }
-        model = envelope_model(
-            args.data,
-            window=config.window,
-            hop=config.hop,
-            rpm=windows["rpm"],
-            channels=args.channels,
-            false_alarm=args.false_alarm,
-            harmonics=args.harmonics,
-            speed_search=args.speed_search or None,
-            training={
-                **given,
-                "background": None if args.background is None else args.background.name,
-            },
-        )
-        scored = None
-        if args.background is not None:
-            used, same = healthy_background(args.background, args.data, args.background_recordings)
-            model = model.with_background(model.dataset(args.background, samples=used))
-            if same:
-                scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
-        dataset = model.dataset(args.data, samples=scored)
-        proba = model.predict_proba(dataset)
-    report = dataset_report(dataset, proba, model.label_names, args.bands, groups)
-    metrics = {
-        "model": ENVELOPE,
-        "windows": windows,
-        "false_alarm": args.false_alarm,
-        "threshold": model.config["threshold"],
-        "thresholds": model.model,
-        "test": {"samples": np.unique(dataset.samples).tolist(), "windows": len(dataset)},
-        "report": report,
-    }
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / METRICS_FILE, metrics)
-    plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
-    path = save_checkpoint(args.out, model)
+        write_json(folder / METRICS_FILE, metrics)
+        plot_confusion(report, folder / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
+        name = save_checkpoint(folder, model).name
     print(format_report(report))
     print(
-        f"wrote {path}: thresholds {model.config['threshold']['method']} for a false-alarm "
-        f"probability {args.false_alarm:g} per window, {window_text(windows)}",
+        f"wrote {args.out / name}: thresholds {model.config['threshold']['method']} for a "
+        f"false-alarm probability {args.false_alarm:g} per window, {window_text(windows)}",
         file=sys.stderr,
     )
     return 0

@@ -218,6 +218,8 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
         The training file: its samples are split into training and validation.
     out
         The run directory (it may exist; the files train writes there are replaced).
+        ``diagnosis train`` gives a hidden folder that it publishes as ``--out`` when the
+        run is complete (`datagen.cliutil.run_directory`).
     config
         The model and hyper-parameters.
     log
@@ -291,11 +293,8 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     if trained.history_:
         title = f"{config.model} on {data.name}"
         plot_training_curve(trained.history_, trained.best_epoch_, out / CURVE_FILE, title=title)
-    model_file = save_checkpoint(out, trained)
-    log(
-        f"validation accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}; "
-        f"wrote {model_file}"
-    )
+    save_checkpoint(out, trained)
+    log(f"validation accuracy {report['accuracy']:.4f}, macro-F1 {report['macro_f1']:.4f}")
     return metrics
 
 

@@ -755,13 +755,11 @@ def transfer(
         source_view = source_only if method.source_statistics else adapted
         panels.append((f"after {config.method}", source_view.model, adapted.model))
     plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
-    model_file = save_checkpoint(
-        out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
-    )
+    save_checkpoint(out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model))
     log(
         f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
         f"{report['accuracy']:.4f} (source only: {source_only_report['balanced_accuracy']:.4f}, "
-        f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
+        f"{source_only_report['accuracy']:.4f})"
     )
     return metrics
 

@@ -212,7 +212,7 @@ def test_ensemble_refuses_members_that_do_not_match(run_dir, train_file, tmp_pat
         ([first, tmp_path / "nothing"], "nothing: no such run directory"),
     ]
     status, _, stderr = run(["ensemble", first, first, "--out", first])
-    assert status == 2 and "model.pt' would replace the input RUN" in stderr, stderr
+    assert status == 2 and "holds the input RUN" in stderr, stderr
     for members, message in cases:
         out = tmp_path / "out"
         status, stdout, stderr = run(["ensemble", *members, "--out", out])

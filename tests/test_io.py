@@ -10,7 +10,14 @@ import pytest
 
 from datagen import __version__
 from datagen.geometry import BearingGeometry, bearing
-from datagen.io import DatasetError, atomic_output, read_dataset, write_dataset
+from datagen.io import (
+    DatasetError,
+    atomic_directory,
+    atomic_output,
+    hidden_name,
+    read_dataset,
+    write_dataset,
+)
 
 N_SAMPLES, N_CHANNELS, LENGTH = 3, 2, 500
 
@@ -194,3 +201,20 @@ def test_reader_rejects_a_file_that_is_not_hdf5(tmp_path):
         read_dataset(path)
     with pytest.raises(DatasetError, match="missing.h5"):
         read_dataset(tmp_path / "missing.h5")
+
+
+def test_a_run_directory_killed_between_its_two_renames_is_put_back_by_the_next_run(tmp_path):
+    """kill -9 after the earlier run was moved aside, before the new one took its name: the
+    next run into the same folder puts the earlier one back, and removes the dead partial."""
+    out = tmp_path / "run"
+    replaced, partial = hidden_name(out, ".replaced"), hidden_name(out, ".partial")
+    replaced.mkdir()
+    (replaced / "model.pt").write_text("the earlier run")
+    partial.mkdir()
+    (partial / "model.pt").write_text("the killed run's")
+    with pytest.raises(KeyboardInterrupt), atomic_directory(out) as folder:
+        assert (out / "model.pt").read_text() == "the earlier run" and not any(folder.iterdir())
+        (folder / "model.pt").write_text("an interrupted run's")
+        raise KeyboardInterrupt
+    assert [path.name for path in tmp_path.iterdir()] == ["run"]
+    assert (out / "model.pt").read_text() == "the earlier run"

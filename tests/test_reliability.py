@@ -4,6 +4,8 @@ needs --overwrite, an input is never written over), and interrupted runs resume 
 (kill -9, Ctrl-C, another run's partial file, a closed pipe). docs/reliability.md lists the
 figures these tests measure."""
 
+import errno
+import fcntl
 import os
 import pickle
 import re
@@ -12,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
@@ -29,6 +32,7 @@ from datagen.geometry import bearing
 from datagen.io import (
     DatasetError,
     ResumeError,
+    hidden_name,
     partial_path,
     partial_progress,
     read_dataset,
@@ -615,7 +619,7 @@ def test_no_command_writes_onto_its_own_input_even_with_overwrite(
     assert {**snapshot(tmp_path), **snapshot(forest)} == before  # the input byte for byte
 
 
-# (argv, the input placed where the run directory's files go)
+# (argv, the input placed in the run directory)
 RUN_DIRECTORY_INPUTS = {
     "train": (["train", "--data", "{input}", "--out", "{out}"], "metrics.json"),
     "transfer": (
@@ -638,13 +642,14 @@ RUN_DIRECTORY_INPUTS = {
         "rf/train.h5",
     ),
     "ensemble": (["ensemble", "{out}", "{out}", "--out", "{out}"], TORCH_FILE),
+    "envelope": (["envelope", "--data", "{input}", "--out", "{out}"], "metrics.json"),
 }
 
 
 @pytest.mark.parametrize("case", RUN_DIRECTORY_INPUTS)
 def test_run_directory_commands_never_replace_an_input(case, inputs, tmp_path, capsys):
-    """A run directory may exist (its files are replaced, docs/diagnosis.md), but not hold an
-    input under a name the command writes."""
+    """A run replaces its whole run directory (with --overwrite): never one holding an
+    input, wherever in it."""
     argv, name = RUN_DIRECTORY_INPUTS[case]
     out = tmp_path / "run"
     placed = out / name
@@ -652,25 +657,146 @@ def test_run_directory_commands_never_replace_an_input(case, inputs, tmp_path, c
     shutil.copyfile(inputs["data"], placed)
     before = snapshot(tmp_path)
     values = {"input": placed, "out": out, "data": inputs["data"]}
-    argv = [arg.format(**values) for arg in argv]
-    refused(diagnosis, argv, capsys, f"--out {str(out)!r}: writing ", "would replace the input")
+    argv = [arg.format(**values) for arg in argv] + ["--overwrite"]
+    refused(diagnosis, argv, capsys, f"--out {str(out)!r} holds the input ", str(placed))
     assert snapshot(tmp_path) == before
 
 
+# (tool, argv of a run into the run directory {out}, a name it writes there)
+RUN_DIRECTORIES = {
+    "train": (diagnosis, ["train", "--data", "{data}", "--out", "{out}"], "metrics.json"),
+    "transfer": (
+        diagnosis,
+        ["transfer", "--source", "{data}", "--target", "{data}", "--out", "{out}"],
+        "metrics.json",
+    ),
+    "envelope": (diagnosis, ["envelope", "--data", "{data}", "--out", "{out}"], "metrics.json"),
+    "ensemble": (diagnosis, ["ensemble", "{data}", "{data}", "--out", "{out}"], TORCH_FILE),
+    "benchmark": (
+        diagnosis,
+        ["benchmark", "--train", "{data}", "--test", "{data}", "--methods", "rf", "--out", "{out}"],
+        "benchmark.md",
+    ),
+    "compare": (datagen, ["compare", "{real}", "{real}", "--out", "{out}"], "compare.json"),
+}
+
+
+def earlier_run(tmp_path: Path, name: str) -> Path:
+    """A run directory of an earlier run: `name` (a file the command writes) in it."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / name).write_text("an earlier run")
+    return out
+
+
+@pytest.mark.parametrize("case", RUN_DIRECTORIES)
+def test_an_existing_run_directory_is_refused_without_overwrite(case, inputs, tmp_path, capsys):
+    command, argv, name = RUN_DIRECTORIES[case]
+    out = earlier_run(tmp_path, name)
+    before = snapshot(tmp_path)
+    argv = [arg.format(**inputs, out=out) for arg in argv]
+    refused(command, argv, capsys, f"--out {str(out)!r} exists; pass --overwrite to replace it")
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("case", RUN_DIRECTORIES)
+def test_a_second_run_into_a_busy_run_directory_is_refused_naming_the_process(
+    case, inputs, tmp_path, capsys
+):
+    command, argv, name = RUN_DIRECTORIES[case]
+    out = earlier_run(tmp_path, name)
+    argv = [arg.format(**inputs, out=out) for arg in argv] + ["--overwrite"]
+    with open(hidden_name(out, ".lock"), "w") as lock:  # as the first run holds it
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        before = snapshot(tmp_path)
+        refused(command, argv, capsys, f"--out {str(out)!r}: ", f"in use by process {os.getpid()}")
+        assert snapshot(tmp_path) == before
+
+
+def test_the_current_directory_is_never_a_run_directory(tmp_path, capsys, monkeypatch):
+    """--overwrite replaces a run directory as a whole: never the folder the user is in."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / TORCH_FILE).write_text("an earlier run")
+    argv = ["ensemble", "a", "b", "--out", ".", "--overwrite"]
+    refused(diagnosis, argv, capsys, "--out '.' is the current directory or one above it")
+    assert [path.name for path in tmp_path.iterdir()] == [TORCH_FILE]
+
+
 @pytest.mark.slow
-def test_an_existing_run_directory_is_reused_and_overwrite_replaces_a_file(
+def test_overwrite_replaces_a_run_directory_as_a_whole_and_never_a_foreign_file(
     inputs, forest, tmp_path, capsys
 ):
     run = tmp_path / "run"
-    run.mkdir()
+    shutil.copytree(forest, run)
+    (run / "training_curve.png").write_text("a neural run's curve")
+    assert train_model(inputs["data"], run, "--overwrite") == 0
+    assert sorted(path.name for path in run.iterdir()) == ["metrics.json", SKLEARN_FILE]
+    assert [path.name for path in tmp_path.iterdir() if path.name.startswith(".")] == []
+    capsys.readouterr()
     (run / "notes.txt").write_text("kept")
-    assert train_model(inputs["data"], run) == 0  # as documented: the run's files replaced
-    assert (run / SKLEARN_FILE).is_file() and (run / "notes.txt").read_text() == "kept"
+    before = snapshot(tmp_path)
+    argv = ["--data", inputs["data"], "--out", run, "--model", "rf", "--overwrite"]
+    refused(diagnosis, ["train", *argv], capsys, "holds notes.txt, which train does not write")
+    assert snapshot(tmp_path) == before
     out = tmp_path / "predictions.csv"
     out.write_text("an earlier result")
     predict = ["predict", "--model", str(forest), "--data", str(inputs["data"]), "--out", str(out)]
     assert diagnosis([*predict, "--overwrite"]) == 0
     assert out.read_text().startswith("sample,")
+
+
+@pytest.mark.parametrize(
+    ("fault", "status", "message"),
+    [
+        (KeyboardInterrupt(), 130, "diagnosis: interrupted: this run's files discarded, "),
+        (OSError(errno.ENOSPC, "No space left on device"), 1, "out of disk space in "),
+    ],
+)
+def test_an_interrupted_or_disk_full_run_leaves_the_earlier_run_directory_as_it_was(
+    fault, status, message, inputs, forest, tmp_path, capsys, monkeypatch
+):
+    """The fault in the last write (the model file, after metrics.json): before, the new
+    metrics stood beside the earlier run's model, exit 0 or a traceback."""
+    run = tmp_path / "run"
+    shutil.copytree(forest, run)
+    before, entries = snapshot(tmp_path), sorted(tmp_path.iterdir())
+
+    def failing(directory, trained):
+        raise fault
+
+    monkeypatch.setattr("diagnosis.training.save_checkpoint", failing)
+    assert train_model(inputs["data"], run, "--overwrite") == status
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert message in err and f"{run} left as it was" in err, err
+    assert snapshot(tmp_path) == before  # byte for byte
+    assert sorted(tmp_path.iterdir()) == entries  # no hidden folder or lock left beside it
+
+
+@pytest.mark.slow
+def test_a_full_disk_in_transfer_is_one_line_naming_the_disk_space(
+    inputs, tmp_path, capsys, monkeypatch
+):
+    """model.pt, transfer's last write, onto a full disk (/dev/full, through a link): before,
+    torch's RuntimeError in a 41-line traceback, metrics.json and the PNGs left in --out."""
+    full = tmp_path / "full"
+    full.symlink_to("/dev/full")
+
+    @contextmanager
+    def onto_the_full_disk(path):
+        yield full
+
+    monkeypatch.setattr("diagnosis.checkpoint.atomic_output", onto_the_full_disk)
+    run = tmp_path / "run"
+    entries = sorted(tmp_path.iterdir())
+    argv = ["transfer", "--source", inputs["data"], "--target", inputs["data"], "--out", run]
+    argv += ["--method", "none", "--model", "wdcnn", "--window", WINDOW, "--epochs", "1"]
+    assert diagnosis([str(arg) for arg in [*argv, "--members", "1", "--threads", "1"]]) == 1
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert err.startswith(f"diagnosis: error: {run}: out of disk space in {tmp_path} "), err
+    assert err.endswith(
+        f"this run's files discarded, {run} left as it was; free some space and run again"
+    )
+    assert sorted(tmp_path.iterdir()) == entries
 
 
 def test_an_output_that_is_a_directory_is_refused_before_any_work(tmp_path, capsys):
@@ -886,9 +1012,11 @@ def test_ctrl_c_in_a_diagnosis_command_is_one_line_and_status_130(
         raise KeyboardInterrupt
 
     monkeypatch.setattr("diagnosis.cli.train", interrupted)
-    assert train_model(tiny, tmp_path / "run") == 130
-    assert capsys.readouterr().err == "diagnosis: interrupted\n"
-    assert not (tmp_path / "run").exists()
+    run = tmp_path / "run"
+    assert train_model(tiny, run) == 130
+    expected = f"diagnosis: interrupted: this run's files discarded, {run} left as it was\n"
+    assert capsys.readouterr().err == expected
+    assert list(tmp_path.iterdir()) == []
 
 
 def interrupted_partial(out: Path) -> Path:
