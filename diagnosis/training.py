@@ -25,6 +25,7 @@ a world of one.
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +33,7 @@ import numpy as np
 import torch
 
 from datagen.baseline import BASELINE_ATTR, baseline_samples
+from datagen.budget import BudgetError, free_memory, size_text
 from datagen.io import Dataset
 
 from .checkpoint import save_checkpoint
@@ -42,8 +44,10 @@ from .estimators import Classifier, classifier_class
 from .fitting import Log
 from .metadata import bearing_record, checkpoint_dict, data_fingerprint
 from .metrics import DEFAULT_BANDS, dataset_report
+from .models import build_model
 from .plots import plot_training_curve
 from .reports import write_json
+from .resampling import resampled_length
 
 METRICS_FILE = "metrics.json"
 CURVE_FILE = "training_curve.png"
@@ -180,6 +184,48 @@ def window_dataset(
     )
 
 
+def forward_values(name: str, model_config: dict, item_shape: tuple[int, int]) -> int:
+    """Values the layers of neural model `name` output for one window of `item_shape` (what
+    training keeps for the backward pass), counted on PyTorch's meta device: the model's
+    shapes only, nothing allocated, so even a window too large to train on is counted."""
+    with torch.device("meta"):
+        model = build_model(name, model_config).eval()
+    counted = []
+    for module in model.modules():
+        if not any(module.children()):
+            module.register_forward_hook(lambda _, __, output: counted.append(output.numel()))
+    model(torch.empty((1, *item_shape), device="meta"))
+    return sum(counted)
+
+
+def check_memory(
+    classifier: type[Classifier], config: TrainConfig, datasets: Sequence[WindowDataset]
+) -> None:
+    """Refuse, before any window is read, a training that the memory available cannot hold
+    (BudgetError, a ValueError, naming the options that set its size). The estimate: the
+    windows handled at a time (a neural model: a batch, float32, and the values its layers
+    output for each, `forward_values`; a classical model: every window of a set, whose
+    features are computed at once) and the longest sample of `datasets` resampled to the
+    model's rate (`WindowDataset` reads a sample whole)."""
+    first = datasets[0]
+    channels, length = first.item_shape
+    at_once, options = max(map(len, datasets)), "--fs or --window"
+    per_window = channels * length
+    if classifier.kind == "torch":
+        at_once, options = config.batch_size, "--fs, --window or --batch-size"
+        model_config = classifier.model_config(config, first)
+        per_window += forward_values(config.model, model_config, first.item_shape)
+    sample = max(resampled_length(d.metadata.shape[2], d.source_fs, d.fs) for d in datasets)
+    needed = 4 * (at_once * per_window + len(first.channels) * sample)  # float32
+    available = free_memory()
+    if available is not None and needed > available:
+        raise BudgetError(
+            f"{first.path}: training {config.model} needs about {size_text(needed)} of memory "
+            f"({at_once} windows of {channels} x {length} points at a time, samples of {sample} "
+            f"points at {first.fs:g} Hz), {size_text(available)} are available: lower {options}"
+        )
+
+
 def training_meta(
     classifier: type[Classifier],
     config: TrainConfig,
@@ -253,6 +299,7 @@ def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log
     val_set = window_dataset(data, config, val_samples)
     for dataset in (train_set, val_set):
         classifier.check_input(dataset)
+    check_memory(classifier, config, [train_set, val_set])
     meta = training_meta(classifier, config, given, train_set, data)
     trained = classifier(meta, world=world, device=device, log=log)
     if world.rank == 0:

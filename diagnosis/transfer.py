@@ -81,6 +81,7 @@ from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
+    check_memory,
     check_split_classes,
     log_to_stderr,
     resolve_device,
@@ -631,6 +632,7 @@ def transfer(
         meta=target_meta,
         **train_set.input_config,
     )
+    check_memory(NeuralClassifier, training, [train_set, val_set, target_set])
     for warning in warnings:
         if warning is not None:
             log(warning)

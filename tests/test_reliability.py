@@ -799,6 +799,27 @@ def test_a_full_disk_in_transfer_is_one_line_naming_the_disk_space(
     assert sorted(tmp_path.iterdir()) == entries
 
 
+@pytest.mark.parametrize("command", ["train", "transfer"])
+def test_a_training_the_memory_cannot_hold_is_refused_in_seconds(
+    command, inputs, tmp_path, capsys, monkeypatch
+):
+    """--fs 1e8 makes a window of 0.05 s 5 million points: a batch of 64 raw windows and the
+    model's layers need about 170 GB (before: 9 GB in the first minute, and on)."""
+    monkeypatch.setattr("diagnosis.training.free_memory", lambda: 16 * 10**9, raising=False)
+    source = ["--data"] if command == "train" else ["--target", inputs["data"], "--source"]
+    argv = [command, *source, inputs["data"], "--out", tmp_path / "run", "--fs", "1e8"]
+    started = time.perf_counter()
+    refused(
+        diagnosis,
+        [*argv, "--window", "0.05s", "--input", "raw", "--model", "resnet1d"],
+        capsys,
+        f"{inputs['data']}: training resnet1d needs about ",
+        "64 windows of 2 x 5000000 points at a time",
+        "16 GB are available: lower --fs, --window or --batch-size",
+    )
+    assert time.perf_counter() - started < 20 and not (tmp_path / "run").exists()
+
+
 def test_an_output_that_is_a_directory_is_refused_before_any_work(tmp_path, capsys):
     started = time.perf_counter()
     argv = ["generate", *[f"--set={o}" for o in TINY], "--samples", "100000", "--out", tmp_path]
