@@ -85,6 +85,7 @@ from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
+    check_memory,
     check_split_classes,
     resolve_device,
     resolve_windows,
@@ -641,6 +642,7 @@ def transfer(
         meta=target_meta,
         **train_set.input_config,
     )
+    check_memory(NeuralClassifier, training, [train_set, val_set, target_set])
     for warning in warnings:
         if warning is not None:
             log(warning)
@@ -769,20 +771,18 @@ def transfer(
         source_view = source_only if method.source_statistics else adapted
         panels.append((f"after {config.method}", source_view.model, adapted.model))
     plot_embedding(panels, val_set, test_set, training.seed, device, out / EMBEDDING_FILE)
-    model_file = save_checkpoint(
-        out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
-    )
+    save_checkpoint(out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model))
     if is_scored(report):
         log(
             f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
             f"{report['accuracy']:.4f} (source only: "
             f"{source_only_report['balanced_accuracy']:.4f}, "
-            f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
+            f"{source_only_report['accuracy']:.4f})"
         )
     else:
         log(
             f"target unlabelled: a verdict for each of its {len(report['recordings'])} "
-            f"recordings, no score; wrote {model_file}"
+            "recordings, no score"
         )
     return metrics
 
