@@ -39,7 +39,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
 import numpy as np
 from scipy import linalg
 from scipy import signal as sps
@@ -47,7 +46,7 @@ from scipy import signal as sps
 from .background import uniform_draw
 from .conditions import SENSOR_CONDITIONS, no_conditions
 from .frontend import FLOOR_WIDTH_HZ, SPEED_HARMONICS, block_median_floor, refine_speed
-from .io import DatasetError, file_sha256, read_dataset, read_signals
+from .io import DatasetError, file_sha256, open_hdf5, read_dataset, read_signals
 from .signals import rms
 
 HEALTHY = "healthy"
@@ -404,7 +403,7 @@ def load_healthy_baseline(
     offset = data.conditions["offset_s"][0]
     sample_seconds = data.shape[2] / fs
     runs, run_samples = [], []
-    with h5py.File(path, "r") as file:
+    with open_hdf5(path) as file:
         for index in sorted(used, key=lambda i: (recording_text(recording[i]), offset[i])):
             signal = read_signals(file["signals"], index, index + 1, str(path))[0][rows]
             last = run_samples[-1][-1] if run_samples else None

@@ -26,6 +26,7 @@ import hashlib
 import json
 import os
 import secrets
+import stat
 import time
 import tomllib
 from collections.abc import Iterator
@@ -113,6 +114,77 @@ def partial_progress(partial: str | Path) -> tuple[int, int] | None:
             return int(file.attrs["completed_samples"]), int(file["signals"].shape[0])
     except (OSError, KeyError):
         return None
+
+
+_SPECIAL_FILES = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+)
+
+
+def check_regular_file(path: str | Path) -> None:
+    """DatasetError naming `path` where it exists but is no regular file: a read of a FIFO or
+    a device blocks or never ends, so it is refused before anything opens it. A missing path
+    passes: the open that follows reports it."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return
+    if not stat.S_ISREG(mode):
+        kind = next((text for test, text in _SPECIAL_FILES if test(mode)), "a special file")
+        raise DatasetError(f"{path}: is {kind}, not a regular file; give the data file itself")
+
+
+def _check_self_contained(file: h5py.File, where: str) -> None:
+    """DatasetError naming the object of `file` whose data lies outside it: an external link,
+    a dataset with external raw storage or a virtual dataset. Reading those reads other files
+    (any readable file, a FIFO that blocks) under the name of this one."""
+
+    def outside(name: str, link) -> str | None:  # the first non-None ends the visit
+        if isinstance(link, h5py.ExternalLink):
+            return f"/{name} is an external link (points at {link.filename}:{link.path})"
+        if not isinstance(link, h5py.HardLink):  # a soft link names an object visited itself
+            return None
+        node = file[name]
+        if not isinstance(node, h5py.Dataset):
+            return None
+        if node.external:
+            files = ", ".join(sorted({os.fsdecode(entry[0]) for entry in node.external}))
+            return f"/{name} uses external raw storage (points at {files})"
+        if node.is_virtual:
+            files = ", ".join(sorted({source.file_name for source in node.virtual_sources()}))
+            return f"/{name} is a virtual dataset (its sources lie in {files})"
+        return None
+
+    if (found := file.visititems_links(outside)) is not None:
+        raise DatasetError(f"{where}: {found}; a dataset must hold its own data")
+
+
+def open_hdf5(path: str | Path) -> h5py.File:
+    """`path` opened for reading, the one way every reader of a dataset file opens it: a
+    FIFO or device is refused before the open (`check_regular_file`), and a file that takes
+    data from elsewhere (external links, external raw storage, virtual datasets) after it.
+
+    Raises
+    ------
+    DatasetError
+        Naming the file, and the object that points outside it.
+    """
+    where = str(path)
+    check_regular_file(path)
+    try:
+        file = h5py.File(path, "r")
+    except OSError as error:
+        raise DatasetError(f"{where}: cannot open as HDF5: {error}") from None
+    try:
+        _check_self_contained(file, where)
+    except BaseException:
+        file.close()
+        raise
+    return file
 
 
 def _proc_locks_pid(fd: int) -> int:
@@ -707,11 +779,7 @@ def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
         if (progress := partial_progress(partial)) is not None:
             left = _incomplete(str(partial), progress)
             raise DatasetError(f"{where}: no such file; an interrupted run left {left}")
-    try:
-        file = h5py.File(path, "r")
-    except OSError as error:
-        raise DatasetError(f"{where}: cannot open as HDF5: {error}") from None
-    with file, _damage_reported(where):
+    with open_hdf5(path) as file, _damage_reported(where):
         return _read_open(file, where, load_signals)
 
 
@@ -799,7 +867,7 @@ def _read_open(file: h5py.File, where: str, load_signals: bool) -> Dataset:
 
 def _storage(path: str | Path) -> str:
     """How the signals are stored: compression and checksums."""
-    with h5py.File(path, "r") as file:
+    with open_hdf5(path) as file:
         node = file["signals"]
         compression, level, checksums = node.compression, node.compression_opts, node.fletcher32
     if compression == "gzip":
@@ -845,7 +913,7 @@ def verify(path: str | Path) -> str:
     damaged sample."""
     data = read_dataset(path, load_signals=False)
     where = str(path)
-    with h5py.File(path, "r") as file, _damage_reported(where):
+    with open_hdf5(path) as file, _damage_reported(where):
         for _ in _signal_blocks(file["signals"], where):
             pass
         nodes = [file["signals"], file["labels"], *file["conditions"].values()]

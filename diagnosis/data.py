@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 import torch
 
-from datagen.io import Dataset, read_dataset, read_signals
+from datagen.io import Dataset, open_hdf5, read_dataset, read_signals
 
 from .representations import Representation, make_representation
 from .resampling import resample, resampled_length
@@ -191,7 +191,7 @@ class WindowDataset(torch.utils.data.Dataset):
         """The selected channels of `sample` at the model's rate, [C', L']."""
         if self._cache is None or self._cache[0] != sample:
             if self._handle is None or self._owner != os.getpid():
-                self._handle = h5py.File(self.path, "r")
+                self._handle = open_hdf5(self.path)
                 self._owner = os.getpid()
             # checked: a damaged chunk or a non-finite value is a DatasetError naming the sample
             signal = read_signals(self._handle["signals"], sample, sample + 1, str(self.path))

@@ -30,7 +30,14 @@ import scipy.io
 
 from datagen.faults import LABEL_ALIASES, alias_class
 from datagen.geometry import BearingGeometry, bearing
-from datagen.io import DEFAULT_COMPRESSION, read_dataset, write_dataset
+from datagen.io import (
+    DEFAULT_COMPRESSION,
+    DatasetError,
+    check_regular_file,
+    open_hdf5,
+    read_dataset,
+    write_dataset,
+)
 
 from .resampling import resample
 
@@ -209,7 +216,12 @@ def summary_line(path: str | Path) -> str:
 
 
 def _check_readable(path: Path) -> None:
-    """ImportFileError if `path` cannot be opened or is a Git LFS pointer file."""
+    """ImportFileError if `path` cannot be opened, is no regular file (a FIFO would block the
+    read) or is a Git LFS pointer file."""
+    try:
+        check_regular_file(path)
+    except DatasetError as error:
+        raise ImportFileError(str(error)) from None
     try:
         with open(path, "rb") as stream:
             head = stream.read(len(_LFS_POINTER))
@@ -534,7 +546,7 @@ def _read_mat73(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
     import h5py
 
     try:
-        with h5py.File(path, "r") as file:
+        with open_hdf5(path) as file:  # refuses data kept outside the file
             names = sorted(
                 k for k, v in file.items() if isinstance(v, h5py.Dataset) and not k.startswith("#")
             )
@@ -542,6 +554,8 @@ def _read_mat73(path: Path, variable: str | None) -> tuple[np.ndarray, str]:
             return np.asarray(file[name][()]).T, name
     except ImportFileError:
         raise
+    except DatasetError as error:
+        raise ImportFileError(str(error)) from None
     except Exception as error:  # h5py raises OSError, KeyError, ... on damaged files
         raise ImportFileError(f"{path}: not a readable MATLAB v7.3 file: {error}") from None
 
@@ -751,7 +765,7 @@ def _read_manifest_row(row: dict, directory: Path, number: int) -> _ManifestRow:
         )
     if suffix not in MANIFEST_FORMATS:
         raise ImportFileError(f"{path}: unknown format; allowed: {', '.join(MANIFEST_FORMATS)}")
-    if not path.is_file():
+    if not path.exists():  # a FIFO or device: refused by the reader (_check_readable)
         raise ImportFileError(f"{path}: no such file")
     if suffix == ".mat":
         data, what = read_mat_variable(path, _cell(row, "variable"))
