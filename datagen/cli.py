@@ -50,6 +50,7 @@ from .integrator import SimulationError, simulate
 from .io import (
     ResumeError,
     busy_message,
+    disk_full,
     lock_holder,
     partial_path,
     partial_progress,
@@ -388,6 +389,15 @@ def _generate(args: argparse.Namespace) -> int:
         ) from None
     except ValueError as error:  # the config's, --match's and --background's
         raise UsageError(str(error)) from None
+    except (OSError, RuntimeError) as error:  # h5py reports a full disk as a RuntimeError
+        if not disk_full(error):
+            raise
+        kept = partial_progress(partial)
+        held = "" if kept is None else f" ({kept[0]} of {kept[1]} samples)"
+        raise OSError(
+            f"--out {str(args.out)!r}: no space left on the disk; the partial file {partial}"
+            f"{held} is kept: free disk space, then continue with the same command and --resume"
+        ) from None
     except KeyboardInterrupt:
         kept = partial_progress(partial)
         if args.scheduler or args.dask or kept is None:

@@ -13,6 +13,7 @@ then copied in order into the final file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -33,10 +34,14 @@ from .generator import (
     generate_sample,
     with_baseline,
 )
+from .integrator import SimulationError
 from .io import DEFAULT_COMPRESSION, DatasetWriter, read_dataset
 from .match import as_overrides, describe, matched
 from .resources import config_path
 
+REPEATED_FAILURES = (ArithmeticError, ValueError, SimulationError)
+"""Failures of a sample that --resume would meet again (samples are pure functions of config,
+seed and index): a partial file they end is deleted, not kept for a resume."""
 Progress = Callable[[int, int], None]
 """progress(done, total), called when a run starts (done > 0 where it resumes) and after every
 batch."""
@@ -131,11 +136,14 @@ def write_range(
             _write_batch(writer, start, samples)
             if progress is not None:
                 progress(writer.completed, count)
-    except BaseException:
-        # Ctrl-C: drop the queued samples (only those in progress finish), keep the partial
-        # file: --resume continues from here
+    except BaseException as error:
+        # drop the queued samples (only those in progress finish)
         pool.shutdown(wait=False, cancel_futures=True)
-        writer.close()
+        if isinstance(error, REPEATED_FAILURES):  # would refuse the next run, and help none
+            writer.discard()
+        else:  # Ctrl-C, a full disk: --resume continues from here
+            with contextlib.suppress(OSError, RuntimeError):  # a full disk fails the close too
+                writer.close()
         raise
     pool.shutdown()
     return writer.finish()

@@ -21,6 +21,7 @@ the process), so a second run on the same output is refused instead of taking it
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import hashlib
 import json
@@ -185,6 +186,12 @@ def open_hdf5(path: str | Path) -> h5py.File:
         file.close()
         raise
     return file
+
+
+def disk_full(error: BaseException) -> bool:
+    """Whether `error` says the disk is full: an OSError of ENOSPC, or HDF5's report of one
+    (h5py raises it as a RuntimeError with the errno in its text)."""
+    return getattr(error, "errno", None) == errno.ENOSPC or f"errno = {errno.ENOSPC}," in str(error)
 
 
 def _proc_locks_pid(fd: int) -> int:
@@ -643,8 +650,10 @@ class DatasetWriter:
 
     def close(self) -> None:
         """Close without finishing: the partial file stays for a later resume."""
-        self.file.close()
-        os.close(self._lock)
+        try:
+            self.file.close()
+        finally:  # a close that fails (after a full disk) still releases the output
+            os.close(self._lock)
 
     def discard(self) -> None:
         """Close and delete the partial file."""

@@ -24,6 +24,7 @@ from .background import COMPONENTS as BACKGROUND_COMPONENTS
 from .defects import PROFILES
 from .faults import FAULTS
 from .motion import FLUCTUATION_KINDS, STRIKE_RACES
+from .spec import MAX_RPM
 
 MAX_RESONANCES = 3
 """The most housing resonances of a sample's transmission path (``randomize.resonances``): the
@@ -163,7 +164,7 @@ KEYS: dict[str, dict[str, Key]] = {
     },
     # Ranges [low, high] drawn uniformly per sample; see docs/config.md for their meaning.
     "randomize": {
-        "rpm": Key(list, [1500.0, 1900.0], "rpm", POSITIVE, "rpm"),
+        "rpm": Key(list, [1500.0, 1900.0], "rpm", Interval(0, MAX_RPM, "right"), "rpm"),
         "load": Key(list, [20.0, 150.0], "N", POSITIVE, "load_n"),
         "speed_fluctuation": Key(list, [0.0, 0.003], "1", NON_NEGATIVE, "speed_fluctuation"),
         "speed_fluctuation_kind": Key(str, "sine", bound=FLUCTUATION_KINDS),

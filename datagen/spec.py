@@ -26,6 +26,14 @@ def _check_finite(key: str, value: float, unit: str) -> None:
         raise ValueError(f"{key} must be a finite number ({unit}), got {value!r}")
 
 
+MAX_RPM = 1e6
+"""The fastest shaft speed accepted, rev/min: beyond any rolling bearing (the fastest spindle
+bearings turn a few 1e5 rev/min). A faster one overflows the shaft-rate forces mid-run."""
+MAX_SETTLE = 3600.0
+"""The longest settling accepted, s: the model's transients decay within a second, and a far
+longer one runs for days (or overflows the count of points to simulate)."""
+
+
 @dataclass(frozen=True)
 class OperatingPoint:
     """The operating point of a run: speed, load and the shaft-rate forces.
@@ -33,7 +41,7 @@ class OperatingPoint:
     Parameters
     ----------
     rpm : float
-        Shaft speed, rev/min (> 0).
+        Shaft speed, rev/min (> 0, at most `MAX_RPM`).
     load : float
         Radial load carried by the bearing, N (> 0, downward: the load zone is at 6 o'clock).
     unbalance : float
@@ -59,8 +67,8 @@ class OperatingPoint:
     misalignment_phase: float = 0.0
 
     def __post_init__(self):
-        if not (self.rpm > 0 and math.isfinite(self.rpm)):
-            raise ValueError(f"operating.rpm must be a finite number > 0, got {self.rpm!r}")
+        if not 0 < self.rpm <= MAX_RPM:
+            raise ValueError(f"operating.rpm must be in (0, {MAX_RPM:g}] rev/min, got {self.rpm!r}")
         if not (self.load > 0 and math.isfinite(self.load)):
             raise ValueError(f"operating.load must be a finite number > 0 N, got {self.load!r}")
         for force in ("unbalance", "misalignment"):
@@ -138,7 +146,7 @@ class SimulationSpec:
     duration : float
         Length of the record, s, after `settle` s of settling that are discarded.
     settle : float
-        Settling time simulated before the record, s.
+        Settling time simulated before the record, s (at most `MAX_SETTLE`).
     max_step : float
         Largest internal RK4 step, s (default `DEFAULT_MAX_STEP`, from the convergence study).
     hertz_constant : float or None
@@ -182,9 +190,9 @@ class SimulationSpec:
                 raise ValueError(
                     f"simulation.{key} must be a finite number > 0 {unit}, got {value!r}"
                 )
-        if not (self.settle >= 0 and math.isfinite(self.settle)):
+        if not 0 <= self.settle <= MAX_SETTLE:
             raise ValueError(
-                f"simulation.settle must be a finite number >= 0 s, got {self.settle!r}"
+                f"simulation.settle must be in [0, {MAX_SETTLE:g}] s, got {self.settle!r}"
             )
         _check_finite("simulation.cage_angle0", self.cage_angle0, "rad")
         constant = self.hertz_constant
