@@ -43,6 +43,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from .faults import FAULTS
+from .frontend import MIN_REVOLUTIONS
 from .io import Dataset, atomic_output, read_dataset
 from .signature import (
     WINDOW_REVOLUTIONS,
@@ -151,11 +152,37 @@ def _pair(sim_path, real_path) -> str:
     return f"{sim_path} against {real_path}"
 
 
-def window_points(sim: Dataset, real: Dataset) -> int:
+def window_points(sim: Dataset, real: Dataset, where: str) -> int:
     """WINDOW_REVOLUTIONS revolutions at the real file's median speed, in points, at most the
-    shorter file's sample length."""
+    shorter file's sample length. Raises CompareError where that holds fewer than the speed
+    search's MIN_REVOLUTIONS at the slowest sample's speed, naming the option that makes the
+    short file's samples longer."""
     rpm = float(np.median(_speeds(real, "")))
-    return min(round(WINDOW_REVOLUTIONS * 60 / rpm * real.fs), sim.shape[2], real.shape[2])
+    points = min(round(WINDOW_REVOLUTIONS * 60 / rpm * real.fs), sim.shape[2], real.shape[2])
+    slowest = min(float(np.min(_speeds(data, ""))) for data in (sim, real))
+    need = math.ceil(MIN_REVOLUTIONS * 60 / slowest * real.fs)
+    if points < need:
+        fixes = [
+            f"the {what} file's samples hold {data.shape[2]} points: {fix}"
+            for what, data, fix in (
+                ("simulated", sim, "generate longer ones (simulation.duration)"),
+                ("real", real, "import it with a larger --length"),
+            )
+            if data.shape[2] < need
+        ]
+        raise CompareError(
+            f"{where}: windows of {points} points hold fewer than {MIN_REVOLUTIONS} "
+            f"revolutions at {slowest:g} rpm, the slowest sample's speed; comparing needs "
+            f"samples of at least {need} points ({need / real.fs:g} s); "
+            + "; ".join(
+                fixes
+                or [
+                    f"that sample turns below {MIN_REVOLUTIONS}/{WINDOW_REVOLUTIONS} of the real "
+                    f"median speed {rpm:g} rpm"
+                ]
+            )
+        )
+    return points
 
 
 def file_signatures(data: Dataset, channels: list[str], points: int) -> Signatures:
@@ -262,12 +289,10 @@ def compare(sim_path: str | Path, real_path: str | Path) -> tuple[dict, np.ndarr
     [windows, C, B] for the figures.
 
     Raises CompareError (`check_pair`) or io.DatasetError, naming the files."""
-    channels, common = check_pair(
-        *(read_dataset(path, load_signals=False) for path in (sim_path, real_path)),
-        _pair(sim_path, real_path),
-    )
+    metadata = [read_dataset(path, load_signals=False) for path in (sim_path, real_path)]
+    channels, common = check_pair(*metadata, _pair(sim_path, real_path))
+    points = window_points(*metadata, _pair(sim_path, real_path))  # before the signals load
     sim, real = (read_dataset(path) for path in (sim_path, real_path))
-    points = window_points(sim, real)
     ours, theirs = (file_signatures(data, channels, points) for data in (sim, real))
     names = feature_names(real.bearing, real.fs)
     if len(channels) > 1:

@@ -45,6 +45,9 @@ SPEED_SEARCH = 0.08
 """Default half-width of the speed search, a fraction of the nominal speed."""
 SPEED_HARMONICS = 40
 """Shaft harmonics in the speed comb."""
+MIN_REVOLUTIONS = 2
+"""Least shaft revolutions of a window the speed search takes: fewer cannot resolve the shaft
+line from its neighbours."""
 HEIGHT_CLIP = 1.0
 """Each harmonic's log10 height is clipped to +/- HEIGHT_CLIP, so that one strong line (a
 supply harmonic near a shaft harmonic) cannot carry the comb alone."""
@@ -131,10 +134,10 @@ def refine_speed(
             f"speed search: {nominal_rpm:g} rpm +{100 * search:g} % leaves fewer than 2 shaft "
             f"harmonics below fs / 2 = {fs / 2:g} Hz"
         )
-    if n * top_shaft / fs < 2:
+    if n * top_shaft / fs < MIN_REVOLUTIONS:
         raise ValueError(
-            f"speed search: a window of {n} points at {fs:g} Hz holds fewer than 2 revolutions "
-            f"at {nominal_rpm:g} rpm"
+            f"speed search: a window of {n} points at {fs:g} Hz holds fewer than "
+            f"{MIN_REVOLUTIONS} revolutions at {nominal_rpm:g} rpm"
         )
     taper = np.hanning(n)
     padded = SPEED_PADDING * n
