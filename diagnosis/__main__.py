@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import sys
 
+from datagen.__main__ import guarded
+
 EXTRA_MODULES = frozenset({"torch", "sklearn", "skops", "pooch", "requests"})
 """Top-level modules of the packages of pyproject.toml's diagnosis extra."""
 INSTALL_EXTRA = 'pip install "bearingsim[diagnosis]"'
@@ -18,16 +20,20 @@ IMPORT = "import"
 def main(argv: list[str] | None = None) -> int:
     """Run ``diagnosis.cli.main(argv)`` (``diagnosis import``: `diagnosis.importcli.main`,
     without torch); a missing module of the diagnosis extra, at import or while the command
-    runs, gives one line naming the extra and exit status 2."""
+    runs, gives one line naming the extra and exit status 2, a Ctrl-C while it imports one
+    line and status 130 (`datagen.__main__.guarded`)."""
     arguments = sys.argv[1:] if argv is None else argv
     command = next((text for text in arguments if not text.startswith("-")), "this command")
-    try:
+
+    def load():
         if command == IMPORT:
             from .importcli import main as run_cli
         else:
             from .cli import main as run_cli
+        return run_cli
 
-        return run_cli(argv)
+    try:
+        return guarded("diagnosis", load, argv)
     except ModuleNotFoundError as error:
         if (error.name or "").partition(".")[0] not in EXTRA_MODULES:
             raise
