@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from datagen.io import DatasetError, read_dataset
+from diagnosis.cli import main as diagnosis
 from diagnosis.data import WindowDataset
 
 from .test_baseline import generate, options, write_real
@@ -100,6 +101,10 @@ def test_every_reader_refuses_data_kept_outside_the_file(how, real, tmp_path, ca
         assert fragment in stderr and str(path) in stderr, (argv, stderr)
     with pytest.raises(DatasetError, match=fragment.replace("(", r"\(")):
         WindowDataset(path, window=1000)
+    run = tmp_path / "run"
+    assert diagnosis(["train", "--data", str(path), "--out", str(run), "--model", "rf"]) == 2
+    stderr = capsys.readouterr().err
+    assert stderr.count("\n") == 1 and fragment in stderr and not run.exists(), stderr
 
 
 @pytest.mark.parametrize("option", ["--match", "--background"])
