@@ -163,7 +163,7 @@ def _finite_numbers(values: list) -> bool:
 def validated_ranges(table: dict, nominal: SimulationSpec) -> dict:
     """The [randomize] section checked: every value within its bound (`check_value`; ranges
     as float pairs), and against the nominal run `nominal`: defect sizes and the gaps between
-    a race's pits below its ball diameter, resonances below its fs/2."""
+    a race's pits below its ball diameter, resonances and speed fluctuations below its fs/2."""
     ranges = {key: check_value("randomize", key, value) for key, value in table.items()}
     ball_diameter = nominal.geometry.ball_diameter
     for key in ("outer_width", "inner_width", "ball_diameter"):
@@ -179,9 +179,10 @@ def validated_ranges(table: dict, nominal: SimulationSpec) -> dict:
             "cluster)"
         )
     nyquist = nominal.fs / 2
-    if ranges["resonance_frequency"][1] >= nyquist:
-        raise ValueError(
-            f"randomize.resonance_frequency must stay below fs/2 = {nyquist} Hz, "
-            f"got {table['resonance_frequency']!r}"
-        )
+    # a faster speed fluctuation is not a speed's (and its time grid overflows mid-run)
+    for key in ("resonance_frequency", "speed_fluctuation_frequency"):
+        if ranges[key][1] >= nyquist:
+            raise ValueError(
+                f"randomize.{key} must stay below fs/2 = {nyquist} Hz, got {table[key]!r}"
+            )
     return ranges

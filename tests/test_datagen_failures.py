@@ -39,6 +39,10 @@ def reference(tmp_path_factory):
         ),
         ("simulation.settle=1e308", "simulation.settle must be in [0, 3600] s, got 1e+308"),
         ("operating.rpm=1e308", "operating.rpm must be in (0, 1e+06] rev/min, got 1e+308"),
+        (
+            "randomize.speed_fluctuation_frequency=[1e300, 1e308]",
+            "randomize.speed_fluctuation_frequency must stay below fs/2 = 6000.0 Hz, got ",
+        ),
     ],
 )
 def test_a_value_that_overflowed_mid_run_is_refused_naming_the_key(
