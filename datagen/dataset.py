@@ -296,7 +296,8 @@ def generate_dataset(
         raise ValueError("--resume continues a local run; it cannot be combined with Dask")
     if background is None and background_recordings is not None:
         raise ValueError("--background-recordings needs --background REAL.h5")
-    if background is not None and not Path(background).is_file():
+    # a FIFO or a folder passes here: load_healthy_baseline's read refuses it, naming it
+    if background is not None and not Path(background).exists():
         raise ValueError(f"--background {background}: no such file")
     path = None if config is None else config_path(str(config))
     source = "defaults" if path is None else str(path)

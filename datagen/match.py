@@ -109,7 +109,7 @@ def matched(path: str | Path, sections: dict[str, dict] | None = None) -> dict[s
     naming the file and what was expected."""
     path = Path(path)
     where = f"--match {path}"
-    if not path.is_file():
+    if not path.exists():  # a FIFO or a folder: refused by read_dataset, naming it
         raise MatchError(f"{where}: no such file; expected {EXPECTED}")
     try:
         data = read_dataset(path)

@@ -32,7 +32,7 @@ SPLIT_METHODS = ("random", "by-condition")
 
 def read_metadata(path: str | Path) -> Dataset:
     """Labels, conditions and layout of a dataset file, without its signals."""
-    if not Path(path).is_file():
+    if not Path(path).exists():  # a FIFO or a folder: refused by read_dataset, naming it
         raise FileNotFoundError(f"{path}: no such dataset file")
     return read_dataset(path, load_signals=False)
 

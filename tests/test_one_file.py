@@ -153,7 +153,7 @@ def run_with_timeout(module: str, *argv, timeout: float = 30.0) -> subprocess.Co
 
 
 @pytest.mark.slow
-def test_a_fifo_is_refused_before_it_is_opened(real, tmp_path):
+def test_a_fifo_is_refused_before_it_is_opened(real, tmp_path, capsys):
     fifo = tmp_path / "pipe.h5"
     os.mkfifo(fifo)
     (tmp_path / "pipe.mat").symlink_to(fifo)
@@ -165,6 +165,14 @@ def test_a_fifo_is_refused_before_it_is_opened(real, tmp_path):
         done = run_with_timeout(module, *argv)
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert "is a FIFO (named pipe), not a regular file" in done.stderr, done.stderr
+    for option in ("--match", "--background"):  # refused before, as "no such file"
+        argv = options(real, tmp_path / "out.h5")
+        argv[argv.index(option) + 1] = str(fifo)
+        status, _, stderr = generate(argv)
+        assert status == 2 and f"{fifo}: is a FIFO (named pipe), not a regular file" in stderr
+    run = tmp_path / "run"
+    assert diagnosis(["train", "--data", str(fifo), "--out", str(run)]) == 2
+    assert "is a FIFO (named pipe), not a regular file" in capsys.readouterr().err
 
 
 @pytest.mark.slow
