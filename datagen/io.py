@@ -142,26 +142,41 @@ def check_regular_file(path: str | Path) -> None:
 def _check_self_contained(file: h5py.File, where: str) -> None:
     """DatasetError naming the object of `file` whose data lies outside it: an external link,
     a dataset with external raw storage or a virtual dataset. Reading those reads other files
-    (any readable file, a FIFO that blocks) under the name of this one."""
+    (any readable file, a FIFO that blocks) under the name of this one. Damaged metadata met
+    on the way raises OSError (`_damage_reported` names the file)."""
 
-    def outside(name: str, link) -> str | None:  # the first non-None ends the visit
-        if isinstance(link, h5py.ExternalLink):
-            return f"/{name} is an external link (points at {link.filename}:{link.path})"
-        if not isinstance(link, h5py.HardLink):  # a soft link names an object visited itself
-            return None
-        node = file[name]
-        if not isinstance(node, h5py.Dataset):
-            return None
-        if node.external:
-            files = ", ".join(sorted({os.fsdecode(entry[0]) for entry in node.external}))
-            return f"/{name} uses external raw storage (points at {files})"
-        if node.is_virtual:
-            files = ", ".join(sorted({source.file_name for source in node.virtual_sources()}))
-            return f"/{name} is a virtual dataset (its sources lie in {files})"
-        return None
+    def visit(name: bytes) -> str | None:  # the first answer that is not None ends it
+        text = name.decode("utf-8", "replace")
+        try:
+            return _outside(file, text)
+        except (OSError, RuntimeError, KeyError, ValueError) as error:  # h5py garbles an
+            return f"damaged /{text}: {error}"  # error raised in a visit (a SystemError)
 
-    if (found := file.visititems_links(outside)) is not None:
+    # the low-level visit: h5py's visititems_links reads each link before the callback runs
+    found = file.id.links.visit(visit)
+    if found is not None and found.startswith("damaged "):
+        raise OSError(found)
+    if found is not None:
         raise DatasetError(f"{where}: {found}; a dataset must hold its own data")
+
+
+def _outside(file: h5py.File, name: str) -> str | None:
+    """What of object `name` of `file` lies outside the file; None: nothing."""
+    link = file.get(name, getlink=True)
+    if isinstance(link, h5py.ExternalLink):
+        return f"/{name} is an external link (points at {link.filename}:{link.path})"
+    if not isinstance(link, h5py.HardLink):  # a soft link names an object visited itself
+        return None
+    node = file[name]
+    if not isinstance(node, h5py.Dataset):
+        return None
+    if node.external:
+        files = ", ".join(sorted({os.fsdecode(entry[0]) for entry in node.external}))
+        return f"/{name} uses external raw storage (points at {files})"
+    if node.is_virtual:
+        files = ", ".join(sorted({source.file_name for source in node.virtual_sources()}))
+        return f"/{name} is a virtual dataset (its sources lie in {files})"
+    return None
 
 
 def open_hdf5(path: str | Path) -> h5py.File:
@@ -181,7 +196,8 @@ def open_hdf5(path: str | Path) -> h5py.File:
     except OSError as error:
         raise DatasetError(f"{where}: cannot open as HDF5: {error}") from None
     try:
-        _check_self_contained(file, where)
+        with _damage_reported(where):
+            _check_self_contained(file, where)
     except BaseException:
         file.close()
         raise
