@@ -64,14 +64,24 @@ from .envelope import (
     envelope_model,
     healthy_background,
 )
+from .estimators import NeuralClassifier
 from .evaluation import evaluate
 from .fetch import DATASETS, RETRIES, fetch_dataset
 from .groups import read_groups, recording_groups
 from .importcli import add_import, input_errors
-from .metrics import DEFAULT_BANDS, dataset_report, recording_decisions
+from .metadata import OTHER_BEARING, bearing_mismatch, bearing_warning
+from .metrics import DEFAULT_BANDS, recording_decisions
 from .models import MODELS
-from .plots import plot_confusion
-from .reports import format_report, prediction_rows, recording_rows, split_warning, write_json
+from .plots import plot_confusion, plot_recordings, recording_plot_names
+from .reports import (
+    format_report,
+    is_scored,
+    prediction_rows,
+    recording_rows,
+    split_warning,
+    window_report,
+    write_json,
+)
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
 from .threads import set_threads
@@ -344,20 +354,37 @@ def _model_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
     parser.add_argument("--batch-size", type=int, default=256, help="windows per forward pass")
     parser.add_argument("--device", choices=DEVICES, default="cpu", help="default cpu")
+    _other_bearing_option(parser)
     _threads_option(parser)
+
+
+def _other_bearing_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        OTHER_BEARING,
+        action="store_true",
+        help="score a neural model on a file of another bearing than its training file's, "
+        "with a warning (default: refused, its fault lines lie at other orders)",
+    )
 
 
 def _loaded_model(args: argparse.Namespace):
     """(trained model, device) of --model and --device; warns on stderr where --data lacks
-    a band of the model's input (`missing_band`)."""
+    a band of the model's input (`missing_band`). A neural model of another bearing than
+    --data's is refused unless --other-bearing (`bearing_warning`); a classical model's
+    features are taken at the file's own fault orders, and the envelope checks its own."""
     if args.batch_size < 1:
         raise UsageError(f"--batch-size must be >= 1, got {args.batch_size}")
     with input_errors():
         device = resolve_device(args.device)
         trained = load_checkpoint(args.model)
-        warning = missing_band(args.data, read_metadata(args.data).fs, trained.input_config["fs"])
-    if warning is not None:
-        print(warning, file=sys.stderr)
+        meta, fs = read_metadata(args.data), trained.input_config["fs"]
+        warnings = [missing_band(args.data, meta.fs, fs)]
+        if isinstance(trained, NeuralClassifier) and "bearing" in trained.meta:
+            mismatch = bearing_mismatch(trained.path, trained.meta["bearing"], fs, args.data, meta)
+            warnings.append(bearing_warning(mismatch, args.other_bearing))
+    for warning in warnings:
+        if warning is not None:
+            print(warning, file=sys.stderr)
     return trained, device
 
 
@@ -439,7 +466,7 @@ def _add_predict(commands) -> None:
         "rate), the file's label, the predicted label and one probability per model class; "
         "with --per-recording one row per recording instead: its id, windows, label, the "
         "class of the highest mean probability and the mean probabilities. Printed as a "
-        "table, or written as CSV with --out.",
+        "table, or written as CSV with --out; --plots draws each recording's evidence.",
     )
     _model_options(parser)
     parser.add_argument("--out", type=Path, help="CSV file (default: print a table)")
@@ -449,16 +476,27 @@ def _add_predict(commands) -> None:
         help="one row per recording (condition 'recording'; without it, per sample): the mean "
         "probabilities of its windows",
     )
+    parser.add_argument(
+        "--plots",
+        type=Path,
+        metavar="DIR",
+        help="with --per-recording: one PNG per recording in DIR (created if missing): its "
+        "squared envelope spectrum in orders with BPFO, BPFI, 2xBSF and their sidebands "
+        "marked, the verdict, the model's mean probabilities and the envelope's line "
+        "statistics (the file needs the condition rpm)",
+    )
     overwrite_option(parser)
     parser.set_defaults(run=_predict)
 
 
 def _predict(args: argparse.Namespace) -> int:
-    check_outputs(
-        [("--out", args.out)],
-        [*_model_inputs("--model", args.model), ("--data", args.data)],
-        args.overwrite,
-    )
+    inputs = [*_model_inputs("--model", args.model), ("--data", args.data)]
+    check_outputs([("--out", args.out)], inputs, args.overwrite)
+    if args.plots is not None:
+        if not args.per_recording:
+            raise UsageError("--plots draws recordings: give --per-recording too")
+        if args.plots.exists() and not args.plots.is_dir():
+            raise UsageError(f"--plots {str(args.plots)!r} is a file; expected a directory")
     trained, device = _loaded_model(args)
     with input_errors():
         dataset = trained.dataset(args.data)
@@ -470,14 +508,13 @@ def _predict(args: argparse.Namespace) -> int:
             print(split_warning(decisions.split), file=sys.stderr)
         header, rows = recording_rows(decisions, dataset.label_names, trained.label_names)
         written = f"{len(rows)} {header[0]}s of {len(dataset)} windows"
+        if args.plots is not None:
+            _plot_recordings(args, inputs, dataset, decisions, trained.label_names)
     else:
         header, rows = prediction_rows(dataset, proba, trained.label_names)
         written = f"{len(rows)} windows"
     if args.out is None:
-        cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
-        widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
-        for line in [header, *cells]:
-            print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
+        _print_table(header, rows)
         return 0
     with atomic_output(args.out) as temporary, open(temporary, "w", newline="") as stream:
         writer = csv.writer(stream)
@@ -485,6 +522,25 @@ def _predict(args: argparse.Namespace) -> int:
         writer.writerows(rows)
     print(f"wrote {args.out}: {written}", file=sys.stderr)
     return 0
+
+
+def _plot_recordings(args, inputs, dataset, decisions, model_labels) -> None:
+    """predict --plots: one picture per recording, refused where one would replace a file."""
+    names = recording_plot_names(decisions, dataset.label_names)
+    paths = [args.plots / name for name in names]
+    args.plots.mkdir(exist_ok=True)
+    check_outputs([("--plots", path) for path in paths], inputs, args.overwrite)
+    with input_errors():
+        plot_recordings(dataset, decisions, model_labels, paths)
+    print(f"wrote {len(paths)} pictures into {args.plots}", file=sys.stderr)
+
+
+def _print_table(header: list[str], rows: list[list]) -> None:
+    """Rows as a right-aligned table under `header` (floats to 4 decimals)."""
+    cells = [[f"{v:.4f}" if isinstance(v, float) else str(v) for v in row] for row in rows]
+    widths = [max(len(text) for text in column) for column in zip(header, *cells, strict=True)]
+    for line in [header, *cells]:
+        print("  ".join(f"{text:>{w}}" for text, w in zip(line, widths, strict=True)))
 
 
 def _add_ensemble(commands) -> None:
@@ -602,7 +658,10 @@ def _add_transfer(commands) -> None:
         "windows, transductive; finetune: --target-labels K labelled target windows per class from "
         "whole recordings held out of the test set) and score on the --target, classes "
         "matched by name (with --groups, also per group of recordings). Writes model.pt, "
-        "metrics.json, confusion.png and embedding.png into --out.",
+        "metrics.json, confusion.png and embedding.png into --out. A target with unlabelled "
+        "recordings (label 'unknown') gets no score: the verdict and mean probabilities of "
+        "each recording are printed as predict --per-recording prints them, metrics.json's "
+        "report says scored: false, and no confusion.png is written.",
     )
     _groups_option(parser)
     parser.add_argument("--source", type=Path, required=True, help="labelled source (HDF5)")
@@ -674,6 +733,7 @@ def _add_transfer(commands) -> None:
         help="models trained and adapted at seeds --seed, --seed + 1, ..., averaged into one "
         f"(a seed ensemble; default {TransferConfig.members})",
     )
+    _other_bearing_option(parser)
     _training_options(parser)
     parser.set_defaults(run=_transfer)
 
@@ -684,9 +744,26 @@ def _transfer(args: argparse.Namespace) -> int:
     with input_errors():
         config = _config(TransferConfig, args, training=_train_config(args, args.model))
         groups = None if args.groups is None else read_groups(args.groups)
-        metrics = transfer(args.source, args.target, args.out, config, groups=groups)
-    print(format_report(metrics["report"]))
+        metrics = transfer(
+            args.source,
+            args.target,
+            args.out,
+            config,
+            groups=groups,
+            other_bearing=args.other_bearing,
+        )
+    _print_report(metrics["report"])
     return 0
+
+
+def _print_report(report: dict) -> None:
+    """`format_report`, or of unlabelled windows (`window_report`) the verdict per recording
+    as the table of predict --per-recording."""
+    if is_scored(report):
+        print(format_report(report))
+    else:
+        verdicts = report["recordings"]
+        _print_table(list(verdicts[0]), [list(row.values()) for row in verdicts])
 
 
 def _add_envelope(commands) -> None:
@@ -698,7 +775,9 @@ def _add_envelope(commands) -> None:
         "local floor, with thresholds for the false-alarm probability --false-alarm: from a "
         "noise model, or from the healthy windows of --background (the windows used are kept "
         "out of the scored ones). Writes model.json, metrics.json (the report per window and "
-        "per recording) and confusion.png into --out; prints the report.",
+        "per recording) and confusion.png into --out; prints the report. An unlabelled file "
+        "(label 'unknown') gets the verdict per recording, no score and no confusion.png, as in "
+        "transfer.",
     )
     parser.add_argument("--data", type=Path, required=True, help="dataset file (HDF5)")
     parser.add_argument("--out", type=Path, required=True, help="run directory")
@@ -785,7 +864,7 @@ def _envelope(args: argparse.Namespace) -> int:
                 scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
         dataset = model.dataset(args.data, samples=scored)
         proba = model.predict_proba(dataset)
-    report = dataset_report(dataset, proba, model.label_names, args.bands, groups)
+        report = window_report(dataset, proba, model.label_names, args.bands, groups)
     metrics = {
         "model": ENVELOPE,
         "windows": windows,
@@ -797,9 +876,10 @@ def _envelope(args: argparse.Namespace) -> int:
     }
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / METRICS_FILE, metrics)
-    plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
+    if is_scored(report):
+        plot_confusion(report, args.out / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")
     path = save_checkpoint(args.out, model)
-    print(format_report(report))
+    _print_report(report)
     print(
         f"wrote {path}: thresholds {model.config['threshold']['method']} for a false-alarm "
         f"probability {args.false_alarm:g} per window, {window_text(windows)}",

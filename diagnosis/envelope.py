@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -68,12 +67,13 @@ from scipy.signal import fftconvolve
 
 from datagen.baseline import HEALTHY, choose_segments, recording_text
 from datagen.frontend import SPEED_GRID, min_band_hz, ses_orders
-from datagen.geometry import BearingGeometry, characteristic_frequencies
+from datagen.geometry import BearingGeometry
 from datagen.io import Dataset, file_sha256
 
 from .data import WindowDataset, read_metadata
 from .estimators import Classifier
-from .metadata import checkpoint_dict, data_fingerprint
+from .fitting import log_to_stderr
+from .metadata import bearing_mismatch, checkpoint_dict, data_fingerprint, fault_orders
 
 ENVELOPE = "envelope"
 """The method's name (model name in its checkpoint, a method of `diagnosis benchmark`)."""
@@ -110,16 +110,6 @@ one minus a sum of its law's bins, is exact to about 1e-14 (its floor in double 
 and the probability is split over up to 3 families x the channels."""
 THRESHOLD_METHODS = ("analytic", "empirical", "scaled")
 NOT_TRAINED = f"{ENVELOPE}: no weights to train; diagnosis envelope sets its thresholds"
-
-
-def _stderr(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
-
-
-def fault_orders(geometry: BearingGeometry) -> dict[str, float]:
-    """BPFO, BPFI, BSF and FTF of `geometry` in orders (multiples of the shaft speed)."""
-    rates = characteristic_frequencies(geometry, 1.0)
-    return {name: float(rates[name]) for name in ("bpfo", "bpfi", "bsf", "ftf")}
 
 
 def _subtract(segments: list[list[float]], low: float, high: float) -> list[list[float]]:
@@ -234,12 +224,17 @@ def null_median(cells) -> float:
     return analytic_threshold(cells, 0.5)
 
 
-def family_statistics(spectra: np.ndarray, order_axis: np.ndarray, lines: dict) -> np.ndarray:
-    """[len(FAMILIES)] statistics T of one window's spectra [C, n_bins] at `order_axis`
-    (module docstring): heights over the local floor, largest over the channels."""
+def floor_heights(spectra: np.ndarray, order_axis: np.ndarray) -> np.ndarray:
+    """One window's spectra [C, n_bins] at `order_axis` in units of their local floor (the
+    running median over +/- FLOOR_ORDERS, module docstring)."""
     step = order_axis[1] - order_axis[0]
     floor = median_filter(spectra, size=(1, 2 * round(FLOOR_ORDERS / step) + 1), mode="nearest")
-    heights = spectra / np.where(floor > 0, floor, 1.0)
+    return spectra / np.where(floor > 0, floor, 1.0)
+
+
+def family_statistics(heights: np.ndarray, order_axis: np.ndarray, lines: dict) -> np.ndarray:
+    """[len(FAMILIES)] statistics T of one window's `floor_heights` [C, n_bins] at
+    `order_axis` (module docstring), largest over the channels."""
     result = np.empty(len(FAMILIES))
     for f, family in enumerate(FAMILIES):
         terms = [heights[:, _searched(order_axis, line)].max(axis=1) for line in lines[family]]
@@ -280,7 +275,7 @@ class EnvelopeClassifier(Classifier):
     weights_key = "thresholds"
     distributed = False
 
-    def __init__(self, meta, model=None, path=None, log: Callable[[str], None] = _stderr):
+    def __init__(self, meta, model=None, path=None, log: Callable[[str], None] = log_to_stderr):
         super().__init__(meta, model, path, log=log)
 
     @classmethod
@@ -344,18 +339,30 @@ class EnvelopeClassifier(Classifier):
     def config(self) -> dict:
         return self.meta["model"]["config"]
 
+    @property
+    def order_axis(self) -> np.ndarray:
+        """The orders of the front end's spectrum bins."""
+        front = self.config["front_end"]
+        return np.linspace(0.0, front["max_order"], front["n_bins"])
+
     def statistics(self, dataset: WindowDataset) -> np.ndarray:
         """[M, len(FAMILIES)] family statistics of the windows of `dataset` (raw windows, as
         `dataset()` gives them); warns (`log`) naming the recordings scored at the stated
         speed. Raises ValueError naming the file where it has no positive rpm, another
         bearing, or a window the front end cannot take."""
+        return self.evidence(dataset)[1]
+
+    def evidence(self, dataset: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
+        """(heights [M, n_bins]: each window's `floor_heights` at `order_axis`, largest over
+        the channels; its family statistics [M, len(FAMILIES)]), as `statistics`."""
         self._check_dataset(dataset)
         front = self.config["front_end"]
-        order_axis = np.linspace(0.0, front["max_order"], front["n_bins"])
+        order_axis = self.order_axis
         search = front["speed_search"]
         edge = math.inf if search is None else search * (1 - 1 / (SPEED_GRID - 1))
         stated = []
         result = np.empty((len(dataset), len(FAMILIES)))
+        heights = np.empty((len(dataset), order_axis.size))
         for i in range(len(dataset)):
             window = dataset[i][0].numpy().astype(np.float64)
             rpm = float(dataset.conditions["rpm"][i])
@@ -375,23 +382,25 @@ class EnvelopeClassifier(Classifier):
                 if speed.found:  # the comb's best fit at the search's edge: not trusted
                     spectra, _, _ = spectrum_at(speed_search=None)
                 stated.append(i)
-            result[i] = family_statistics(spectra, order_axis, self.config["lines"])
+            window_heights = floor_heights(spectra, order_axis)
+            heights[i] = window_heights.max(axis=0)
+            result[i] = family_statistics(window_heights, order_axis, self.config["lines"])
         if stated:
             self.log(
                 f"warning: {dataset.path}: {len(stated)} of {len(dataset)} windows scored at the "
                 f"stated speed (no shaft comb within +/- {100 * search:g} %, or at its edge): "
                 f"recordings {_recordings_text(dataset, stated)}"
             )
-        return result
+        return heights, result
 
     def _check_dataset(self, dataset: WindowDataset) -> None:
         check_rpm(dataset)
-        orders = fault_orders(dataset.metadata.bearing)
-        if not np.allclose(list(orders.values()), list(self.config["orders"].values())):
-            raise ValueError(
-                f"{dataset.path}: bearing with fault orders {orders} differs from the model's "
-                f"{self.config['bearing']} ({self.config['orders']})"
-            )
+        bearing = {"name": self.config["bearing"], "orders": self.config["orders"]}
+        model = f"the {ENVELOPE} model" if self.path is None else str(self.path)
+        fs = self.input_config["fs"]
+        mismatch = bearing_mismatch(model, bearing, fs, dataset.path, dataset.metadata)
+        if mismatch is not None:  # its lines are the bearing's: nothing else can be scored
+            raise ValueError(mismatch)
 
     def with_background(self, dataset: WindowDataset) -> EnvelopeClassifier:
         """This model with thresholds from the healthy windows of `dataset` (every window
@@ -425,6 +434,7 @@ class EnvelopeClassifier(Classifier):
                 thresholds[family] = self.model[family] * scale
         record = {
             "file": dataset.path.name,
+            "sha256": file_sha256(dataset.path),  # evaluate leaves these samples out of its scores
             "samples": dataset.samples.tolist(),
             "windows": len(dataset),
             "median": dict(zip(FAMILIES, np.median(values, axis=0).tolist(), strict=True)),
@@ -433,6 +443,13 @@ class EnvelopeClassifier(Classifier):
         config["threshold"]["background"] = record
         meta = {**self.meta, "model": {"name": ENVELOPE, "config": config}}
         return type(self)(meta, thresholds, self.path, log=self.log)
+
+    @property
+    def made_from(self):
+        """The background its thresholds were set from (`with_background`'s record, whose
+        sha256 a model.json written before lacks), if any."""
+        background = self.config["threshold"]["background"]
+        return [] if background is None else [background]
 
     @classmethod
     def model_config(cls, config, dataset):
@@ -526,6 +543,32 @@ def envelope_model(
         )
     except ValueError as error:
         raise ValueError(f"{data}: {error}") from None
+
+
+def aligned_envelope(
+    dataset: WindowDataset, rpm: float | None = None, false_alarm: float = 0.01
+) -> tuple[EnvelopeClassifier, WindowDataset]:
+    """(the analytic envelope model, its raw windows) of the very windows of `dataset` (a
+    model's: its samples, window, hop, rate and channels), so that its line evidence sits
+    beside that model's predictions window by window; `rpm` and `false_alarm` as in
+    `envelope_model`. Raises ValueError naming the file where the windows do not align."""
+    meta = dataset.metadata
+    model = envelope_model(
+        dataset.path,
+        window=dataset.window,
+        hop=dataset.hop,
+        channels=dataset.channels,
+        fs=dataset.fs,
+        rpm=rpm,
+        false_alarm=false_alarm,
+        meta=meta,
+    )
+    raw = model.dataset(dataset.path, samples=np.unique(dataset.samples), meta=meta)
+    if not (
+        np.array_equal(raw.samples, dataset.samples) and np.array_equal(raw.starts, dataset.starts)
+    ):
+        raise ValueError(f"{dataset.path}: the envelope windows do not align with the model's")
+    return model, raw
 
 
 def healthy_background(

@@ -24,13 +24,14 @@ a world of one.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from datagen.baseline import BASELINE_ATTR, baseline_samples
+from datagen.faults import UNKNOWN
 from datagen.io import Dataset
 
 from .checkpoint import save_checkpoint
@@ -38,18 +39,14 @@ from .config import DEVICES, MIN_WINDOW, TrainConfig, windowing
 from .data import WindowDataset, read_metadata, split
 from .distributed import World, process_group
 from .estimators import Classifier, classifier_class
-from .fitting import Log
-from .metadata import checkpoint_dict, data_fingerprint
+from .fitting import Log, log_to_stderr
+from .metadata import bearing_record, checkpoint_dict, data_fingerprint
 from .metrics import DEFAULT_BANDS, dataset_report
 from .plots import plot_training_curve
 from .reports import write_json
 
 METRICS_FILE = "metrics.json"
 CURVE_FILE = "training_curve.png"
-
-
-def log_to_stderr(message: str) -> None:
-    print(message, file=sys.stderr, flush=True)
 
 
 def median_rpm(data: str | Path, name: str = "window", meta: Dataset | None = None) -> float:
@@ -190,15 +187,21 @@ def training_meta(
     """The checkpoint dict (no weights) of a `classifier` trained on `train_set` of file
     `data` (metadata `meta`, None: read here) with `config` (windows resolved to points);
     `given` is the config as given (window and hop in the user's units), the run's training
-    record."""
-    return checkpoint_dict(
+    record. Its ``bearing`` is the file's (`bearing_record`), and its ``data`` holds the
+    file's healthy-baseline record (`datagen.baseline.BASELINE_ATTR`) where it has one, so
+    that the real samples it was built on are known wherever the model is scored."""
+    trained_on = train_set.metadata
+    baseline = baseline_samples(trained_on.attrs)
+    extra = {} if baseline is None else {BASELINE_ATTR: baseline}
+    checkpoint = checkpoint_dict(
         model_name=config.model,
         model_config=classifier.model_config(config, train_set),
         label_names=train_set.label_names,
         input_config=train_set.input_config,
         training=given.to_dict(),
-        data=data_fingerprint(data, meta),
+        data={**data_fingerprint(data, meta), **extra},
     )
+    return {**checkpoint, "bearing": bearing_record(trained_on.bearing)}
 
 
 def train(data: str | Path, out: str | Path, config: TrainConfig, log: Log = log_to_stderr):
@@ -300,8 +303,9 @@ def thread_text() -> str:
 def check_split_classes(
     data: Path, train_samples, val_samples, log: Log | None, meta: Dataset | None = None
 ) -> None:
-    """Refuse a training split of fewer than two classes (ValueError naming the file and the
-    classes present). A class without validation samples, or without training samples, is
+    """Refuse a file with unlabelled samples (`UNKNOWN`: nothing to learn from them) and a
+    training split of fewer than two classes (ValueError naming the file and the classes
+    present). A class without validation samples, or without training samples, is
     only a warning (to `log`, unless None): real data with one recording of a class, split by
     recording, cannot have both, and the model still learns what training holds; the warning
     says which classes the validation figures and early stopping leave out. `meta`: the
@@ -312,6 +316,12 @@ def check_split_classes(
         return [meta.label_names[label] for label in np.unique(meta.labels[samples])]
 
     trained, validated = classes(train_samples), classes(val_samples)
+    if UNKNOWN in meta.label_names and (meta.labels == meta.label_names.index(UNKNOWN)).any():
+        raise ValueError(
+            f"{data}: holds unlabelled samples ({UNKNOWN!r}), which a classifier cannot learn "
+            "from: train on a labelled file (e.g. simulated with datagen generate --match) and "
+            "give this one as the target of diagnosis transfer or to diagnosis predict"
+        )
     if len(trained) < 2:
         in_file = classes(np.arange(meta.shape[0]))
         if len(in_file) < 2:

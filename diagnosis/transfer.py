@@ -30,7 +30,11 @@ Methods (`TRANSFER_METHODS`):
   source batch, batch-norm statistics kept at the source's.
 
 The unsupervised methods are transductive (the standard protocol): the unlabelled windows they
-adapt to are the target windows they are scored on; their labels are never read. The run
+adapt to are the target windows they are scored on; their labels are never read. A target
+with unlabelled recordings (`datagen.faults.UNKNOWN`: a machine whose state nobody knows)
+gets no score: its report is `diagnosis.reports.verdict_report` (a verdict and the mean
+probabilities per recording), its source-only figures are null and no confusion.png is
+written; finetune, which learns from target labels, refuses it. The run
 directory gets ``model.pt`` (a `diagnosis train` checkpoint plus a ``transfer`` record),
 ``metrics.json``, ``confusion.png`` and ``embedding.png``, each written atomically once the
 run succeeded, the model last.
@@ -69,19 +73,19 @@ from .finetune import (
     offset_windows,
     target_recordings,
 )
-from .fitting import Log
+from .fitting import Log, log_to_stderr
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
-from .metadata import data_fingerprint
-from .metrics import DEFAULT_BANDS, dataset_report
+from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
+from .metrics import DEFAULT_BANDS, unlabelled_windows
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
-from .reports import write_json
+from .reports import is_scored, refuse_unlabelled_groups, window_report, write_json
+from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
     METRICS_FILE,
     check_split_classes,
-    log_to_stderr,
     resolve_device,
     resolve_windows,
     split_samples,
@@ -119,10 +123,10 @@ class TransferConfig:
     Parameters
     ----------
     method : str
-        One of `TRANSFER_METHODS` (default ``none``, the best measured on the development
-        rigs, docs/experiments.md): ``none`` (the source-only model), ``adabn``, ``coral``,
-        ``mmd``, ``dann`` (unsupervised, on the unlabelled target windows) or ``finetune``
-        (on `target_labels` labelled target windows per class); module docstring.
+        One of `TRANSFER_METHODS` (default ``selftrain``, chosen by the development-set rule,
+        docs/experiments.md V9): ``none`` (the source-only model), ``adabn``, ``coral``,
+        ``mmd``, ``dann``, ``selftrain`` (unsupervised, on the unlabelled target windows) or
+        ``finetune`` (on `target_labels` labelled target windows per class); module docstring.
     training : TrainConfig
         The source training, of a neural model (`channels` None: the channels both files
         have, in the source's order).
@@ -152,7 +156,7 @@ class TransferConfig:
         are averaged into one model (a seed ensemble, `diagnosis.checkpoint.
         ensemble_checkpoint`), which is scored and saved. Default 3: on the development rigs
         it raised the balanced accuracy and the healthy recall over one model
-        (docs/experiments.md, V8).
+        (docs/experiments.md, V8 and V9).
 
     Raises
     ------
@@ -172,7 +176,7 @@ class TransferConfig:
        2016: ``dann``.
     """
 
-    method: str = "none"
+    method: str = "selftrain"
     training: TrainConfig = field(default_factory=TrainConfig)
     target_labels: int | None = None
     adapt_weight: float = 1.0
@@ -453,6 +457,13 @@ class FineTuning(TransferMethod):
         }
 
     def hold_out(self, run):
+        unlabelled = unlabelled_windows(run.target_set)
+        if unlabelled:
+            raise ValueError(
+                f"{run.target_set.path}: method 'finetune' learns from labelled target "
+                f"windows; {unlabelled} are unlabelled: use an unsupervised method (e.g. "
+                f"{TransferConfig.method})"
+            )
         self.labelled, held_out, held_recordings = finetune_split(
             run.target_set,
             target_recordings(run.target_set.path, run.target_set.metadata),
@@ -536,10 +547,7 @@ def background_samples(source_meta: Dataset, target: Path) -> np.ndarray:
     """The target samples that the healthy-baseline source file (metadata `source_meta`) is
     built on (`datagen.baseline`, its `BASELINE_ATTR` record) where `target` is that very file
     (same sha256); empty otherwise."""
-    record = baseline_samples(source_meta.attrs)
-    if record is None or record["sha256"] != file_sha256(target):
-        return np.array([], dtype=np.int64)
-    return np.array(sorted(record["samples"]), dtype=np.int64)
+    return built_on([baseline_samples(source_meta.attrs)], target)
 
 
 def _target_samples(target_meta: Dataset, excluded: np.ndarray) -> np.ndarray | None:
@@ -556,6 +564,7 @@ def transfer(
     config: TransferConfig,
     log: Log = log_to_stderr,
     groups: GroupTable | None = None,
+    other_bearing: bool = False,
 ) -> dict:
     """Train on `source`, adapt by `config.method`, score on `target` and write the run
     directory `out` (module docstring): what ``diagnosis transfer`` runs.
@@ -575,6 +584,9 @@ def transfer(
     groups
         A table of the target's recordings (`diagnosis.groups.read_groups`): the report then
         has ``by_group``.
+    other_bearing
+        Whether a target of another bearing than the source's is scored (with a warning)
+        rather than refused (`diagnosis.metadata.bearing_warning`).
 
     Returns
     -------
@@ -609,18 +621,42 @@ def transfer(
     check_split_classes(source, train_samples, val_samples, log, source_meta)
     train_set = window_dataset(source, training, train_samples, source_meta)
     val_set = window_dataset(source, training, val_samples, source_meta)
+    mismatch = bearing_mismatch(
+        f"the model of --source {source}",
+        bearing_record(source_meta.bearing),
+        train_set.fs,
+        target,
+        target_meta,
+    )
+    warnings = [
+        bearing_warning(mismatch, other_bearing),
+        missing_band(target, target_meta.fs, train_set.fs),
+    ]
     background = background_samples(source_meta, target)
+    same = file_sha256(source) == file_sha256(target)  # else its training windows are scored
+    trained_on = train_samples if same else np.array([], dtype=np.int64)
     target_set = WindowDataset(
         target,
-        samples=_target_samples(target_meta, background),
+        samples=_target_samples(target_meta, np.union1d(background, trained_on)),
         meta=target_meta,
         **train_set.input_config,
     )
+    for warning in warnings:
+        if warning is not None:
+            log(warning)
     if background.size:
         log(
             f"{target.name}: samples {', '.join(map(str, background))} are the real healthy "
             f"segments {source.name} is built on: kept out of adaptation and test"
         )
+    if trained_on.size:
+        log(
+            f"warning: {target} is the source file: its {trained_on.size} training samples "
+            f"({len(train_set)} windows) kept out of adaptation and test, its "
+            f"{val_samples.size} validation samples scored"
+        )
+    if unlabelled_windows(target_set):  # refused now, not after the training
+        refuse_unlabelled_groups(target, groups)
     to_model = label_mapping(train_set.label_names, target_set.label_names, target)
     if method.unsupervised and len(target_set) < 2:
         raise ValueError(f"{target}: method {config.method!r} needs at least 2 target windows")
@@ -711,10 +747,12 @@ def transfer(
             "adaptation_windows": len(target_set) if method.unsupervised else 0,
             "classes_without_windows": untested,
             "background_samples": background.tolist(),
+            **({"source_training_samples": trained_on.tolist()} if trained_on.size else {}),
         },
-        "source_only_balanced_accuracy": source_only_report["balanced_accuracy"],
-        "source_only_accuracy": source_only_report["accuracy"],
-        "source_only_macro_f1": source_only_report["macro_f1"],
+        # null for an unlabelled target (a verdict report has no scores)
+        "source_only_balanced_accuracy": source_only_report.get("balanced_accuracy"),
+        "source_only_accuracy": source_only_report.get("accuracy"),
+        "source_only_macro_f1": source_only_report.get("macro_f1"),
         "source_only_report": source_only_report,
         "groups": None if groups is None else groups.path.name,
         "adaptation": adaptation,
@@ -724,7 +762,8 @@ def transfer(
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / METRICS_FILE, metrics)
     title = f"{training.model} {config.method}: {source.name} -> {target.name}"
-    plot_confusion(report, out / CONFUSION_FILE, title=title)
+    if is_scored(report):
+        plot_confusion(report, out / CONFUSION_FILE, title=title)
     panels = [("source only (none)", source_only.model, source_only.model)]
     if adapted is not source_only:
         source_view = source_only if method.source_statistics else adapted
@@ -733,16 +772,23 @@ def transfer(
     model_file = save_checkpoint(
         out, NeuralClassifier({**adapted.meta, "transfer": record}, adapted.model)
     )
-    log(
-        f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
-        f"{report['accuracy']:.4f} (source only: {source_only_report['balanced_accuracy']:.4f}, "
-        f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
-    )
+    if is_scored(report):
+        log(
+            f"target balanced accuracy {report['balanced_accuracy']:.4f}, accuracy "
+            f"{report['accuracy']:.4f} (source only: "
+            f"{source_only_report['balanced_accuracy']:.4f}, "
+            f"{source_only_report['accuracy']:.4f}); wrote {model_file}"
+        )
+    else:
+        log(
+            f"target unlabelled: a verdict for each of its {len(report['recordings'])} "
+            f"recordings, no score; wrote {model_file}"
+        )
     return metrics
 
 
 def _report(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
     """The evaluation report of `trained` on the target's test windows (groups: group name ->
-    recording ids, or None)."""
+    recording ids, or None; `window_report`: the verdicts of an unlabelled target)."""
     proba = trained.predict_proba(test_set, device=device)
-    return dataset_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)
+    return window_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)

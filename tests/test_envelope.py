@@ -13,7 +13,7 @@ from datagen.config import load_config
 from datagen.dataset import write_range
 from datagen.generator import dataset_spec
 from datagen.geometry import bearing
-from datagen.io import write_dataset
+from datagen.io import read_dataset, write_dataset
 from diagnosis.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from diagnosis.cli import main
 from diagnosis.envelope import (
@@ -173,6 +173,7 @@ def test_the_model_file_round_trips_and_a_tampered_one_is_refused(tmp_path, nois
     np.testing.assert_array_equal(loaded.predict_proba(dataset), model.predict_proba(dataset))
     content = json.loads(path.read_text())
     content["thresholds"]["outer"] = -1.0
+    del content["checkpoint_sha256"]  # as written before the checksum: the values are checked
     path.write_text(json.dumps(content))
     with pytest.raises(CheckpointError, match="malformed"):
         load_checkpoint(tmp_path)
@@ -269,3 +270,136 @@ def test_more_harmonics_than_the_band_holds_are_refused_naming_the_option(tmp_pa
     error = capsys.readouterr().err
     assert "--harmonics 20: lines up to" in error and "fs/2 = 6000 Hz" in error
     assert "kurtogram" not in error
+
+
+def test_an_edited_threshold_is_refused_naming_the_file(tmp_path, capsys):
+    """Before: model.json had no checksum, and a threshold edited by hand was used as written."""
+    run = tmp_path / "run"
+    assert main(["envelope", "--data", "data/cwru_excerpt.h5", "--out", str(run)]) == 0
+    path = run / "model.json"
+    content = json.loads(path.read_text())
+    content["thresholds"]["outer"] *= 2
+    path.write_text(json.dumps(content, indent=2))
+    capsys.readouterr()
+    for command in ("evaluate", "predict"):
+        assert main([command, "--model", str(run), "--data", "data/cwru_excerpt.h5"]) == 2
+        error = capsys.readouterr().err
+        assert f"{path}: the model does not match its checksum" in error and "edited" in error
+    del content["checkpoint_sha256"]  # a model.json written before the checksum: a warning
+    path.write_text(json.dumps(content, indent=2))
+    assert quiet(load_checkpoint(run)).model["outer"] == content["thresholds"]["outer"]
+    assert f"warning: {path}: no checkpoint_sha256" in capsys.readouterr().err
+
+
+def test_evaluate_leaves_out_the_background_windows_the_thresholds_came_from(tmp_path, capsys):
+    """Before: evaluate on the --background file scored the windows its thresholds were set
+    from (the envelope command itself keeps them out)."""
+    noise_file = gaussian_noise(tmp_path / "noise.h5", 40)
+    out, report = tmp_path / "run", tmp_path / "report.json"
+    args = ["--data", str(noise_file), "--background", str(noise_file), "--out", str(out)]
+    assert main(["envelope", *args, "--false-alarm", "0.05"]) == 0
+    capsys.readouterr()
+    argv = ["evaluate", "--model", str(out), "--data", str(noise_file), "--report", str(report)]
+    assert main(argv) == 0
+    evaluated = json.loads(report.read_text())
+    excluded = evaluated.pop("excluded")
+    assert excluded["samples"] == list(range(20)) and excluded["windows"] == 40  # 2 a sample
+    assert evaluated == json.loads((out / "metrics.json").read_text())["report"]
+    assert f"warning: {noise_file}: samples 0, 1, 2, 3" in capsys.readouterr().err
+
+
+def test_predict_plots_each_recordings_evidence_with_the_fault_lines_marked(
+    tmp_path, capsys, monkeypatch
+):
+    """predict --per-recording --plots DIR: one picture per recording of the real excerpt, its
+    spectrum axes marking every line of the envelope model at its order (k BPFO, k BPFI and
+    their shaft sidebands, BSF, k 2 BSF and their cage sidebands) and titled with the verdict;
+    refused without --per-recording, and an existing picture kept without --overwrite."""
+    import diagnosis.plots as plots
+
+    drawn = {}
+    draw = plots.plot_recording
+
+    def recorded(path, **kwargs):
+        drawn[path.name] = draw(path, **kwargs)
+        return drawn[path.name]
+
+    monkeypatch.setattr(plots, "plot_recording", recorded)
+    run = tmp_path / "envelope"
+    assert main(["envelope", "--data", "data/cwru_excerpt.h5", "--out", str(run)]) == 0
+    capsys.readouterr()
+    argv = ["predict", "--model", str(run), "--data", "data/cwru_excerpt.h5", "--per-recording"]
+    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 0
+    table = capsys.readouterr().out.splitlines()[1:]
+    recordings = {row.split()[0]: row.split()[3] for row in table}  # id -> predicted
+    assert sorted(drawn) == sorted(f"recording_{r}.png" for r in recordings)
+    assert all((tmp_path / "plots" / name).stat().st_size > 0 for name in drawn)
+
+    config = json.loads((run / "model.json").read_text())["model"]["config"]
+    orders = config["orders"]
+    wanted = {
+        "1xBPFO": orders["bpfo"],
+        "2xBPFO": 2 * orders["bpfo"],
+        "1xBPFI+1": orders["bpfi"] + 1,
+        "2xBSF": 2 * orders["bsf"],
+        "2xBSF-FTF": 2 * orders["bsf"] - orders["ftf"],
+    }
+    marked_somewhere = {line["name"] for family in config["lines"].values() for line in family}
+    assert set(wanted) <= marked_somewhere | {line["name"] for line in config["excluded"]}
+    for name, figure in drawn.items():
+        spectrum = figure.axes[0]
+        marked = {text.get_text(): text.get_position()[0] for text in spectrum.texts}
+        for line, order in wanted.items():
+            if line in marked_somewhere:
+                assert marked[line] == pytest.approx(order)
+        verticals = [line.get_xdata()[0] for line in spectrum.lines[1:] if len(line.get_xdata())]
+        assert np.isclose(verticals, orders["bpfo"]).any()
+        assert f"verdict {recordings[name[len('recording_') : -len('.png')]]}" in (
+            spectrum.get_title()
+        )
+
+    assert main([*argv[:-1], "--plots", str(tmp_path / "x")]) == 2
+    assert "give --per-recording too" in capsys.readouterr().err
+    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
+
+
+def test_an_unlabelled_file_gets_a_verdict_per_recording_and_no_score(tmp_path, capsys):
+    """Before: its windows were scored against "unknown" as a class, every one an error."""
+    labelled = gaussian_noise(tmp_path / "noise.h5", 20)
+    data = read_dataset(labelled)
+    unlabelled = write_dataset(
+        tmp_path / "unknown.h5",
+        data.signals,
+        fs=FS,
+        labels=np.zeros(20, dtype=int),
+        label_names=["unknown"],
+        channels=["y"],
+        conditions=data.conditions,
+        config_toml="",
+        bearing=bearing("6205"),
+    )
+    out = tmp_path / "run"
+    assert main(["envelope", "--data", str(unlabelled), "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:4] == ["recording", "windows", "label", "predicted"]
+    assert [line.split()[2] for line in lines[1:]] == ["unknown", "unknown"]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] == 40
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "model.json"]
+    # its model says the same per recording, and evaluate has nothing to score
+    assert main(["predict", "--model", str(out), "--data", str(unlabelled), "--per-recording"]) == 0
+    assert capsys.readouterr().out.splitlines() == lines
+    assert main(["evaluate", "--model", str(out), "--data", str(unlabelled)]) == 2
+    error = capsys.readouterr().err
+    assert "unknown.h5: 40 of 40 windows are unlabelled ('unknown'): there is nothing to score" in (
+        error
+    )
+    assert "`diagnosis predict --per-recording` gives" in error
+    assert error.splitlines()[-1].startswith("diagnosis: error: ")  # after noise's speed warning
+    groups = tmp_path / "groups.csv"
+    groups.write_text("recording,group\n0,a\n")
+    args = ["envelope", "--data", str(unlabelled), "--out", str(tmp_path / "g")]
+    assert main([*args, "--groups", str(groups)]) == 2
+    assert "--groups scores groups of recordings" in capsys.readouterr().err
+    assert not (tmp_path / "g").exists()

@@ -33,6 +33,7 @@ from datagen.resources import bundled_config_names, config_path
 from diagnosis.checkpoint import TORCH_FILE, CheckpointError, load_checkpoint
 from diagnosis.cli import main as diagnosis
 
+from .conftest import rewritten
 from .test_dataset import content
 from .test_reliability import (
     KILL_RUN,
@@ -471,3 +472,17 @@ def test_a_model_of_a_higher_rate_warns_of_the_band_the_data_lacks(small, tmp_pa
         ) in capsys.readouterr().err
     assert diagnosis(["predict", "--model", str(tmp_path / "run"), "--data", str(fast)]) == 0
     assert "warning" not in capsys.readouterr().err
+
+
+def test_a_neural_model_of_another_bearing_is_refused_unless_asked(
+    network, small, tmp_path, capsys
+):
+    """Before: a model trained on one bearing scored a file of another without a word."""
+    data = read_dataset(small)
+    other = rewritten(small, tmp_path / "6203.h5", bearing=bearing("6203"))
+    trained = f"{network / TORCH_FILE} was made for bearing {data.bearing.name} at 12000 Hz"
+    for command in ("evaluate", "predict"):
+        argv = [command, "--model", network, "--data", other]
+        refused(diagnosis, argv, capsys, trained, f"{other} is bearing 6203-2RS at 12000 Hz")
+        assert diagnosis([str(arg) for arg in argv] + ["--other-bearing"]) == 0
+        assert f"warning: {trained}" in capsys.readouterr().err

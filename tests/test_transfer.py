@@ -4,6 +4,7 @@ model there; finetune keeps its labelled recordings out of the test set; classes
 name; input errors (exit status 2, nothing written)."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from scipy.signal import iirpeak, lfilter
 import diagnosis.data
 import diagnosis.groups
 import diagnosis.metadata
+from datagen.geometry import bearing
 from datagen.io import read_dataset, write_dataset
 from diagnosis.checkpoint import load_checkpoint
 from diagnosis.config import TrainConfig
@@ -23,7 +25,7 @@ from diagnosis.groups import RECORDING_CONDITION, UNGROUPED, read_groups
 from diagnosis.losses import coral_loss, dann_coefficient, multi_kernel_mmd
 from diagnosis.transfer import TRANSFER_METHODS, AdaBN, TransferConfig, transfer
 
-from .conftest import CLASSES, DATASET_REPORT_KEYS, WINDOW
+from .conftest import CLASSES, DATASET_REPORT_KEYS, WINDOW, rewritten
 from .test_diagnosis_cli import run
 from .test_training import quiet
 
@@ -555,3 +557,103 @@ def test_a_one_class_source_is_refused_naming_the_file_and_its_class(train_file,
     assert f"one.h5: only class {name} is present; a classifier needs samples of at least 2" in (
         stderr
     )
+
+
+def test_a_source_of_a_higher_rate_warns_of_the_band_the_target_lacks(train_file, tmp_path):
+    """Before: a 24 kHz source on a 12 kHz target said nothing (predict warns)."""
+    fast = rewritten(train_file, tmp_path / "fast.h5", fs=2 * read_dataset(train_file).fs)
+    argv = ["transfer", "--source", fast, "--target", train_file, "--method", "none"]
+    argv += ["--out", tmp_path / "run"]
+    status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
+    assert status == 0, stderr
+    assert (
+        f"warning: {train_file} is sampled at 12000 Hz, the model at 24000 Hz: the file holds "
+        "nothing from 6000 to 12000 Hz"
+    ) in stderr
+
+
+def test_a_target_of_another_bearing_is_refused_unless_asked(train_file, tmp_path):
+    """Before: a source of one bearing was trained and scored on a target of another."""
+    data = read_dataset(train_file)
+    other = rewritten(train_file, tmp_path / "6203.h5", bearing=bearing("6203"))
+    argv = ["transfer", "--source", train_file, "--target", other, "--method", "none"]
+    argv += ["--out", tmp_path / "run"]
+    trained = f"the model of --source {train_file} was made for bearing {data.bearing.name}"
+    status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN])
+    assert status == 2 and not (tmp_path / "run").exists()
+    assert trained in stderr and f"{other} is bearing 6203-2RS at 12000 Hz" in stderr
+    status, _, stderr = run([*argv, *QUICK, "--epochs", 1, *WDCNN, "--other-bearing"])
+    assert status == 0 and f"warning: {trained}" in stderr, stderr
+
+
+def test_a_target_that_is_the_source_is_scored_on_its_validation_samples_only(train_file, tmp_path):
+    """Before: the source's training windows were scored as target windows, without a word."""
+    lines = []
+    training = replace(TRAINING, epochs=1)
+    config = TransferConfig("none", training=training, members=1)
+    metrics = transfer(train_file, train_file, tmp_path / "run", config, log=lines.append)
+    trained = metrics["source"]["train_samples"]
+    assert metrics["test"]["source_training_samples"] == trained
+    assert metrics["test"]["samples"] == metrics["source"]["validation_samples"]
+    warning = (
+        f"warning: {train_file} is the source file: its {len(trained)} training samples "
+        f"({metrics['source']['train_windows']} windows) kept out of adaptation and test"
+    )
+    assert any(line.startswith(warning) for line in lines), lines
+
+
+def test_an_unlabelled_manifest_goes_from_import_to_verdicts_per_recording(train_file, tmp_path):
+    """A machine whose state nobody knows: rows without a label import as 'unknown'; transfer
+    adapts to them and prints a verdict per recording (no score), predict --per-recording of
+    its model the same table; evaluate and a training on them are refused."""
+    data = read_dataset(train_file)
+    rows = []
+    for k, name in enumerate(CLASSES):  # one sample of each class, as a recording of its own
+        sample = int(np.flatnonzero(data.labels == k)[0])
+        np.save(tmp_path / f"{name}.npy", data.signals[sample, data.channels.index("y")])
+        rows.append(f"{name}.npy,,{data.fs:g},{float(data.conditions['rpm'][0][sample])!r}")
+    (tmp_path / "manifest.csv").write_text("path,label,fs,rpm\n" + "\n".join(rows) + "\n")
+    target = tmp_path / "machine.h5"
+    options = ["--length", data.shape[2], "--bearing", data.bearing.name]
+    status, _, stderr = run(
+        ["import", "manifest", tmp_path / "manifest.csv", "--out", target, *options]
+    )
+    assert status == 0, stderr
+    assert read_dataset(target, load_signals=False).label_names[-1] == "unknown"
+
+    out = tmp_path / "run"
+    argv = ["transfer", "--source", train_file, "--target", target, "--method", "adabn"]
+    status, stdout, stderr = run([*argv, "--out", out, *QUICK, *WDCNN])
+    assert status == 0, stderr
+    assert "target unlabelled: a verdict for each of its 3 recordings, no score" in stderr
+    lines = stdout.splitlines()
+    assert lines[0].split() == ["recording", "windows", "label", "predicted"] + [
+        f"p_{name}" for name in CLASSES
+    ]
+    assert [line.split()[2] for line in lines[1:]] == ["unknown"] * 3
+    assert "accuracy" not in stdout and sorted(p.name for p in out.iterdir()) == [
+        "embedding.png",
+        "metrics.json",
+        "model.pt",
+    ]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] > 0
+    assert metrics["source_only_balanced_accuracy"] is None
+    assert [row["label"] for row in metrics["report"]["recordings"]] == ["unknown"] * 3
+    # the saved model says the same of each recording
+    status, predicted, stderr = run(
+        ["predict", "--model", out, "--data", target, "--per-recording"]
+    )
+    assert status == 0, stderr
+    assert predicted == stdout
+
+    status, _, stderr = run(["evaluate", "--model", out, "--data", target])
+    assert status == 2 and len(stderr.strip().splitlines()) == 1
+    assert "machine.h5: " in stderr and "nothing to score" in stderr
+    assert "predict --per-recording" in stderr
+    status, _, stderr = run(["train", "--data", target, "--out", tmp_path / "t", *QUICK[:6]])
+    assert status == 2 and "machine.h5: holds unlabelled samples ('unknown')" in stderr
+    status, _, stderr = run(
+        [*argv, "--out", tmp_path / "f", *QUICK, "--method", "finetune", "--target-labels", 1]
+    )
+    assert status == 2 and "method 'finetune' learns from labelled target windows" in stderr
