@@ -141,7 +141,12 @@ def check_outputs(outputs: Paths, inputs: Paths, overwrite: bool) -> None:
 
 
 def check_run_directory(
-    out: Path, written: list[str], inputs: Paths, overwrite: bool, command: str
+    out: Path,
+    written: list[str],
+    inputs: Paths,
+    overwrite: bool,
+    command: str,
+    option: str = "--out",
 ) -> None:
     """Refuse a run directory `out` that would lose a file: a file or a symbolic link, the
     current directory or one above it, one that holds one of `inputs`, an existing one that
@@ -160,6 +165,8 @@ def check_run_directory(
         Whether an existing run directory may be replaced (--overwrite).
     command
         The command's name, for the messages.
+    option
+        The option that names `out`, for the messages.
 
     Raises
     ------
@@ -167,28 +174,28 @@ def check_run_directory(
         Naming the option and the path refused.
     """
     if out.is_symlink():
-        raise UsageError(f"--out {str(out)!r} is a symbolic link; name the directory itself")
+        raise UsageError(f"{option} {str(out)!r} is a symbolic link; name the directory itself")
     if out.resolve() in (Path.cwd(), *Path.cwd().parents):
-        raise UsageError(f"--out {str(out)!r} is the current directory or one above it")
+        raise UsageError(f"{option} {str(out)!r} is the current directory or one above it")
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {str(out)!r} is a file, not a run directory")
-    for option, source in inputs:
+        raise UsageError(f"{option} {str(out)!r} is a file, not a run directory")
+    for given, source in inputs:
         if source is not None and (
             _same_file(source, out) or out.resolve() in source.resolve().parents
         ):
             raise UsageError(
-                f"--out {str(out)!r} holds the input {option} {str(source)!r}, and a run "
+                f"{option} {str(out)!r} holds the input {given} {str(source)!r}, and a run "
                 "replaces its whole directory; choose another run directory"
             )
     entries = sorted(entry.name for entry in out.iterdir()) if out.is_dir() else []
     if entries and not overwrite:
-        raise UsageError(f"--out {str(out)!r} exists; pass --overwrite to replace it")
+        raise UsageError(f"{option} {str(out)!r} exists; pass --overwrite to replace it")
     foreign = [name for name in entries if name not in written]
     if foreign:
         raise UsageError(
-            f"--out {str(out)!r} holds {', '.join(foreign)}, which {command} does not write: "
+            f"{option} {str(out)!r} holds {', '.join(foreign)}, which {command} does not write: "
             "not replaced (--overwrite replaces a run directory as a whole); move them, or "
-            "choose another --out"
+            f"choose another {option}"
         )
 
 
@@ -204,6 +211,7 @@ def run_directory(
     overwrite: bool,
     command: str,
     writes: bool = True,
+    option: str = "--out",
 ) -> Iterator[Path]:
     """The folder a command writes its run directory `out` in, published as one unit when
     the block succeeds (`datagen.io.atomic_directory`), after `check_run_directory` (its
@@ -212,20 +220,21 @@ def run_directory(
 
     A second run into `out` meanwhile, Ctrl-C and a full disk each end the command with one
     line (UsageError naming the process; `Interrupted`; an OSError naming the disk space),
-    `out` left as it was. `writes` False (torchrun's processes but rank 0): the checks only,
-    and the folder yielded is `out`, which the block must not write.
+    `out` left as it was; `option` names `out` in the messages. `writes` False (torchrun's
+    processes but rank 0): the checks only, and the folder yielded is `out`, which the block
+    must not write.
     """
-    check_run_directory(out, written, inputs, overwrite, command)
+    check_run_directory(out, written, inputs, overwrite, command, option)
     if not writes:
         yield out
         return
     kept = f"this run's files discarded, {out} left as it was"
     try:
         with atomic_directory(out) as folder:
-            check_run_directory(out, written, inputs, overwrite, command)
+            check_run_directory(out, written, inputs, overwrite, command, option)
             yield folder
     except OutputBusyError as error:
-        raise UsageError(f"--out {str(out)!r}: {error}") from None
+        raise UsageError(f"{option} {str(out)!r}: {error}") from None
     except KeyboardInterrupt:
         raise Interrupted(f"{stopped_by()}: {kept}") from None
     except OSError as error:

@@ -502,11 +502,8 @@ def _add_predict(commands) -> None:
 def _predict(args: argparse.Namespace) -> int:
     inputs = [*_model_inputs("--model", args.model), ("--data", args.data)]
     check_outputs([("--out", args.out)], inputs, args.overwrite)
-    if args.plots is not None:
-        if not args.per_recording:
-            raise UsageError("--plots draws recordings: give --per-recording too")
-        if args.plots.exists() and not args.plots.is_dir():
-            raise UsageError(f"--plots {str(args.plots)!r} is a file; expected a directory")
+    if args.plots is not None and not args.per_recording:
+        raise UsageError("--plots draws recordings: give --per-recording too")
     trained, device = _loaded_model(args)
     with input_errors():
         dataset = trained.dataset(args.data)
@@ -535,14 +532,16 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _plot_recordings(args, inputs, dataset, decisions, model_labels) -> None:
-    """predict --plots: one picture per recording, refused where one would replace a file."""
+    """predict --plots: one picture per recording, the folder written as one unit."""
     names = recording_plot_names(decisions, dataset.label_names)
-    paths = [args.plots / name for name in names]
-    args.plots.mkdir(exist_ok=True)
-    check_outputs([("--plots", path) for path in paths], inputs, args.overwrite)
-    with input_errors():
-        plot_recordings(dataset, decisions, model_labels, paths)
-    print(f"wrote {len(paths)} pictures into {args.plots}", file=sys.stderr)
+    with (
+        run_directory(
+            args.plots, names, inputs, args.overwrite, "predict", option="--plots"
+        ) as folder,
+        input_errors(),
+    ):
+        plot_recordings(dataset, decisions, model_labels, [folder / name for name in names])
+    print(f"wrote {len(names)} pictures into {args.plots}", file=sys.stderr)
 
 
 def _print_table(header: list[str], rows: list[list]) -> None:

@@ -314,7 +314,8 @@ def test_predict_plots_each_recordings_evidence_with_the_fault_lines_marked(
     """predict --per-recording --plots DIR: one picture per recording of the real excerpt, its
     spectrum axes marking every line of the envelope model at its order (k BPFO, k BPFI and
     their shaft sidebands, BSF, k 2 BSF and their cage sidebands) and titled with the verdict;
-    refused without --per-recording, and an existing picture kept without --overwrite."""
+    refused without --per-recording; the folder is written as one unit, an existing one
+    replaced only with --overwrite."""
     import diagnosis.plots as plots
 
     drawn = {}
@@ -361,7 +362,11 @@ def test_predict_plots_each_recordings_evidence_with_the_fault_lines_marked(
     assert main([*argv[:-1], "--plots", str(tmp_path / "x")]) == 2
     assert "give --per-recording too" in capsys.readouterr().err
     assert main([*argv, "--plots", str(tmp_path / "plots")]) == 2
-    assert "pass --overwrite" in capsys.readouterr().err
+    assert (
+        f"--plots {str(tmp_path / 'plots')!r} exists; pass --overwrite" in capsys.readouterr().err
+    )
+    assert main([*argv, "--plots", str(tmp_path / "plots"), "--overwrite"]) == 0
+    assert sorted(path.name for path in (tmp_path / "plots").iterdir()) == sorted(drawn)
 
 
 def test_an_unlabelled_file_gets_a_verdict_per_recording_and_no_score(tmp_path, capsys):
