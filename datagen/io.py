@@ -857,10 +857,13 @@ def read_dataset(path: str | Path, load_signals: bool = True) -> Dataset:
 
 @contextmanager
 def _damage_reported(where: str) -> Iterator[None]:
-    """h5py's errors for a damaged chunk or damaged metadata as a DatasetError naming `where`."""
+    """h5py's errors for a damaged chunk or damaged metadata as a DatasetError naming `where`
+    (a damaged datatype message raises ValueError in h5py)."""
     try:
         yield
-    except (OSError, RuntimeError) as error:
+    except DatasetError:
+        raise
+    except (OSError, RuntimeError, ValueError) as error:
         raise DatasetError(
             f"{where}: damaged, cannot be read ({error}); regenerate or re-import the file"
         ) from None
@@ -990,6 +993,12 @@ def verify(path: str | Path) -> str:
             pass
         nodes = [file["signals"], file["labels"], *file["conditions"].values()]
         unchecked = [node.name for node in nodes if not node.fletcher32]
+    damaged = [name for name in unchecked if not isinstance(name, str)]
+    if damaged:  # h5py gives a name that no longer decodes as UTF-8 as bytes
+        raise DatasetError(
+            f"{where}: damaged, the name {damaged[0]!r} is not text; regenerate or re-import "
+            "the file"
+        )
     checks = "every chunk's checksum matched, every signal value finite"
     if unchecked:  # a file written before the checksums (or by another tool)
         checks = (

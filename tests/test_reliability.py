@@ -186,6 +186,21 @@ def test_random_byte_damage_at_20_offsets_is_detected_every_time(tiny, tmp_path,
     assert detected == CORRUPTIONS
 
 
+def test_damaged_metadata_of_a_file_without_checksums_is_one_line_naming_it(tmp_path, capsys):
+    """Two single-byte flips in the bundled excerpt's metadata (found by a sweep of 300
+    offsets): a damaged float datatype (h5py's ValueError) and a condition's name damaged past
+    UTF-8 (bytes, a TypeError in the report). Before: tracebacks from inspect --verify."""
+    for offset, named in ((7483, "cannot be read (Insufficient precision"), (8805, "is not text")):
+        content = bytearray(Path("data/cwru_excerpt.h5").read_bytes())
+        content[offset] ^= 0xFF
+        damaged = tmp_path / f"{offset}.h5"
+        damaged.write_bytes(content)
+        assert datagen(["inspect", "--verify", str(damaged)]) == 2
+        error = capsys.readouterr().err
+        assert error.startswith(f"datagen: error: {damaged}: damaged") and named in error
+        assert len(error.splitlines()) == 1
+
+
 def test_a_damage_found_in_a_loader_worker_is_named_on_one_line(tiny, tmp_path, capsys):
     start, size = chunk_spans(tiny)[6]
     damaged = corrupted_copy(tiny, start + size // 2, tmp_path / "damaged.h5")
