@@ -47,6 +47,9 @@ from .sensor import pink_noise, transmission_path
 from .signals import rms
 
 COMPONENTS = ("shaft", "electrical", "mesh", "broadband", "impulses")
+TONAL = ("shaft", "electrical", "mesh")
+"""The components made of discrete lines (their tones' height is what a rig's line share sets,
+datagen/rigpath.py)."""
 BEARING_CLEARANCE = 0.05
 """Relative distance (5 %) that a non-bearing impulse or modulation rate keeps from every
 bearing defect rate and its harmonics (orders 1-3 of both)."""

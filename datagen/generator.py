@@ -20,7 +20,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .background import background_conditions, draw_background, machine_background, uniform_draw
+from .background import (
+    TONAL,
+    background_conditions,
+    draw_background,
+    machine_background,
+    uniform_draw,
+)
 from .baseline import HealthyBaseline, apply_path, on_segment, place
 from .conditions import MAX_RESONANCES, drawn_conditions
 from .config import CHANNELS, ConfigError, build_spec, output_channels
@@ -37,7 +43,16 @@ from .ranges import (
     validated_ranges,
     validated_rig,
 )
-from .rigpath import Rig, drawn_kurtosis, drawn_path, filtered, path_response, snr_for_kurtosis
+from .rigpath import (
+    Rig,
+    drawn_path,
+    drawn_quantile,
+    filtered,
+    filtered_part,
+    path_response,
+    snr_for_kurtosis,
+    tone_gain,
+)
 from .sensor import add_noise, measurement_noise, transmission_path, with_noise
 from .signals import kurtosis, rms
 from .spec import OperatingPoint, SimulationSpec
@@ -228,12 +243,14 @@ def generate_sample(spec: DatasetSpec, seed: int, index: int, noise: bool = True
         rig = spec.rig
         if rig is None or rig.path is None:
             signal = _drawn_path(spec, signal, draw)
-        signal = signal + _machine_background(spec, seed, index, signal, not kinds, conditions)
+        background, tones = _machine_background(spec, seed, index, signal, not kinds, conditions)
+        signal = signal + background
         if rig is None:
             if noise:
                 signal = add_noise(signal, rng, draw["snr_db"], draw["noise_colour"])
         else:
-            signal = _at_rig(spec, seed, index, signal, rng if noise else None, draw, conditions)
+            noise_rng = rng if noise else None
+            signal = _at_rig(spec, seed, index, signal, tones, noise_rng, draw, conditions)
         signal = signal * draw["sensor_gain"]
     return Sample(label, signal.astype(np.float32), conditions)
 
@@ -258,7 +275,7 @@ def _drawn_path(spec: DatasetSpec, signal: np.ndarray, draw: dict) -> np.ndarray
 
 PATH_DRAWS = ("path_warp", "path_depth", "path_tilt_db", "path_order")
 """The randomize keys of a sample's variation of the rig's path (datagen/rigpath.py)."""
-RIG_DRAWS = (*PATH_DRAWS, "kurtosis_quantile")
+RIG_DRAWS = (*PATH_DRAWS, "kurtosis_quantile", "line_share_quantile")
 """The randomize keys of a sample's variation around the rig, in draw order; each is also its
 stored condition."""
 
@@ -268,17 +285,20 @@ def _at_rig(
     seed: int,
     index: int,
     signal: np.ndarray,
+    tones: np.ndarray,
     rng: np.random.Generator | None,
     draw: dict,
     conditions: dict,
 ) -> np.ndarray:
-    """`signal` [C, L] (the bearing and the background) as the rig's sensor records it
-    (datagen/rigpath.py): whitened by its own spectral envelope and passed through the rig's
-    path varied per sample (`drawn_path`), where the rig has one; plus the measurement noise
-    from `rng` (None: none), through the same path, at the SNR that gives the kurtosis drawn
-    from the rig's windows (else the drawn ``snr_db``). The variation is drawn from a stream
-    of its own (spawn key (index, 4)), so the rest of the sample is drawn as without a rig;
-    the draws and the SNR go to `conditions`."""
+    """`signal` [C, L] (the bearing and the background, whose tonal part is `tones` [C, L]) as
+    the rig's sensor records it (datagen/rigpath.py): whitened by its own spectral envelope and
+    passed through the rig's path varied per sample (`drawn_path`), where the rig has one; plus
+    the measurement noise from `rng` (None: none), through the same path, at the SNR that gives
+    the kurtosis drawn from the rig's windows (else the drawn ``snr_db``); then the tones scaled
+    to the line share drawn from the rig's samples (`tone_gain`), where the rig has one. The
+    variation is drawn from a stream of its own (spawn key (index, 4)), so the rest of the
+    sample is drawn as without a rig; the draws, the tones' gain and the sample's SNR go to
+    `conditions`."""
     rig = spec.rig
     stream = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 4)))
     draws = {key: uniform_draw(stream, spec.randomize[key]) for key in RIG_DRAWS}
@@ -286,7 +306,9 @@ def _at_rig(
     path = None
     if rig.path is not None:
         path = drawn_path(rig.path, *(draws[key] for key in PATH_DRAWS))
-        signal = filtered(signal, path_response(signal, spec.fs, path))
+        response = path_response(signal, spec.fs, path)
+        tones = filtered_part(signal, tones, response)
+        signal = filtered(signal, response)
         for name in conditions:  # the drawn resonances are not the path
             if name == "n_resonances" or name.startswith("resonance_"):
                 conditions[name] = np.nan
@@ -295,19 +317,31 @@ def _at_rig(
             conditions[key] = np.nan
     snr_db = draw["snr_db"]
     if rig.kurtosis is not None:
-        target = drawn_kurtosis(rig.kurtosis, draws["kurtosis_quantile"])
+        target = drawn_quantile(rig.kurtosis, draws["kurtosis_quantile"])
         clean = float(np.mean(kurtosis(signal)))
         snr_db = snr_for_kurtosis(clean, target, spec.randomize["snr_db"])
         conditions["kurtosis_target"] = target
     else:
         conditions["kurtosis_quantile"] = np.nan
+    recorded = signal
+    if rng is not None:
+        noise = measurement_noise(rng, signal.shape, draw["noise_colour"])
+        if path is not None:
+            noise = filtered(noise, path_response(noise, spec.fs, path, whiten=False))
+        recorded = with_noise(signal, noise, snr_db)
+    if rig.line_share is None:
+        conditions["line_share_quantile"] = np.nan
+        conditions["snr_db"] = snr_db
+        return recorded
+    target = drawn_quantile(rig.line_share, draws["line_share_quantile"])
+    gain = tone_gain(tones, recorded - tones, spec.fs, target)
+    conditions["line_share_target"] = target
+    conditions["tone_gain_db"] = 20 * math.log10(gain)
+    vibration = signal + (gain - 1) * tones
+    if rng is not None:  # the SNR as recorded, over the vibration with its tones' gain
+        snr_db = float(10 * np.log10(np.mean(vibration**2) / np.mean((recorded - signal) ** 2)))
     conditions["snr_db"] = snr_db
-    if rng is None:
-        return signal
-    noise = measurement_noise(rng, signal.shape, draw["noise_colour"])
-    if path is not None:
-        noise = filtered(noise, path_response(noise, spec.fs, path, whiten=False))
-    return with_noise(signal, noise, snr_db)
+    return recorded + (gain - 1) * tones
 
 
 def with_baseline(spec: DatasetSpec, baseline: HealthyBaseline) -> DatasetSpec:
@@ -340,10 +374,11 @@ def _machine_background(
     faults are a median 22-41 dB above it at the same conditions: docs/config.md). Drawn from
     a stream of its own (spawn key (index, 1)): the rest of the sample is the same with or
     without it.
-    Records its draws in `conditions`; zeros (and rms 0) when the background is off."""
+    Returns (the background, its tonal part: the `TONAL` components), each [C, L]; records its
+    draws in `conditions`; zeros (and rms 0) when the background is off."""
     conditions["background_rms"] = 0.0
     if spec.background is None:
-        return np.zeros(bearing.shape)
+        return np.zeros(bearing.shape), np.zeros(bearing.shape)
     ranges = spec.background
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 1)))
     ratio_db = uniform_draw(rng, ranges["healthy_ratio_db" if healthy else "ratio_db"])
@@ -358,7 +393,7 @@ def _machine_background(
     conditions.update(background_conditions(draw, components, scale))
     conditions["background_ratio_db"] = ratio_db
     conditions["background_rms"] = float(np.mean(rms(background)))
-    return background
+    return background, sum(components[name] for name in TONAL) * scale
 
 
 def generate_samples(spec: DatasetSpec, seed: int, indices, workers: int = 1) -> list[Sample]:

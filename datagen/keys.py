@@ -209,6 +209,7 @@ KEYS: dict[str, dict[str, Key]] = {
         "path_tilt_db": Key(list, [-3.0, 3.0], "dB", Interval(), "path_tilt_db"),
         "path_order": Key(list, [0.5, 1.0], "1", Interval(0, 1, "right"), "path_order"),
         "kurtosis_quantile": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "kurtosis_quantile"),
+        "line_share_quantile": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "line_share_quantile"),
         "snr_db": Key(list, [-10.0, 30.0], "dB", Interval(), "snr_db"),
         "noise_colour": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "noise_colour"),
         "sensor_gain": Key(list, [0.8, 1.25], "1", POSITIVE, "sensor_gain"),
@@ -238,13 +239,15 @@ KEYS: dict[str, dict[str, Key]] = {
     # The rig as its recordings show it (datagen/rigpath.py), written by `datagen generate
     # --match FILE` from the file's signals, without labels: the cepstrum of its spectral
     # envelope at the rate `fs` (empty: the drawn housing resonances of [randomize] instead)
-    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db);
-    # `enabled = false` (a config's choice) leaves both unused.
+    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db) and
+    # of its samples' line share (empty: the background's tones as drawn);
+    # `enabled = false` (a config's choice) leaves all three unused.
     "rig": {
         "enabled": Key(bool, True),
         "path_cepstrum": Key(list, [], "ln(power)"),
         "fs": Key(float, NO_DEFAULT, "Hz", POSITIVE),
         "kurtosis": Key(list, [], "1"),
+        "line_share": Key(list, [], "1"),
     },
     # Written by `datagen generate --background FILE` (datagen/baseline.py): the real healthy
     # recordings the samples are built on. A record: the segments are read from the file.

@@ -7,9 +7,11 @@ the channels and the classes (every class of `datagen.faults.FAULTS` where a sam
 inside the file's band. From the signals, without their labels, it reads the rig
 (datagen/rigpath.py): its transfer path, the spectral envelope of all its recordings
 (``rig.path_cepstrum``, which replaces the drawn housing resonances), and the kurtosis of its
-windows (``rig.kurtosis``, which sets each sample's SNR). The values are `--set` overrides
-(`as_overrides`), applied after the `--config` file and before the user's own `--set` options
-(``--set rig.path_cepstrum=[] --set rig.kurtosis=[]`` keeps the drawn resonances and SNR).
+windows (``rig.kurtosis``, which sets each sample's SNR) and the share of its samples' power in
+discrete lines (``rig.line_share``, which sets the height of each sample's background tones).
+The values are `--set` overrides (`as_overrides`), applied after the `--config` file and before
+the user's own `--set` options (``--set rig.path_cepstrum=[] --set rig.kurtosis=[] --set
+rig.line_share=[]`` keeps the drawn resonances, SNR and tones).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from .contact import combined_contact_constant
 from .faults import FAULTS, UNKNOWN, class_defects
 from .geometry import BearingGeometry, bearing
 from .io import DatasetError, file_sha256, read_dataset
-from .rigpath import kurtosis_quantiles, rig_cepstrum
+from .rigpath import kurtosis_quantiles, line_share_quantiles, rig_cepstrum
 from .signature import WINDOW_REVOLUTIONS
 
 RPM_MARGIN = 0.02
@@ -144,6 +146,7 @@ def matched(path: str | Path, sections: dict[str, dict] | None = None) -> dict[s
     values["rig.path_cepstrum"] = _rounded(cepstrum)
     values["rig.fs"] = data.fs
     values["rig.kurtosis"] = _rounded(kurtosis_quantiles(data.signals[:, rows], points))
+    values["rig.line_share"] = _rounded(line_share_quantiles(data.signals[:, rows], data.fs))
     classes = _classes(data, where)
     values["dataset.classes"] = classes
     weights = sections["dataset"].get("class_weights")

@@ -15,7 +15,7 @@ import numpy as np
 from .config import build_spec, check_defect_passes
 from .faults import DEFECT_KINDS, class_defects
 from .keys import KEYS, Interval
-from .rigpath import KURTOSIS_QUANTILES, Rig
+from .rigpath import RIG_QUANTILES, Rig
 from .spec import SimulationSpec
 
 
@@ -116,14 +116,14 @@ def validated_background(table: dict) -> dict:
 
 def validated_rig(table: dict, fs: float) -> Rig | None:
     """The [rig] section checked against the simulation's rate `fs` (Hz), as a `Rig`
-    (datagen/rigpath.py); None where both its lists are empty or ``rig.enabled`` is false. A
+    (datagen/rigpath.py); None where all its lists are empty or ``rig.enabled`` is false. A
     path cepstrum needs at least 2 finite numbers and ``rig.fs`` equal to `fs` (its
     quefrencies are counted at that rate); the kurtosis, one value >= 1 per quantile of
-    `KURTOSIS_QUANTILES`, rising."""
-    cepstrum, quantiles = table["path_cepstrum"], table["kurtosis"]
-    if not table["enabled"] or (not cepstrum and not quantiles):
+    `RIG_QUANTILES`, rising; the line share, one value in [0, 1) per quantile, rising."""
+    cepstrum = table["path_cepstrum"]
+    if not table["enabled"] or not (cepstrum or table["kurtosis"] or table["line_share"]):
         return None
-    path = kurtosis = None
+    path = None
     if cepstrum:
         if len(cepstrum) < 2 or not _finite_numbers(cepstrum):
             raise ValueError(
@@ -137,20 +137,29 @@ def validated_rig(table: dict, fs: float) -> Rig | None:
                 "generate --match) or set rig.path_cepstrum = []"
             )
         path = np.array(cepstrum, dtype=float)
-    if quantiles:
-        count = KURTOSIS_QUANTILES.size
-        if (
-            len(quantiles) != count
-            or not _finite_numbers(quantiles)
-            or min(quantiles) < 1
-            or any(b < a for a, b in zip(quantiles, quantiles[1:], strict=False))
-        ):
-            raise ValueError(
-                f"rig.kurtosis must be {count} rising kurtosis values >= 1 (the quantiles "
-                f"0, 5, ..., 100 %) or empty, got {quantiles!r}"
-            )
-        kurtosis = np.array(quantiles, dtype=float)
-    return Rig(path, kurtosis)
+    kurtosis = _quantiles(table["kurtosis"], "rig.kurtosis", "kurtosis values >= 1", 1.0, math.inf)
+    share = _quantiles(table["line_share"], "rig.line_share", "shares in [0, 1)", 0.0, 1.0)
+    return Rig(path, kurtosis, share)
+
+
+def _quantiles(values: list, key: str, what: str, low: float, high: float) -> np.ndarray | None:
+    """`values` as the rig's quantiles (`RIG_QUANTILES`, rising, within [low, high)), None
+    where empty; else ValueError naming `key`."""
+    if not values:
+        return None
+    count = RIG_QUANTILES.size
+    if (
+        len(values) != count
+        or not _finite_numbers(values)
+        or min(values) < low
+        or max(values) >= high
+        or any(b < a for a, b in zip(values, values[1:], strict=False))
+    ):
+        raise ValueError(
+            f"{key} must be {count} rising {what} (the quantiles 0, 5, ..., 100 %) or empty, "
+            f"got {values!r}"
+        )
+    return np.array(values, dtype=float)
 
 
 def _finite_numbers(values: list) -> bool:

@@ -42,7 +42,7 @@ then passed through the rig's path, randomized per sample around the estimate
 
 The measurement noise reaches the sensor through the same path (its floor has the rig's
 shape, not a flat one), and its level is set per sample so that the sample's kurtosis is one
-drawn from the rig's own windows (``rig.kurtosis``: KURTOSIS_QUANTILES of the kurtosis of every
+drawn from the rig's own windows (``rig.kurtosis``: RIG_QUANTILES of the kurtosis of every
 window of every recording, no labels; `snr_for_kurtosis`). A simulated impact train is far
 more impulsive than what a real housing records (compare: simulated ball kurtosis 27-33 where
 the CWRU ball records show 2.8-14.5): the rest of a real machine, its other paths and noises
@@ -52,6 +52,26 @@ so the kurtosis k drawn needs S / N = q / (1 - q) with q = sqrt((k - 3) / (k_s -
 crest factor and the envelope lines fall with it. A sample less impulsive than the drawn
 kurtosis (a healthy one) gets the highest SNR of randomize.snr_db, and every SNR stays
 within that range.
+
+The machine's discrete lines (its shaft harmonics, the supply's and the drive's tones, a gear
+mesh) keep their height over the local floor through the whitening, which removes only the
+smooth shape: a simulated background's tones stand as high over the floor as the background
+drew them, whatever the rig shows (Paderborn: -4 to -7 dB of the simulated power below 1 kHz,
+most of it in a few line bins, against -16 to -18 dB in its recordings; CWRU the other way:
+a median 26-84 % of a real sample's power in lines against 0.5-32 % simulated). The rig's
+*line share* is read from its recordings as well (``rig.line_share``: RIG_QUANTILES of the
+share of each sample's power that its discrete lines carry, `line_share`: the Welch bins
+LINE_THRESHOLD over the running median floor of step 2, their power over that floor; the
+mixture of every recording, no labels), and each sample's tonal background (the shaft,
+electrical and mesh components of datagen/background.py) is scaled by one gain g so that its
+line share is one drawn from the rig's (`tone_gain`): with T the tones' power at the sensor,
+R the power of the rest (the bearing, the broadband background and its impacts, the noise)
+and R_l the rest's own line power, the share is (g^2 T + R_l) / (g^2 T + R), which reaches
+q at g^2 = (q R - R_l) / ((1 - q) T) where the lines stay clear of each other (strong tones'
+leakage lifts the floor they stand on: g is found on the measured share), within
+TONE_GAIN_DB. The drawn line share plays for the
+spectrum's lines the part the drawn kurtosis plays for the impacts: a statistic of the rig's
+unlabelled windows that the simulated samples bracket (issue 26, item 2).
 
 References
 ----------
@@ -77,10 +97,13 @@ from .signals import kurtosis, rms
 class Rig:
     """What `--match` read from a rig's recordings (the ``[rig]`` config section): `path`, the
     cepstrum of its spectral envelope (`envelope_cepstrum`, float64 [N]), and `kurtosis`, its
-    windows' kurtosis at KURTOSIS_QUANTILES ([21]); either None where not known."""
+    windows' kurtosis at RIG_QUANTILES ([21]), and `line_share`, the share of its samples'
+    power in discrete lines at RIG_QUANTILES ([21], `line_share`); each None where not
+    known."""
 
     path: np.ndarray | None
     kurtosis: np.ndarray | None
+    line_share: np.ndarray | None = None
 
 
 SEGMENT_SECONDS = 0.5
@@ -91,8 +114,22 @@ LINE_WIDTH_HZ = 100.0
 """Width of the running median that removes the discrete lines, Hz."""
 LIFTER_SECONDS = 0.01
 """Highest quefrency kept of the log spectrum's cepstrum, s (module docstring, step 3)."""
-KURTOSIS_QUANTILES = np.linspace(0.0, 1.0, 21)
-"""The quantiles of the rig's window kurtosis that ``rig.kurtosis`` holds (every 5 %)."""
+RIG_QUANTILES = np.linspace(0.0, 1.0, 21)
+"""The quantiles (every 5 %) at which ``rig.kurtosis`` and ``rig.line_share`` describe the rig's
+windows."""
+LINE_THRESHOLD = 10.0
+"""A bin of a sample's Welch spectrum is a discrete line's where it stands this factor (10 dB)
+over the running median floor (LINE_WIDTH_HZ); the line's power is its excess over the floor.
+A bin of a Gaussian floor's Welch estimate exceeds ten times the floor's median by chance with
+a probability of 1e-3 from one segment (2 degrees of freedom), below 1e-6 from two or more."""
+TONE_GAIN_DB = (-40.0, 40.0)
+"""The range of the gain on a sample's tonal background (`tone_gain`), dB: from the tones all
+but gone (a rig whose recordings show almost no lines) to tones that carry most of the power
+(CWRU: a median 84 % of the healthy recording's power in lines), where the generic config
+draws a faulty bearing's signal up to 20 dB over the whole background and each component's
+level over 20 dB (configs/generic.toml, datagen/background.py)."""
+GAIN_TOLERANCE_DB = 0.05
+"""The bisection of `tone_gain` stops within this many dB of the gain."""
 ENVELOPE_GRID = 32
 """Grid points of `log_envelope` per cepstral coefficient."""
 TAPER_SHARE = 0.25
@@ -214,12 +251,25 @@ def path_response(
     return minimum_phase(log_magnitude, n)
 
 
+def _circular(x: np.ndarray, response: np.ndarray) -> np.ndarray:
+    return np.fft.irfft(np.fft.rfft(x, axis=-1) * response, x.shape[-1], axis=-1)
+
+
 def filtered(x: np.ndarray, response: np.ndarray) -> np.ndarray:
     """`x` [C, L] through `response` [L // 2 + 1], circularly over the record (the record is a
     window of a running machine: no start-up transient), scaled back to `x`'s rms per channel."""
     x = np.asarray(x, dtype=np.float64)
-    out = np.fft.irfft(np.fft.rfft(x, axis=-1) * response, x.shape[-1], axis=-1)
+    out = _circular(x, response)
     return out * (rms(x) / rms(out))
+
+
+def filtered_part(x: np.ndarray, part: np.ndarray, response: np.ndarray) -> np.ndarray:
+    """`part` [C, L], a component of `x` [C, L], through `response` as `filtered` takes `x`
+    (the same scale): the filtered parts of a signal add up to the filtered signal."""
+    x = np.asarray(x, dtype=np.float64)
+    return _circular(np.asarray(part, dtype=np.float64), response) * (
+        rms(x) / rms(_circular(x, response))
+    )
 
 
 def through_rig(x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float]) -> np.ndarray:
@@ -230,18 +280,81 @@ def through_rig(x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float])
 
 
 def kurtosis_quantiles(signals, points: int) -> np.ndarray:
-    """KURTOSIS_QUANTILES of the kurtosis of every window of `points` points of every sample of
+    """RIG_QUANTILES of the kurtosis of every window of `points` points of every sample of
     `signals` [S, C, L] (each channel its own window; the windows one after the other)."""
     signals = np.asarray(signals, dtype=np.float64)
     per_sample = signals.shape[-1] // points
     windows = signals[..., : per_sample * points].reshape(-1, per_sample, points)
-    return np.quantile(kurtosis(windows).reshape(-1), KURTOSIS_QUANTILES)
+    return np.quantile(kurtosis(windows).reshape(-1), RIG_QUANTILES)
 
 
-def drawn_kurtosis(quantiles: np.ndarray, share: float) -> float:
-    """The kurtosis at the quantile `share` (in [0, 1]) of the distribution that the rig's
-    `quantiles` (at KURTOSIS_QUANTILES) describe, linear between them."""
-    return float(np.interp(share, KURTOSIS_QUANTILES, quantiles))
+def _welch(x: np.ndarray, fs: float, y: np.ndarray | None = None) -> np.ndarray:
+    """The Welch power spectrum of `x` [..., L] at `segment_points` (channels averaged), or the
+    real part of its cross spectrum with `y` (same shape): the cross term of the spectrum of a
+    sum, P(x + g y) = P(x) + 2 g Re P(x, y) + g^2 P(y), segment by segment."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x.reshape(-1, x.shape[-1])
+    nperseg = segment_points(fs, x.shape[-1])
+    if y is None:
+        return sps.welch(x, fs, nperseg=nperseg, axis=-1)[1].mean(axis=0)
+    y = np.asarray(y, dtype=np.float64).reshape(x.shape)
+    return sps.csd(x, y, fs, nperseg=nperseg, axis=-1)[1].real.mean(axis=0)
+
+
+def _share(power: np.ndarray, fs: float) -> float:
+    """The share of a Welch spectrum `power` [B] (bins from 0 to fs / 2) in its discrete lines:
+    the bins LINE_THRESHOLD over the running median of LINE_WIDTH_HZ (`block_median_floor`,
+    step 2 of the module docstring), counted by their excess over it; 0 for a silent one."""
+    total = power.sum()
+    if not total > 0:
+        return 0.0
+    step = fs / 2 / (power.size - 1)
+    floor = block_median_floor(power, max(3, int(LINE_WIDTH_HZ / step)))
+    return float(np.where(power > LINE_THRESHOLD * floor, power - floor, 0.0).sum() / total)
+
+
+def line_share(x: np.ndarray, fs: float) -> float:
+    """The share of `x`'s power ([..., L] at `fs` Hz, channels averaged) that its discrete lines
+    carry (module docstring), in [0, 1)."""
+    return _share(_welch(x, fs), fs)
+
+
+def line_share_quantiles(signals, fs: float) -> np.ndarray:
+    """RIG_QUANTILES of the `line_share` of every sample of `signals` [S, C, L] at `fs` Hz."""
+    return np.quantile([line_share(sample, fs) for sample in signals], RIG_QUANTILES)
+
+
+def tone_gain(tones: np.ndarray, rest: np.ndarray, fs: float, target: float) -> float:
+    """The amplitude gain g on `tones` [C, L] (a sample's tonal background at the sensor) that
+    gives ``rest + g tones`` the line share `target`, within TONE_GAIN_DB; 1 where the sample
+    has no tones. The share rises with g as (g^2 T + R_l) / (g^2 T + R) (module docstring),
+    but strong tones' leakage also lifts the running floor they are counted over, so g is
+    found by bisection on the measured share (the spectrum of each g from the three Welch
+    spectra of `_welch`, to GAIN_TOLERANCE_DB)."""
+    if not np.any(tones):
+        return 1.0
+    spectra = _welch(rest, fs), _welch(rest, fs, tones), _welch(tones, fs)
+
+    def share(gain_db: float) -> float:
+        g = 10 ** (gain_db / 20)
+        return _share(spectra[0] + 2 * g * spectra[1] + g * g * spectra[2], fs)
+
+    low, high = TONE_GAIN_DB
+    if share(high) <= target:
+        return 10 ** (high / 20)
+    if share(low) >= target:
+        return 10 ** (low / 20)
+    while high - low > GAIN_TOLERANCE_DB:
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if share(middle) < target else (low, middle)
+    return 10 ** (0.5 * (low + high) / 20)
+
+
+def drawn_quantile(quantiles: np.ndarray, share: float) -> float:
+    """The value at the quantile `share` (in [0, 1]) of the distribution that the rig's
+    `quantiles` (at RIG_QUANTILES: its kurtosis or its line share) describe, linear between
+    them."""
+    return float(np.interp(share, RIG_QUANTILES, quantiles))
 
 
 def snr_for_kurtosis(clean_kurtosis: float, target: float, bounds) -> float:

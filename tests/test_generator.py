@@ -143,7 +143,7 @@ def test_defect_quantities_are_nan_exactly_where_the_class_lacks_the_defect(labe
                 applies = int(name.rsplit("_", 1)[1]) <= n_resonances[path]
             elif name == "compound_size_ratio":
                 applies = len(kinds) > 1
-            elif name.startswith(("baseline_", "path_", "kurtosis_")):
+            elif name.startswith(("baseline_", "path_", "kurtosis_", "line_share_", "tone_gain")):
                 applies = False  # no healthy baseline, no rig here
             else:
                 applies = True

@@ -70,11 +70,13 @@ def resolved(path) -> dict:
 
 def test_values_of_a_cwru_like_file(real):
     values = matched(real)
-    rig = {key: values.pop(key) for key in ("rig.path_cepstrum", "rig.fs", "rig.kurtosis")}
+    keys = ("rig.path_cepstrum", "rig.fs", "rig.kurtosis", "rig.line_share")
+    rig = {key: values.pop(key) for key in keys}
     assert rig["rig.fs"] == FS and len(rig["rig.path_cepstrum"]) > 2
     # white noise: a flat envelope (the cepstrum's c[1..] near 0) and Gaussian kurtosis
     assert np.abs(rig["rig.path_cepstrum"][1:]).max() < 0.1
     assert len(rig["rig.kurtosis"]) == 21 and 2.5 < np.median(rig["rig.kurtosis"]) < 3.5
+    assert rig["rig.line_share"] == [0.0] * 21  # and no lines
     assert values == {
         "bearing.name": "6205-2RS",
         "simulation.fs": FS,

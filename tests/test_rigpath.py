@@ -142,7 +142,13 @@ def rig_config(**path):
             "randomize.resonance_frequency=[1000.0, 4800.0]",
         ],
     )
-    sections["rig"] = {"enabled": True, "path_cepstrum": [], "kurtosis": [], **path}
+    sections["rig"] = {
+        "enabled": True,
+        "path_cepstrum": [],
+        "kurtosis": [],
+        "line_share": [],
+        **path,
+    }
     return sections
 
 
@@ -166,7 +172,7 @@ def test_the_generator_passes_samples_through_the_rig_and_stores_its_draws():
 
 def test_a_disabled_rig_leaves_the_drawn_path_and_snr():
     rig = rigpath.rig_cepstrum(synthetic_rig(n_samples=2), FS).tolist()
-    levels = list(np.linspace(4.0, 6.0, rigpath.KURTOSIS_QUANTILES.size))
+    levels = list(np.linspace(4.0, 6.0, rigpath.RIG_QUANTILES.size))
     off = dataset_spec(rig_config(enabled=False, path_cepstrum=rig, fs=FS, kurtosis=levels))
     plain = dataset_spec(rig_config())
     assert off.rig is None
@@ -210,19 +216,19 @@ def test_noise_at_the_snr_for_a_kurtosis_gives_that_kurtosis():
     assert rigpath.snr_for_kurtosis(clean_kurtosis, 3.0001, (-5.0, 40.0)) == -5.0
 
 
-def test_the_drawn_kurtosis_follows_the_rig_s_quantiles():
+def test_the_drawn_quantile_follows_the_rig_s_quantiles():
     windows = np.random.default_rng(3).gamma(2.0, 2.0, 4000) + 3.0
     signals = np.random.default_rng(4).standard_normal((40, 1, 2000))
     quantiles = rigpath.kurtosis_quantiles(signals, 500)
-    assert quantiles.size == rigpath.KURTOSIS_QUANTILES.size
+    assert quantiles.size == rigpath.RIG_QUANTILES.size
     assert np.all(np.diff(quantiles) >= 0) and 2.5 < quantiles[10] < 3.5  # Gaussian windows
-    levels = np.quantile(windows, rigpath.KURTOSIS_QUANTILES)
-    assert rigpath.drawn_kurtosis(levels, 0.5) == pytest.approx(np.median(windows))
-    assert rigpath.drawn_kurtosis(levels, 0.0) == levels[0]
+    levels = np.quantile(windows, rigpath.RIG_QUANTILES)
+    assert rigpath.drawn_quantile(levels, 0.5) == pytest.approx(np.median(windows))
+    assert rigpath.drawn_quantile(levels, 0.0) == levels[0]
 
 
 def test_the_generator_sets_each_sample_s_snr_from_the_rig_s_kurtosis():
-    levels = list(np.linspace(4.0, 6.0, rigpath.KURTOSIS_QUANTILES.size))
+    levels = list(np.linspace(4.0, 6.0, rigpath.RIG_QUANTILES.size))
     spec = dataset_spec(rig_config(kurtosis=levels))
     assert spec.rig.path is None
     for index in range(8):
@@ -243,3 +249,78 @@ def test_the_envelope_on_its_grid_is_the_cosine_series():
     n = np.arange(1, cepstrum.size)
     direct = cepstrum[0] + 2 * np.cos(2 * np.pi * np.outer(frequencies, n) / FS) @ cepstrum[1:]
     np.testing.assert_allclose(rigpath.log_envelope(cepstrum, FS, frequencies), direct, atol=2e-3)
+
+
+def test_the_line_share_is_the_tones_share_of_the_power():
+    rng = np.random.default_rng(5)
+    n = int(FS)
+    t = np.arange(n) / FS
+    noise = rng.standard_normal((1, n))
+    assert rigpath.line_share(noise, FS) < 0.01  # a Gaussian floor has no lines
+    for amplitude in (0.3, 1.0, 3.0):
+        phases = rng.uniform(0, 6, 4)
+        frequencies = np.array([29.5, 59.0, 120.0, 1234.5])
+        tones = amplitude * np.cos(2 * np.pi * np.outer(frequencies, t) + phases[:, None]).sum(0)
+        tones = tones[None]
+        expected = np.mean(tones**2) / np.mean((tones + noise) ** 2)
+        assert rigpath.line_share(tones + noise, FS) == pytest.approx(expected, abs=0.03)
+
+
+def test_the_tone_gain_brings_a_sample_to_the_drawn_line_share():
+    rng = np.random.default_rng(6)
+    n = int(FS)
+    t = np.arange(n) / FS
+    rest = rng.standard_normal((1, n)) + 0.5 * np.cos(2 * np.pi * 97.0 * t)[None]  # own line
+    tones = sum(0.3 * k**-1.0 * np.cos(2 * np.pi * 29.5 * k * t) for k in range(1, 9))[None]
+    for target in (0.2, 0.5, 0.8):
+        gain = rigpath.tone_gain(tones, rest, FS, target)
+        assert rigpath.line_share(rest + gain * tones, FS) == pytest.approx(target, abs=0.03)
+    # a share below the rest's own lines takes the tones to the lowest gain; no tones, no gain
+    low, high = rigpath.TONE_GAIN_DB
+    assert 20 * np.log10(rigpath.tone_gain(tones, rest, FS, 0.0)) == pytest.approx(low)
+    assert 20 * np.log10(rigpath.tone_gain(tones, rest, FS, 0.999999)) == pytest.approx(high)
+    assert rigpath.tone_gain(np.zeros_like(rest), rest, FS, 0.5) == 1.0
+
+
+def test_the_generator_sets_each_sample_s_tones_to_the_rig_s_line_share():
+    shares = list(np.linspace(0.3, 0.4, rigpath.RIG_QUANTILES.size))
+    rig = rigpath.rig_cepstrum(synthetic_rig(n_samples=4), FS).tolist()
+    levels = list(np.linspace(4.0, 6.0, rigpath.RIG_QUANTILES.size))
+    spec = dataset_spec(rig_config(path_cepstrum=rig, fs=FS, kurtosis=levels, line_share=shares))
+    without = dataset_spec(rig_config(path_cepstrum=rig, fs=FS, kurtosis=levels))
+    low, high = rigpath.TONE_GAIN_DB
+    reached = 0
+    for index in range(8):
+        sample = generate_sample(spec, 0, index)
+        plain = generate_sample(without, 0, index)
+        target = sample.conditions["line_share_target"]
+        assert 0.3 <= target <= 0.4
+        assert np.isnan(plain.conditions["tone_gain_db"])
+        # the same sample otherwise: the path and the kurtosis draws are those without it
+        assert sample.conditions["path_warp"] == plain.conditions["path_warp"]
+        assert sample.conditions["kurtosis_target"] == plain.conditions["kurtosis_target"]
+        gain_db = sample.conditions["tone_gain_db"]
+        assert low <= gain_db <= high
+        if low < gain_db < high:
+            assert rigpath.line_share(sample.signal, FS) == pytest.approx(target, abs=0.05)
+            reached += 1
+        # reproducible sample by sample
+        np.testing.assert_array_equal(generate_sample(spec, 0, index).signal, sample.signal)
+    assert reached >= 4
+
+
+def test_match_reads_the_rig_s_line_share_without_labels():
+    values = matched("data/cwru_excerpt.h5")
+    shares = np.array(values["rig.line_share"])
+    assert shares.size == rigpath.RIG_QUANTILES.size
+    assert np.all(np.diff(shares) >= 0) and 0 <= shares[0] and shares[-1] < 1
+    # CWRU's recordings carry strong shaft and supply lines: a real share, not a floor's
+    assert shares[10] > 0.1
+
+
+def test_a_line_share_that_is_not_rising_shares_is_refused():
+    bad = list(np.linspace(0.5, 0.1, rigpath.RIG_QUANTILES.size))
+    with pytest.raises(ConfigError, match=r"rig.line_share must be 21 rising shares in \[0, 1\)"):
+        dataset_spec(rig_config(line_share=bad))
+    with pytest.raises(ConfigError, match="rig.line_share"):
+        dataset_spec(rig_config(line_share=[0.1] * 20 + [1.0]))
