@@ -64,12 +64,13 @@ share of each sample's power that its discrete lines carry, `line_share`: the We
 LINE_THRESHOLD over the running median floor of step 2, their power over that floor; the
 mixture of every recording, no labels), and each sample's tonal background (the shaft,
 electrical and mesh components of datagen/background.py) is scaled by one gain g so that its
-line share is one drawn from the rig's (`tone_gain`): with T the tones' power at the sensor,
+line share is at most one drawn from the rig's (`tone_gain`): with T the tones' power at the sensor,
 R the power of the rest (the bearing, the broadband background and its impacts, the noise)
 and R_l the rest's own line power, the share is (g^2 T + R_l) / (g^2 T + R), which reaches
 q at g^2 = (q R - R_l) / ((1 - q) T) where the lines stay clear of each other (strong tones'
 leakage lifts the floor they stand on: g is found on the measured share), within
-TONE_GAIN_DB. The drawn line share plays for the
+TONE_GAIN_DB: the tones are lowered to the rig's share, never raised (the real lines are the
+bearing's too). The drawn line share plays for the
 spectrum's lines the part the drawn kurtosis plays for the impacts: a statistic of the rig's
 unlabelled windows that the simulated samples bracket (issue 26, item 2).
 
@@ -122,12 +123,15 @@ LINE_THRESHOLD = 10.0
 over the running median floor (LINE_WIDTH_HZ); the line's power is its excess over the floor.
 A bin of a Gaussian floor's Welch estimate exceeds ten times the floor's median by chance with
 a probability of 1e-3 from one segment (2 degrees of freedom), below 1e-6 from two or more."""
-TONE_GAIN_DB = (-40.0, 40.0)
+TONE_GAIN_DB = (-40.0, 0.0)
 """The range of the gain on a sample's tonal background (`tone_gain`), dB: from the tones all
-but gone (a rig whose recordings show almost no lines) to tones that carry most of the power
-(CWRU: a median 84 % of the healthy recording's power in lines), where the generic config
-draws a faulty bearing's signal up to 20 dB over the whole background and each component's
-level over 20 dB (configs/generic.toml, datagen/background.py)."""
+but gone (a rig whose recordings show almost no lines) to the tones as the background drew
+them. Never above: a real sample's lines are the machine's tones and the bearing's own (a
+fault's impacts recur at its rate: a line comb over the resonance band), so the rig's line
+share bounds the simulated tones from above only; lifting the tones to it (up to +40 dB, CWRU's
+recordings carrying a median 26-84 % of their power in lines) buried the simulated faults
+(docs/experiments.md, S4: CWRU inner's distance 2.48 -> 4.21 bounds, its kurtosis below the
+real range)."""
 GAIN_TOLERANCE_DB = 0.05
 """The bisection of `tone_gain` stops within this many dB of the gain."""
 ENVELOPE_GRID = 32

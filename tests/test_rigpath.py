@@ -271,40 +271,49 @@ def test_the_tone_gain_brings_a_sample_to_the_drawn_line_share():
     n = int(FS)
     t = np.arange(n) / FS
     rest = rng.standard_normal((1, n)) + 0.5 * np.cos(2 * np.pi * 97.0 * t)[None]  # own line
-    tones = sum(0.3 * k**-1.0 * np.cos(2 * np.pi * 29.5 * k * t) for k in range(1, 9))[None]
+    tones = sum(3.0 * k**-1.0 * np.cos(2 * np.pi * 29.5 * k * t) for k in range(1, 9))[None]
+    drawn = rigpath.line_share(rest + tones, FS)
+    assert drawn > 0.8
     for target in (0.2, 0.5, 0.8):
         gain = rigpath.tone_gain(tones, rest, FS, target)
+        assert gain < 1
         assert rigpath.line_share(rest + gain * tones, FS) == pytest.approx(target, abs=0.03)
-    # a share below the rest's own lines takes the tones to the lowest gain; no tones, no gain
+    # a share below the rest's own lines takes the tones to the lowest gain; one above the
+    # sample's keeps them as drawn (never raised); no tones, no gain
     low, high = rigpath.TONE_GAIN_DB
+    assert high == 0.0
     assert 20 * np.log10(rigpath.tone_gain(tones, rest, FS, 0.0)) == pytest.approx(low)
-    assert 20 * np.log10(rigpath.tone_gain(tones, rest, FS, 0.999999)) == pytest.approx(high)
+    assert rigpath.tone_gain(tones, rest, FS, 0.5 * (drawn + 1)) == 1.0
     assert rigpath.tone_gain(np.zeros_like(rest), rest, FS, 0.5) == 1.0
 
 
-def test_the_generator_sets_each_sample_s_tones_to_the_rig_s_line_share():
-    shares = list(np.linspace(0.3, 0.4, rigpath.RIG_QUANTILES.size))
+def test_the_generator_lowers_each_sample_s_tones_to_the_rig_s_line_share():
+    shares = list(np.linspace(0.005, 0.01, rigpath.RIG_QUANTILES.size))  # a rig of weak lines
     rig = rigpath.rig_cepstrum(synthetic_rig(n_samples=4), FS).tolist()
     levels = list(np.linspace(4.0, 6.0, rigpath.RIG_QUANTILES.size))
     spec = dataset_spec(rig_config(path_cepstrum=rig, fs=FS, kurtosis=levels, line_share=shares))
     without = dataset_spec(rig_config(path_cepstrum=rig, fs=FS, kurtosis=levels))
     low, high = rigpath.TONE_GAIN_DB
     reached = 0
-    for index in range(8):
+    for index in range(12):
         sample = generate_sample(spec, 0, index)
         plain = generate_sample(without, 0, index)
         target = sample.conditions["line_share_target"]
-        assert 0.3 <= target <= 0.4
+        assert 0.005 <= target <= 0.01
         assert np.isnan(plain.conditions["tone_gain_db"])
         # the same sample otherwise: the path and the kurtosis draws are those without it
         assert sample.conditions["path_warp"] == plain.conditions["path_warp"]
         assert sample.conditions["kurtosis_target"] == plain.conditions["kurtosis_target"]
-        gain_db = sample.conditions["tone_gain_db"]
+        gain_db, share = sample.conditions["tone_gain_db"], rigpath.line_share(sample.signal, FS)
         assert low <= gain_db <= high
-        if low < gain_db < high:
-            assert rigpath.line_share(sample.signal, FS) == pytest.approx(target, abs=0.05)
+        if low < gain_db < high:  # lowered to the drawn share
+            assert share == pytest.approx(target, abs=0.003)
             reached += 1
-        # reproducible sample by sample
+        elif gain_db == high:  # as drawn: fewer lines than the rig's already
+            assert share <= target + 0.003
+            np.testing.assert_allclose(sample.signal, plain.signal, rtol=1e-5, atol=1e-6)
+        else:  # the bearing's own lines carry more than the drawn share
+            assert share > target
         np.testing.assert_array_equal(generate_sample(spec, 0, index).signal, sample.signal)
     assert reached >= 4
 
