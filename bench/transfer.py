@@ -9,12 +9,14 @@ every target.
         [--threads 1] [--label-recordings fewest|spread] [--finetune-source-weight W]
         [--label-seed S] [--figures docs/figures | --no-figures] [--set KEY=VALUE ...]
         [--members 3] [--input-option KEY=JSON ...] [--sources DIR]
-        [--evidence-false-alarm 0.01]
+        [--evidence-false-alarm 0.01] [--decision network|lines]
 
 `--members` (default: `diagnosis transfer`'s, 3) is each run's seed ensemble; the cross-seed
 "ensemble" rows below are made only for runs of one member (an ensemble of ensembles is
 refused). `--sources DIR` reuses the simulated sources of an earlier `--work`, so that two
-runs differ in the training options only.
+runs differ in the training options only. `--decision lines` (`diagnosis transfer --decision`)
+gives each trained method two rows from the same runs: "<method> lines", its report under the
+lines decision, and "<method>", the network's decision (the run's `network_report`).
 
 Targets, each optional, at least one: `--cwru DIR` (the CWRU 12 kHz drive-end .mat files),
 `--mfpt DIR` (the MFPT .mat files), `--pu MANIFEST.csv` (Paderborn recordings listed in a
@@ -82,6 +84,7 @@ from datagen.io import read_dataset
 from diagnosis.checkpoint import load_checkpoint, save_checkpoint
 from diagnosis.config import TrainConfig
 from diagnosis.data import WindowDataset, read_metadata
+from diagnosis.decisions import DECISIONS
 from diagnosis.envelope import ENVELOPE, envelope_model
 from diagnosis.groups import GroupTable, read_groups, recording_groups
 from diagnosis.importers import manifest_table
@@ -189,11 +192,23 @@ def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run
         label_seed=args.label_seed if method == "finetune" else None,
         members=args.members,
         evidence_false_alarm=args.evidence_false_alarm,
+        decision=args.decision,
     )
     start = time.perf_counter()
     metrics = transfer(source, target.real, out, config, groups=target.groups)
     seconds = time.perf_counter() - start
     return Run(metrics["report"], seconds, out, metrics["test"]["samples"], metrics)
+
+
+def decision_rows(args, stem: str, result: Run) -> list[tuple[str, Run]]:
+    """(row stem, run) of a transfer run: the run itself, or under `--decision lines` its
+    report as "<stem> lines" (no model file to average: not ensembled) and its network
+    report as "<stem>" (the model's own decision, `diagnosis ensemble`-able)."""
+    if args.decision == TransferConfig.decision or result.metrics is None:
+        return [(stem, result)]
+    other = Run(result.report, result.seconds, None, result.test_samples, result.metrics)
+    network = replace(result, report=result.metrics["network_report"])
+    return [(f"{stem} {args.decision}", other), (stem, network)]
 
 
 def envelope_run(target: Target, source: Path, out: Path) -> Run:
@@ -333,7 +348,15 @@ def _parser() -> argparse.ArgumentParser:
         "--evidence-false-alarm",
         type=float,
         default=TransferConfig.evidence_false_alarm,
-        help="selftrain: false-alarm probability of its line check (diagnosis transfer)",
+        help="the false-alarm probability of the line check: selftrain's, --decision lines' "
+        "(diagnosis transfer)",
+    )
+    add(
+        "--decision",
+        choices=DECISIONS,
+        default=TransferConfig.decision,
+        help="diagnosis transfer --decision; lines: each trained method's rows under both "
+        "decisions, from the same runs",
     )
     add("--seeds", default="0", help="comma-separated seeds of the simulated sets and training")
     add("--threads", type=int, default=1)
@@ -483,8 +506,10 @@ def _bench(args, work: Path, grades: GroupTable | None) -> int:
                 if stem == "adabn" and ("none", None) in jobs:
                     report = result.metrics["source_only_report"]
                     none = Run(report, result.seconds, None, result.test_samples)
-                    rows.setdefault((target.name, "none"), []).append(none)
-                rows.setdefault((target.name, stem), []).append(result)
+                    suffix = "" if args.decision == TransferConfig.decision else f" {args.decision}"
+                    rows.setdefault((target.name, "none" + suffix), []).append(none)
+                for row, scored in decision_rows(args, stem, result):
+                    rows.setdefault((target.name, row), []).append(scored)
                 if figures:
                     prefix = "" if target.name == "CWRU" else f"{target.prefix}_"
                     copy_figures(out, args.figures, prefix + stem)

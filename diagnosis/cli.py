@@ -58,22 +58,25 @@ from .checkpoint import (
 )
 from .config import DEFAULT_INPUTS, DEVICES, LR_SCHEDULES, METHODS, TrainConfig
 from .data import SPLIT_METHODS, read_metadata
+from .decisions import DECISIONS, NETWORK, LineDecision, check_healthy
 from .distributed import World
 from .envelope import (
     ENVELOPE,
     HARMONICS,
     SPEED_SEARCH,
     EnvelopeClassifier,
+    check_false_alarm,
     envelope_model,
     healthy_background,
 )
 from .estimators import NeuralClassifier
 from .evaluation import evaluate
 from .fetch import DATASETS, RETRIES, fetch_dataset
+from .fitting import log_to_stderr
 from .groups import read_groups, recording_groups
 from .importcli import add_import, input_errors
 from .metadata import OTHER_BEARING, bearing_mismatch, bearing_warning
-from .metrics import DEFAULT_BANDS, recording_decisions
+from .metrics import DEFAULT_BANDS, NETWORK_DECISION, recording_decisions
 from .models import MODELS
 from .plots import plot_confusion, plot_recordings, recording_plot_names
 from .reports import (
@@ -87,6 +90,7 @@ from .reports import (
 )
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
+from .selftrain import line_evidence
 from .threads import set_threads
 from .training import (
     CURVE_FILE,
@@ -99,6 +103,7 @@ from .training import (
 from .transfer import (
     CONFUSION_FILE,
     EMBEDDING_FILE,
+    EVIDENCE_FALSE_ALARM,
     FINETUNE_LR_FACTOR,
     FINETUNE_SOURCE_WEIGHT,
     FINETUNE_STEPS,
@@ -495,8 +500,30 @@ def _add_predict(commands) -> None:
         "marked, the verdict, the model's mean probabilities and the envelope's line "
         "statistics (the file needs the condition rpm)",
     )
+    _decision_options(parser, NETWORK)
     overwrite_option(parser)
     parser.set_defaults(run=_predict)
+
+
+def _decision_options(parser: argparse.ArgumentParser, default: str) -> None:
+    """--decision and --evidence-false-alarm (predict, transfer)."""
+    parser.add_argument(
+        "--decision",
+        choices=DECISIONS,
+        default=default,
+        help="how a class is called: network (the highest probability; per recording, the "
+        "highest mean probability) or lines (the network's call where the squared envelope "
+        "spectrum shows its lines, else its second choice where it does or that is healthy, "
+        "else healthy; per recording the same on its mean probabilities and the lines "
+        f"present in more than half its windows); default {default}",
+    )
+    parser.add_argument(
+        "--evidence-false-alarm",
+        type=float,
+        default=EVIDENCE_FALSE_ALARM,
+        help="false-alarm probability per window of the envelope line check (selftrain's "
+        f"pseudo-labels, --decision lines; default {EVIDENCE_FALSE_ALARM:g})",
+    )
 
 
 def _predict(args: argparse.Namespace) -> int:
@@ -507,18 +534,22 @@ def _predict(args: argparse.Namespace) -> int:
     trained, device = _loaded_model(args)
     with input_errors():
         dataset = trained.dataset(args.data)
+        decision = _predict_decision(args, trained, dataset)
         proba = trained.predict_proba(dataset, batch_size=args.batch_size, device=device)
         if args.per_recording:
             decisions = recording_decisions(dataset, proba)  # a non-finite id: an input error
+    labels = trained.label_names
     if args.per_recording:
         if decisions.split:
             print(split_warning(decisions.split), file=sys.stderr)
-        header, rows = recording_rows(decisions, dataset.label_names, trained.label_names)
+        verdicts = decision.recordings(decisions, labels)
+        header, rows = recording_rows(decisions, dataset.label_names, labels, verdicts)
         written = f"{len(rows)} {header[0]}s of {len(dataset)} windows"
         if args.plots is not None:
-            _plot_recordings(args, inputs, dataset, decisions, trained.label_names)
+            _plot_recordings(args, inputs, dataset, decisions, labels, verdicts)
     else:
-        header, rows = prediction_rows(dataset, proba, trained.label_names)
+        predicted = decision.windows(proba, labels)
+        header, rows = prediction_rows(dataset, proba, labels, predicted)
         written = f"{len(rows)} windows"
     if args.out is None:
         _print_table(header, rows)
@@ -531,7 +562,19 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plot_recordings(args, inputs, dataset, decisions, model_labels) -> None:
+def _predict_decision(args: argparse.Namespace, trained, dataset):
+    """predict's decision: the network's, or with --decision lines the line evidence of the
+    model's windows of --data (revolutions counted at its median speed, as `diagnosis
+    envelope` counts them) at --evidence-false-alarm."""
+    check_false_alarm(args.evidence_false_alarm, "--evidence-false-alarm")
+    if args.decision == NETWORK:
+        return NETWORK_DECISION
+    check_healthy(trained.label_names, str(args.model))
+    present, _ = line_evidence(dataset, None, args.evidence_false_alarm, log_to_stderr)
+    return LineDecision(present)
+
+
+def _plot_recordings(args, inputs, dataset, decisions, model_labels, verdicts) -> None:
     """predict --plots: one picture per recording, the folder written as one unit."""
     names = recording_plot_names(decisions, dataset.label_names)
     with (
@@ -540,7 +583,8 @@ def _plot_recordings(args, inputs, dataset, decisions, model_labels) -> None:
         ) as folder,
         input_errors(),
     ):
-        plot_recordings(dataset, decisions, model_labels, [folder / name for name in names])
+        paths = [folder / name for name in names]
+        plot_recordings(dataset, decisions, model_labels, paths, verdicts)
     print(f"wrote {len(names)} pictures into {args.plots}", file=sys.stderr)
 
 
@@ -735,13 +779,7 @@ def _add_transfer(commands) -> None:
         help="finetune: seed of the labelled windows' draw (default: --seed); runs at several "
         "--seed values with one --label-seed share their labels and test windows",
     )
-    parser.add_argument(
-        "--evidence-false-alarm",
-        type=float,
-        default=TransferConfig.evidence_false_alarm,
-        help="selftrain: false-alarm probability of the envelope line check that a "
-        f"pseudo-label must pass (default {TransferConfig.evidence_false_alarm:g})",
-    )
+    _decision_options(parser, TransferConfig.decision)
     parser.add_argument(
         "--members",
         type=int,

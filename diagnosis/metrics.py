@@ -35,6 +35,11 @@ recordings whose windows carry several labels, a hand-made file: each label's wi
 decided apart, and the summary warns). The mean needs one window, which every sample has: a
 window longer than the signals is refused when the windows are cut (`WindowDataset`).
 
+Its classes are called by a decision (`NETWORK_DECISION`: the highest probability, per window
+and of the mean per recording; `diagnosis.decisions.LineDecision`: the network's call where the
+envelope's lines support it): an object with ``name``, ``windows(proba, model_labels)`` -> [M]
+class indices and ``recordings(decisions, model_labels)`` -> [R] (`RecordingDecisions`).
+
 Windows labelled `datagen.faults.UNKNOWN` (an unlabelled recording) have nothing to be scored
 against: `dataset_report` refuses them (`unlabelled_windows` counts them), and
 `diagnosis.reports.verdict_report` gives their per-recording verdicts instead.
@@ -273,12 +278,32 @@ def recording_decisions(dataset: WindowDataset, proba: np.ndarray) -> RecordingD
     )
 
 
+class NetworkDecision:
+    """The network's decision: the class of the highest probability per window, of the
+    highest mean probability per recording (ties: the model's first class)."""
+
+    name = "network"
+
+    def windows(self, proba: np.ndarray, model_labels: Sequence[str]) -> np.ndarray:
+        return proba.argmax(axis=1)
+
+    def recordings(self, decisions: RecordingDecisions, model_labels: Sequence[str]) -> np.ndarray:
+        return decisions.proba.argmax(axis=1)
+
+
+NETWORK_DECISION = NetworkDecision()
+"""The default decision of every report."""
+
+
 def _recording_report(
-    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]
+    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str], decision
 ) -> dict:
     decisions = recording_decisions(dataset, proba)
     matched = _matched(
-        decisions.labels, dataset.label_names, decisions.proba.argmax(axis=1), model_labels
+        decisions.labels,
+        dataset.label_names,
+        decision.recordings(decisions, model_labels),
+        model_labels,
     )
     return {
         **_scores(*matched, matched[0][: len(model_labels)]),
@@ -302,11 +327,13 @@ def dataset_report(
     model_labels: Sequence[str],
     bands: int,
     groups: dict[str, Sequence] | None = None,
+    decision=NETWORK_DECISION,
 ) -> dict:
     """`classification_report` of the probabilities `proba` [M, K] of `dataset`'s windows
     (groups: group name -> recording ids, `diagnosis.groups.recording_groups` of its file),
-    with ``recordings``: the decisions per recording scored (module docstring). Raises
-    ValueError naming the file where a window is unlabelled: nothing to score it against."""
+    with ``recordings``: the decisions per recording scored (module docstring); the classes
+    called by `decision` (module docstring). Raises ValueError naming the file where a window
+    is unlabelled: nothing to score it against."""
     unlabelled = unlabelled_windows(dataset)
     if unlabelled:
         raise ValueError(
@@ -317,11 +344,11 @@ def dataset_report(
     report = classification_report(
         dataset.labels,
         dataset.label_names,
-        proba.argmax(axis=1),
+        decision.windows(proba, model_labels),
         model_labels,
         dataset.conditions,
         dataset.condition_units,
         bands,
         groups,
     )
-    return {**report, "recordings": _recording_report(dataset, proba, model_labels)}
+    return {**report, "recordings": _recording_report(dataset, proba, model_labels, decision)}

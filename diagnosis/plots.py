@@ -367,16 +367,18 @@ def plot_recordings(
     decisions: RecordingDecisions,
     model_labels: list[str],
     paths: list[Path],
+    verdicts: np.ndarray | None = None,
 ) -> None:
     """One `plot_recording` per decision of `decisions` (of `dataset`, a model's windows) at
     `paths` (`recording_plot_names`): the envelope analysis of the same windows
     (`diagnosis.envelope.aligned_envelope`, analytic thresholds at its default false-alarm
-    probability) beside the model's mean probabilities. Raises ValueError naming the file
+    probability) beside the model's mean probabilities; the verdict `verdicts` [R] (model
+    class indices; None: the highest mean probability). Raises ValueError naming the file
     where the envelope analysis cannot read it (no rpm, a window too short for the lines)."""
     envelope, raw = aligned_envelope(dataset)
     heights, statistics = envelope.evidence(raw)
     config = envelope.config
-    verdicts = decisions.proba.argmax(axis=1)
+    verdicts = decisions.proba.argmax(axis=1) if verdicts is None else verdicts
     for r, path in enumerate(paths):
         mine = decisions.members == r
         label = dataset.label_names[decisions.labels[r]]

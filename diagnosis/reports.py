@@ -22,6 +22,7 @@ from .data import WindowDataset
 from .groups import RECORDING_CONDITION, UNGROUPED, plain_id
 from .metrics import (
     HEALTHY,
+    NETWORK_DECISION,
     RecordingDecisions,
     dataset_report,
     recording_decisions,
@@ -158,13 +159,13 @@ def format_report(report: dict) -> str:
 
 
 def prediction_rows(
-    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]
+    dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str], predicted=None
 ) -> tuple[list[str], list[list]]:
     """(header, rows) of per-window predictions: sample index, window start (points at the
-    model's rate), the file's label, the predicted label, then one probability per model
-    class (``p_<name>``)."""
+    model's rate), the file's label, the predicted label (`predicted` [M] model class indices,
+    None: the highest probability), then one probability per model class (``p_<name>``)."""
     header = ["sample", "start", "label", "predicted", *[f"p_{name}" for name in model_labels]]
-    predicted = proba.argmax(axis=1)
+    predicted = proba.argmax(axis=1) if predicted is None else predicted
     rows = [
         [
             int(dataset.samples[i]),
@@ -179,14 +180,17 @@ def prediction_rows(
 
 
 def recording_rows(
-    decisions: RecordingDecisions, data_labels: Sequence[str], model_labels: Sequence[str]
+    decisions: RecordingDecisions,
+    data_labels: Sequence[str],
+    model_labels: Sequence[str],
+    predicted=None,
 ) -> tuple[list[str], list[list]]:
     """(header, rows) of per-recording predictions (`recording_decisions`): the recording id
     (column ``recording``, or ``sample`` for a file without recordings), its windows, the
-    file's label, the predicted label (the highest mean probability), then the mean
-    probability of each model class (``p_<name>``)."""
+    file's label, the predicted label (`predicted` [R] model class indices, None: the highest
+    mean probability), then the mean probability of each model class (``p_<name>``)."""
     header = [decisions.key, "windows", "label", "predicted", *[f"p_{n}" for n in model_labels]]
-    predicted = decisions.proba.argmax(axis=1)
+    predicted = decisions.proba.argmax(axis=1) if predicted is None else predicted
     rows = [
         [
             plain_id(decisions.ids[r]),
@@ -200,12 +204,22 @@ def recording_rows(
     return header, rows
 
 
-def verdict_report(dataset: WindowDataset, proba: np.ndarray, model_labels: Sequence[str]) -> dict:
+def verdict_report(
+    dataset: WindowDataset,
+    proba: np.ndarray,
+    model_labels: Sequence[str],
+    decision=NETWORK_DECISION,
+) -> dict:
     """The report of windows some of which are unlabelled (`unlabelled_windows`): no score
     can be given, so ``scored`` false, ``unlabelled_windows``, and ``recordings``, the rows
-    of `recording_rows` as dicts (id, windows, label, predicted, ``p_<class>``)."""
+    of `recording_rows` as dicts (id, windows, label, predicted by `decision`,
+    ``p_<class>``)."""
+    decisions = recording_decisions(dataset, proba)
     header, rows = recording_rows(
-        recording_decisions(dataset, proba), dataset.label_names, model_labels
+        decisions,
+        dataset.label_names,
+        model_labels,
+        decision.recordings(decisions, model_labels),
     )
     return {
         "scored": False,
@@ -235,10 +249,12 @@ def window_report(
     model_labels: Sequence[str],
     bands: int,
     groups: dict[str, Sequence] | None = None,
+    decision=NETWORK_DECISION,
 ) -> dict:
     """The `dataset_report` of windows that are all labelled, else their `verdict_report`
-    (`groups` must then be None, `refuse_unlabelled_groups`)."""
+    (`groups` must then be None, `refuse_unlabelled_groups`); classes called by `decision`
+    (`diagnosis.metrics`)."""
     if not unlabelled_windows(dataset):
-        return dataset_report(dataset, proba, model_labels, bands, groups)
+        return dataset_report(dataset, proba, model_labels, bands, groups, decision)
     refuse_unlabelled_groups(dataset.path, groups)
-    return verdict_report(dataset, proba, model_labels)
+    return verdict_report(dataset, proba, model_labels, decision)

@@ -25,6 +25,7 @@ from torch.utils.data import ConcatDataset
 from datagen.baseline import HEALTHY
 
 from .data import WindowDataset
+from .decisions import line_support
 from .envelope import FAMILIES, aligned_envelope
 from .finetune import Relabelled
 
@@ -50,15 +51,11 @@ def physics_pseudo_labels(
     """The windows whose predicted class (indices into `model_labels`, [M]) the line evidence
     `present` [M, len(FAMILIES)] supports: healthy with no family present, a fault family with
     its own present (other families may be present too: a compound or a line shared by
-    chance). A class that is neither healthy nor a family is never kept. Returns positions."""
-    keep = np.zeros(predicted.size, dtype=bool)
-    for index, name in enumerate(model_labels):
-        mine = predicted == index
-        if name == HEALTHY:
-            keep |= mine & ~present.any(axis=1)
-        elif name in FAMILIES:
-            keep |= mine & present[:, FAMILIES.index(name)]
-    return np.flatnonzero(keep)
+    chance), as `diagnosis.decisions.line_support` says. A class that is neither healthy nor
+    a family (a compound among them) is never kept. Returns positions."""
+    single = np.array([name == HEALTHY or name in FAMILIES for name in model_labels])
+    supported = line_support(present, model_labels)[np.arange(predicted.size), predicted]
+    return np.flatnonzero(single[predicted] & supported)
 
 
 def pseudo_labelled(target_set: WindowDataset, positions: np.ndarray, labels: np.ndarray):

@@ -39,6 +39,17 @@ directory gets ``model.pt`` (a `diagnosis train` checkpoint plus a ``transfer`` 
 ``metrics.json``, ``confusion.png`` and ``embedding.png``, each written atomically once the
 run succeeded, the model last.
 
+Every report of the run (``report``, ``source_only_report``) calls its classes by the decision
+rule `decision` (`diagnosis.decisions`): ``network``, the class of the highest probability
+(per recording: of the mean probability), or ``lines``, the network's call where the squared
+envelope spectrum of the window (of the recording: in more than half its windows) shows that
+class's lines at the false-alarm probability `evidence_false_alarm`, else its second choice
+where so supported or healthy, else healthy. With ``lines``, metrics.json and the checkpoint's
+``transfer`` record hold ``decision`` (the rule, its false-alarm probability, the thresholds
+and the share of a recording's windows its lines must be present in),
+and metrics.json ``network_report``, the adapted model's report under the ``network`` rule: both
+decisions of the same trained models.
+
 This module runs a transfer and writes its report. Each method is a `TransferMethod` in the
 registry `TRANSFER_METHODS` (its checks, parameters, held-out samples, preparation and the
 adaptation of each member); the computations are `diagnosis.adaptation` (adabn; coral, mmd and
@@ -63,6 +74,7 @@ from .adaptation import adapt_batch_norm, alignment_objective
 from .checkpoint import ensemble_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .data import WindowDataset, read_metadata
+from .decisions import DECISIONS, NETWORK, RECORDING_SUPPORT, LineDecision, check_healthy
 from .distributed import World
 from .envelope import check_false_alarm
 from .estimators import NeuralClassifier
@@ -77,10 +89,10 @@ from .fitting import Log, log_to_stderr
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
-from .metrics import DEFAULT_BANDS, unlabelled_windows
+from .metrics import DEFAULT_BANDS, NETWORK_DECISION, unlabelled_windows
 from .models import MODELS
 from .plots import plot_confusion, plot_embedding
-from .reports import is_scored, refuse_unlabelled_groups, window_report, write_json
+from .reports import is_scored, refuse_unlabelled_groups, share_text, window_report, write_json
 from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .training import (
@@ -110,7 +122,8 @@ better at every K and label protocol (docs/diagnosis.md)."""
 LABEL_RECORDINGS = ("fewest", "spread")
 """How `finetune_split` picks the recordings that give a class's labelled windows."""
 EVIDENCE_FALSE_ALARM = 0.01
-"""selftrain's false-alarm probability of the envelope line check, per window."""
+"""The false-alarm probability of the envelope line check, per window (selftrain's
+pseudo-labels, the ``lines`` decision)."""
 TRANSDUCTIVE = (
     "transductive: the unlabelled target windows used for adaptation are the target windows "
     "evaluated (their labels are not read)"
@@ -151,13 +164,22 @@ class TransferConfig:
         can share their labelled windows and test windows (and be averaged with
         ``diagnosis ensemble``).
     evidence_false_alarm : float
-        ``selftrain``: the false-alarm probability of its envelope line check.
+        The false-alarm probability of the envelope line check, per window: ``selftrain``'s
+        pseudo-labels and the ``lines`` decision.
     members : int
         Models trained and adapted at the training seeds seed, seed + 1, ...; more than one
         are averaged into one model (a seed ensemble, `diagnosis.checkpoint.
         ensemble_checkpoint`), which is scored and saved. Default 3: on the development rigs
         it raised the balanced accuracy and the healthy recall over one model
         (docs/experiments.md, V8 and V9).
+    decision : str
+        How the reports call a class (`diagnosis.decisions.DECISIONS`): ``network`` (default:
+        the highest probability, per recording the highest mean probability) or ``lines``
+        (the network's call where the envelope's lines support it, else its second choice
+        where they do or it is healthy, else healthy; per recording the same rule on its mean
+        probabilities and the lines present in more than half its windows: lines that repeat
+        through a recording, not one window's chance crossing). Any method; the windows must
+        resolve the fault lines (about 10 revolutions).
 
     Raises
     ------
@@ -188,6 +210,7 @@ class TransferConfig:
     label_seed: int | None = None
     members: int = 3
     evidence_false_alarm: float = EVIDENCE_FALSE_ALARM
+    decision: str = NETWORK
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -213,6 +236,8 @@ class TransferConfig:
         check_false_alarm(self.evidence_false_alarm, "evidence_false_alarm")
         if self.members < 1:
             raise ValueError(f"members must be >= 1, got {self.members}")
+        if self.decision not in DECISIONS:
+            raise ValueError(f"unknown decision {self.decision!r}; allowed: {', '.join(DECISIONS)}")
         if self.label_recordings not in LABEL_RECORDINGS:
             raise ValueError(
                 f"label_recordings {self.label_recordings!r} is not one of "
@@ -255,6 +280,19 @@ class TransferRun:
     to_model: np.ndarray
     device: torch.device
     log: Log
+    evidence_by_windows: dict = field(default_factory=dict)
+    """`line_evidence`'s results, by the windows' samples and starts."""
+
+    def line_evidence(self, dataset: WindowDataset) -> tuple[np.ndarray, dict]:
+        """`diagnosis.selftrain.line_evidence` of the target windows `dataset` at the
+        settings' evidence_false_alarm, computed once for the same windows: selftrain's check
+        and the ``lines`` decision read the same."""
+        key = (dataset.samples.tobytes(), dataset.starts.tobytes())
+        if key not in self.evidence_by_windows:
+            false_alarm = self.config.evidence_false_alarm
+            found = line_evidence(dataset, self.rpm, false_alarm, self.log)
+            self.evidence_by_windows[key] = found
+        return self.evidence_by_windows[key]
 
     def fit(self, meta: dict, objective=None) -> NeuralClassifier:
         """A neural model of checkpoint dict `meta` (its ``training``: the hyper-parameters)
@@ -403,9 +441,7 @@ class SelfTraining(AdaBN):
         }
 
     def prepare(self, run):
-        self.evidence, record = line_evidence(
-            run.target_set, run.rpm, self.config.evidence_false_alarm, run.log
-        )
+        self.evidence, record = run.line_evidence(run.target_set)
         return {"evidence": record}
 
     def adapt(self, run, training, meta, source_only):
@@ -596,7 +632,9 @@ def transfer(
         target's test windows (`diagnosis.evaluation.evaluate`'s keys), and
         ``source_only_balanced_accuracy`` (and ``_accuracy``, ``_macro_f1``; the whole report
         as ``source_only_report``), the model before adaptation, beside the method, split and
-        window records.
+        window records; both reports' classes called by `config.decision`, and with the
+        ``lines`` decision ``decision`` (its record, also in the checkpoint's ``transfer``)
+        and ``network_report`` (the adapted model's report under the ``network`` decision).
 
     Raises
     ------
@@ -687,6 +725,7 @@ def transfer(
     if untested:
         log(f"warning: no test windows of {', '.join(untested)} (all its recordings are held)")
     meta = training_meta(NeuralClassifier, training, given, train_set, source, source_meta)
+    decision, decision_record = _decision(run, test_set)  # refused now, not after the training
     log(
         f"transfer {config.method}: {training.model} on {source.name} ({len(train_set)} "
         f"training, {len(val_set)} validation windows) -> {target.name} ({len(test_set)} test "
@@ -714,9 +753,18 @@ def transfer(
     adaptation.update(held_record)
     adaptation.update(prepared_record)
 
-    report = _report(adapted, test_set, device, target_groups)
+    proba = adapted.predict_proba(test_set, device=device)
+    report = _report(test_set, proba, adapted, target_groups, decision)
     source_only_report = (
-        report if adapted is source_only else _report(source_only, test_set, device, target_groups)
+        report
+        if adapted is source_only
+        else _report(
+            test_set,
+            source_only.predict_proba(test_set, device=device),
+            source_only,
+            target_groups,
+            decision,
+        )
     )
     record = {
         "method": config.method,
@@ -724,6 +772,12 @@ def transfer(
         "protocol": method.protocol,
         "target": data_fingerprint(target, target_meta),
     }
+    other = {}  # the network's decision beside another's: both of the same models
+    if decision is not NETWORK_DECISION:
+        record["decision"] = decision_record
+        network = _report(test_set, proba, adapted, target_groups, NETWORK_DECISION)
+        other["network_report"] = network
+        log(_changed_text(report, network, decision.name))
     metrics = {
         **record,
         "model": training.model,
@@ -759,6 +813,7 @@ def transfer(
         "groups": None if groups is None else groups.path.name,
         "adaptation": adaptation,
         "report": report,
+        **other,
     }
 
     out.mkdir(parents=True, exist_ok=True)
@@ -787,8 +842,41 @@ def transfer(
     return metrics
 
 
-def _report(trained: NeuralClassifier, test_set: WindowDataset, device, groups) -> dict:
-    """The evaluation report of `trained` on the target's test windows (groups: group name ->
-    recording ids, or None; `window_report`: the verdicts of an unlabelled target)."""
-    proba = trained.predict_proba(test_set, device=device)
-    return window_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups)
+def _report(test_set: WindowDataset, proba, trained: NeuralClassifier, groups, decision) -> dict:
+    """The evaluation report of `trained`'s probabilities `proba` of the target's test windows
+    (groups: group name -> recording ids, or None; `window_report`: the verdicts of an
+    unlabelled target), classes called by `decision`."""
+    return window_report(test_set, proba, trained.label_names, DEFAULT_BANDS, groups, decision)
+
+
+def _decision(run: TransferRun, test_set: WindowDataset):
+    """(the decision of the reports, its record: None for the network's) of `run.config`; the
+    ``lines`` decision reads the line evidence of the test windows, checked before training
+    (a window that cannot resolve the lines, a model without a healthy class)."""
+    if run.config.decision == NETWORK:
+        return NETWORK_DECISION, None
+    check_healthy(run.train_set.label_names, f"the model of --source {run.train_set.path}")
+    present, evidence = run.line_evidence(test_set)
+    return LineDecision(present), {
+        "rule": run.config.decision,
+        "evidence_false_alarm": evidence["false_alarm"],
+        "thresholds": evidence["thresholds"],
+        "recording_support": RECORDING_SUPPORT,
+    }
+
+
+def _changed_text(report: dict, network: dict, name: str) -> str:
+    """The progress line of a decision beside the network's: both balanced accuracies, per
+    window and per recording (of an unlabelled target: the recordings whose verdict differs)."""
+    if not is_scored(report):
+        changed = sum(
+            ours["predicted"] != theirs["predicted"]
+            for ours, theirs in zip(report["recordings"], network["recordings"], strict=True)
+        )
+        return f"decision {name}: {changed} recordings' verdicts other than the network's"
+    return (
+        f"decision {name}: balanced accuracy {report['balanced_accuracy']:.4f}, the network's "
+        f"{network['balanced_accuracy']:.4f} (per recording "
+        f"{share_text(report['recordings']['balanced_accuracy'], 4)}, the network's "
+        f"{share_text(network['recordings']['balanced_accuracy'], 4)})"
+    )
