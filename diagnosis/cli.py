@@ -58,7 +58,7 @@ from .checkpoint import (
 )
 from .config import DEFAULT_INPUTS, DEVICES, LR_SCHEDULES, METHODS, TrainConfig
 from .data import SPLIT_METHODS, read_metadata
-from .decisions import DECISIONS, NETWORK, LineDecision, check_healthy
+from .decisions import DECISIONS, NETWORK, LineDecision
 from .distributed import World
 from .envelope import (
     ENVELOPE,
@@ -569,7 +569,6 @@ def _predict_decision(args: argparse.Namespace, trained, dataset):
     check_false_alarm(args.evidence_false_alarm, "--evidence-false-alarm")
     if args.decision == NETWORK:
         return NETWORK_DECISION
-    check_healthy(trained.label_names, str(args.model))
     present, _ = line_evidence(dataset, None, args.evidence_false_alarm, log_to_stderr)
     return LineDecision(present)
 

@@ -17,7 +17,9 @@ A report's classes are called by a decision rule (`DECISIONS`):
   kinds are present (the kinds' lines need not all clear the threshold in one window: the
   weaker defect's may stay below it); a class of no defect kind but healthy (a user's own
   class) is never supported. Healthy needs no lines: the rule only takes fault calls back,
-  it never makes one the network did not rank first or second.
+  it never makes one the network did not rank first or second. A model without a healthy
+  class (trained on a source matched to a rig without healthy recordings: MFPT) has nothing to
+  fall back on: where neither of its first two choices is supported, its top class stands.
 
 Per recording the same rule, with the recording's mean probabilities (the network's
 per-recording verdict) and the recording's line evidence: a family's lines are present in a
@@ -76,30 +78,25 @@ def line_support(present: np.ndarray, model_labels: Sequence[str]) -> np.ndarray
     return support
 
 
-def check_healthy(model_labels: Sequence[str], where: str) -> None:
-    """ValueError naming `where` (a model) where `model_labels` has no healthy class: the
-    ``lines`` decision calls healthy where the lines support no fault."""
-    if HEALTHY not in model_labels:
-        raise ValueError(
-            f"{where}: --decision {LINES} calls {HEALTHY!r} where the lines support no fault, "
-            f"and the model has no such class (classes: {', '.join(model_labels)})"
-        )
-
-
 def lines_decision(
     proba: np.ndarray, present: np.ndarray, model_labels: Sequence[str]
 ) -> np.ndarray:
     """The ``lines`` decision (module docstring) of probabilities `proba` [N, K] (classes
     `model_labels`) with the line evidence `present` [N, len(FAMILIES)]: [N] class indices.
-    Raises ValueError where the model has no healthy class (`check_healthy`)."""
-    check_healthy(model_labels, "the model")
-    healthy = list(model_labels).index(HEALTHY)
-    allowed = line_support(present, model_labels)
-    allowed[:, healthy] = True  # healthy needs no lines
+    A model without a healthy class (a source matched to a rig that has no healthy recordings)
+    has no healthy to fall back on: where neither its top class nor its second choice is
+    supported, its top class stands."""
     order = np.argsort(-np.asarray(proba), axis=1, kind="stable")  # ties: the first, as argmax
     top, second = order[:, 0], order[:, min(1, order.shape[1] - 1)]
+    allowed = line_support(present, model_labels)
+    if HEALTHY in model_labels:
+        healthy = list(model_labels).index(HEALTHY)
+        allowed[:, healthy] = True  # healthy needs no lines
+        fallback = np.full_like(top, healthy)
+    else:  # nothing to fall back on
+        fallback = top
     rows = np.arange(order.shape[0])
-    return np.where(allowed[rows, top], top, np.where(allowed[rows, second], second, healthy))
+    return np.where(allowed[rows, top], top, np.where(allowed[rows, second], second, fallback))
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ from .adaptation import adapt_batch_norm, alignment_objective
 from .checkpoint import ensemble_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .data import WindowDataset, read_metadata
-from .decisions import DECISIONS, NETWORK, RECORDING_SUPPORT, LineDecision, check_healthy
+from .decisions import DECISIONS, NETWORK, RECORDING_SUPPORT, LineDecision
 from .distributed import World
 from .envelope import check_false_alarm
 from .estimators import NeuralClassifier
@@ -851,11 +851,10 @@ def _report(test_set: WindowDataset, proba, trained: NeuralClassifier, groups, d
 
 def _decision(run: TransferRun, test_set: WindowDataset):
     """(the decision of the reports, its record: None for the network's) of `run.config`; the
-    ``lines`` decision reads the line evidence of the test windows, checked before training
-    (a window that cannot resolve the lines, a model without a healthy class)."""
+    ``lines`` decision reads the line evidence of the test windows, before the training (a
+    window that cannot resolve the lines is refused then)."""
     if run.config.decision == NETWORK:
         return NETWORK_DECISION, None
-    check_healthy(run.train_set.label_names, f"the model of --source {run.train_set.path}")
     present, evidence = run.line_evidence(test_set)
     return LineDecision(present), {
         "rule": run.config.decision,

@@ -92,9 +92,11 @@ def test_line_support_is_what_selftrain_keeps():
     ]
 
 
-def test_a_model_without_a_healthy_class_is_refused():
-    with pytest.raises(ValueError, match="the model has no such class"):
-        lines_decision(np.array([[0.6, 0.4]]), np.array([INNER]), ["inner", "outer"])
+def test_a_model_without_a_healthy_class_keeps_its_top_call_where_nothing_is_supported():
+    labels = ["inner", "outer"]  # a source matched to a rig without healthy recordings
+    rows = np.array([[0.6, 0.4]] * 3)
+    present = np.array([INNER, OUTER, NONE])
+    assert lines_decision(rows, present, labels).tolist() == [0, 1, 0]
     with pytest.raises(ValueError, match="unknown decision 'vote'; allowed: network, lines"):
         TransferConfig(decision="vote")
 
