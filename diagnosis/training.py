@@ -24,6 +24,7 @@ a world of one.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -180,17 +181,28 @@ def window_dataset(
     )
 
 
+COUNTED_ON_CPU = 100_000
+"""Windows of at most this many values (channels x points) have `forward_values` counted by one
+forward pass on the CPU (a few MB for the models here, milliseconds), larger ones on the meta
+device (nothing allocated; its first call costs about 1.5 s of set-up, a tenth of a small
+transfer run)."""
+
+
 def forward_values(name: str, model_config: dict, item_shape: tuple[int, int]) -> int:
     """Values the layers of neural model `name` output for one window of `item_shape` (what
-    training keeps for the backward pass), counted on PyTorch's meta device: the model's
-    shapes only, nothing allocated, so even a window too large to train on is counted."""
-    with torch.device("meta"):
-        model = build_model(name, model_config).eval()
+    training keeps for the backward pass), counted by a forward pass of one zero window: on
+    the CPU for a window of up to COUNTED_ON_CPU values, else on PyTorch's meta device (the
+    model's shapes only, nothing allocated, so even a window too large to train on is
+    counted)."""
+    device = "cpu" if math.prod(item_shape) <= COUNTED_ON_CPU else "meta"
+    with torch.device(device):  # seeded: the caller's random state untouched
+        model = build_model(name, model_config, seed=0).eval()
     counted = []
     for module in model.modules():
         if not any(module.children()):
             module.register_forward_hook(lambda _, __, output: counted.append(output.numel()))
-    model(torch.empty((1, *item_shape), device="meta"))
+    with torch.no_grad():
+        model(torch.zeros((1, *item_shape), device=device))
     return sum(counted)
 
 

@@ -638,3 +638,14 @@ def test_distributed_data_parallel_on_two_cpu_processes(train_file, tmp_path):
     # rank 0's weights were saved: they reproduce the validation report
     samples = written["split"]["validation_samples"]
     assert report_on(load_checkpoint(out), train_file, samples) == written["validation"]
+
+
+def test_the_forward_values_counted_on_the_cpu_are_those_of_the_meta_device(monkeypatch):
+    from diagnosis import training
+
+    config = {"in_channels": 2, "n_classes": 4, "input_length": 201}
+    state = torch.random.get_rng_state()
+    on_cpu = training.forward_values("resnet1d", config, (2, 201))
+    assert torch.equal(torch.random.get_rng_state(), state)  # the caller's draws untouched
+    monkeypatch.setattr(training, "COUNTED_ON_CPU", 0)
+    assert training.forward_values("resnet1d", config, (2, 201)) == on_cpu > 2 * 201
