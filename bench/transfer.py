@@ -189,6 +189,7 @@ def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run
         target_labels=k,
         label_recordings=args.label_recordings,
         finetune_source_weight=args.finetune_source_weight,
+        finetune_steps=args.finetune_steps,
         label_seed=args.label_seed if method == "finetune" else None,
         members=args.members,
         evidence_false_alarm=args.evidence_false_alarm,
@@ -299,6 +300,12 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         default=FINETUNE_SOURCE_WEIGHT,
         help="finetune: weight of the source batches (diagnosis transfer)",
+    )
+    add(
+        "--finetune-steps",
+        type=int,
+        default=TransferConfig.finetune_steps,
+        help="finetune and selftrain: Adam steps of the fine-tuning (diagnosis transfer)",
     )
     add(
         "--label-seed",

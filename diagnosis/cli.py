@@ -756,7 +756,7 @@ def _add_transfer(commands) -> None:
         "--finetune-steps",
         type=int,
         default=FINETUNE_STEPS,
-        help=f"finetune: Adam steps (default {FINETUNE_STEPS})",
+        help=f"finetune and selftrain: Adam steps of the fine-tuning (default {FINETUNE_STEPS})",
     )
     parser.add_argument(
         "--finetune-source-weight",
