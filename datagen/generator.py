@@ -48,7 +48,7 @@ from .rigpath import (
     drawn_path,
     drawn_quantile,
     filtered,
-    filtered_part,
+    filtered_with_part,
     path_response,
     snr_for_kurtosis,
     tone_gain,
@@ -307,8 +307,10 @@ def _at_rig(
     if rig.path is not None:
         path = drawn_path(rig.path, *(draws[key] for key in PATH_DRAWS))
         response = path_response(signal, spec.fs, path)
-        tones = filtered_part(signal, tones, response)
-        signal = filtered(signal, response)
+        if rig.line_share is None:  # the tones are not read
+            signal = filtered(signal, response)
+        else:
+            signal, tones = filtered_with_part(signal, tones, response)
         for name in conditions:  # the drawn resonances are not the path
             if name == "n_resonances" or name.startswith("resonance_"):
                 conditions[name] = np.nan

@@ -267,13 +267,15 @@ def filtered(x: np.ndarray, response: np.ndarray) -> np.ndarray:
     return out * (rms(x) / rms(out))
 
 
-def filtered_part(x: np.ndarray, part: np.ndarray, response: np.ndarray) -> np.ndarray:
-    """`part` [C, L], a component of `x` [C, L], through `response` as `filtered` takes `x`
-    (the same scale): the filtered parts of a signal add up to the filtered signal."""
+def filtered_with_part(
+    x: np.ndarray, part: np.ndarray, response: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(`filtered` `x` [C, L], and `part` [C, L], a component of `x`, through `response` at the
+    same scale): the filtered parts of a signal add up to the filtered signal."""
     x = np.asarray(x, dtype=np.float64)
-    return _circular(np.asarray(part, dtype=np.float64), response) * (
-        rms(x) / rms(_circular(x, response))
-    )
+    out = _circular(x, response)
+    scale = rms(x) / rms(out)
+    return out * scale, _circular(np.asarray(part, dtype=np.float64), response) * scale
 
 
 def through_rig(x: np.ndarray, fs: float, path: tuple[np.ndarray, float, float]) -> np.ndarray:
