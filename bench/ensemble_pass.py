@@ -51,16 +51,17 @@ def main() -> None:
         )
         for _ in range(args.steps + WARMUP)
     ]
+    optimizers = [torch.optim.Adam(member.parameters()) for member in members]
+
+    def one_by_one(x, y):
+        for k, (member, optimizer) in enumerate(zip(members, optimizers, strict=True)):
+            loss = torch.nn.functional.cross_entropy(member(x[k]), y[k])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+
     if args.mode == "sequential":
-        optimizers = [torch.optim.Adam(member.parameters()) for member in members]
-
-        def step(x, y):
-            for k, (member, optimizer) in enumerate(zip(members, optimizers, strict=True)):
-                loss = torch.nn.functional.cross_entropy(member(x[k]), y[k])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-
+        step = one_by_one
     else:
         template = copy.deepcopy(stacked[0]).to("meta")
         parameters, buffers = stack_module_state(stacked)
@@ -89,13 +90,8 @@ def main() -> None:
         f"{1e3 * seconds:.1f} ms per step"
     )
     if args.mode == "stacked":
-        optimizers = [torch.optim.Adam(member.parameters()) for member in members]
         for x, y in batches:
-            for k, (member, one) in enumerate(zip(members, optimizers, strict=True)):
-                loss = torch.nn.functional.cross_entropy(member(x[k]), y[k])
-                one.zero_grad(set_to_none=True)
-                loss.backward()
-                one.step()
+            one_by_one(x, y)
         gap = max(
             (parameters[name][k] - dict(member.named_parameters())[name]).abs().max().item()
             for k, member in enumerate(members)
