@@ -321,7 +321,7 @@ def _at_rig(
     if rig.kurtosis is not None:
         target = drawn_quantile(rig.kurtosis, draws["kurtosis_quantile"])
         clean = float(np.mean(kurtosis(signal)))
-        snr_db = snr_for_kurtosis(clean, target, spec.randomize["snr_db"])
+        snr_db = snr_for_kurtosis(clean, target, spec.randomize["kurtosis_snr_db"])
         conditions["kurtosis_target"] = target
     else:
         conditions["kurtosis_quantile"] = np.nan

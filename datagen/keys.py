@@ -211,6 +211,7 @@ KEYS: dict[str, dict[str, Key]] = {
         "kurtosis_quantile": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "kurtosis_quantile"),
         "line_share_quantile": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "line_share_quantile"),
         "snr_db": Key(list, [-10.0, 30.0], "dB", Interval(), "snr_db"),
+        "kurtosis_snr_db": Key(list, [-15.0, 40.0], "dB", Interval()),
         "noise_colour": Key(list, [0.0, 1.0], "1", UNIT_INTERVAL, "noise_colour"),
         "sensor_gain": Key(list, [0.8, 1.25], "1", POSITIVE, "sensor_gain"),
     },
@@ -239,7 +240,7 @@ KEYS: dict[str, dict[str, Key]] = {
     # The rig as its recordings show it (datagen/rigpath.py), written by `datagen generate
     # --match FILE` from the file's signals, without labels: the cepstrum of its spectral
     # envelope at the rate `fs` (empty: the drawn housing resonances of [randomize] instead)
-    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db) and
+    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db, else set within randomize.kurtosis_snr_db) and
     # of its samples' line share (empty: the background's tones as drawn);
     # `enabled = false` (a config's choice) leaves all three unused.
     "rig": {

@@ -50,8 +50,9 @@ and the spread of the impacts, dilute it. For independent zero-mean noise of pow
 a signal of power S and kurtosis k_s, the sum's excess kurtosis is (k_s - 3) (S / (S + N))^2,
 so the kurtosis k drawn needs S / N = q / (1 - q) with q = sqrt((k - 3) / (k_s - 3)); the
 crest factor and the envelope lines fall with it. A sample less impulsive than the drawn
-kurtosis (a healthy one) gets the highest SNR of randomize.snr_db, and every SNR stays
-within that range.
+kurtosis (a healthy one) gets the highest SNR of randomize.kurtosis_snr_db, and every SNR stays
+within that range (a range of its own: the kurtosis of a real rig needs SNRs far below the
+sensor-noise range randomize.snr_db that a set without a rig draws from).
 
 The machine's discrete lines (its shaft harmonics, the supply's and the drive's tones, a gear
 mesh) keep their height over the local floor through the whitening, which removes only the

@@ -140,6 +140,9 @@ def rig_config(**path):
             "simulation.fs=12000.0",
             "simulation.duration=0.5",
             "randomize.resonance_frequency=[1000.0, 4800.0]",
+            # SNRs and impacts of a rig whose tones stand above its bearing's own lines
+            "randomize.kurtosis_snr_db=[10.0, 40.0]",
+            "background.impulses_db=[-20.0, 0.0]",
         ],
     )
     sections["rig"] = {
@@ -236,7 +239,7 @@ def test_the_generator_sets_each_sample_s_snr_from_the_rig_s_kurtosis():
         target = sample.conditions["kurtosis_target"]
         assert 4.0 <= target <= 6.0
         if spec.classes[sample.label] != "healthy":
-            low, high = spec.randomize["snr_db"]
+            low, high = spec.randomize["kurtosis_snr_db"]
             assert low <= sample.conditions["snr_db"] <= high
             reached = kurtosis(sample.signal).mean()
             if low < sample.conditions["snr_db"] < high:
