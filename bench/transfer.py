@@ -9,7 +9,7 @@ every target.
         [--threads 1] [--label-recordings fewest|spread] [--finetune-source-weight W]
         [--label-seed S] [--figures docs/figures | --no-figures] [--set KEY=VALUE ...]
         [--members 3] [--input-option KEY=JSON ...] [--sources DIR]
-        [--evidence-false-alarm 0.01] [--decision network|lines]
+        [--evidence-false-alarm 0.01] [--decision network|lines] [--speed stated|recording]
 
 `--members` (default: `diagnosis transfer`'s, 3) is each run's seed ensemble; the cross-seed
 "ensemble" rows below are made only for runs of one member (an ensemble of ensembles is
@@ -89,6 +89,7 @@ from diagnosis.envelope import ENVELOPE, envelope_model
 from diagnosis.groups import GroupTable, read_groups, recording_groups
 from diagnosis.importers import manifest_table
 from diagnosis.metrics import DEFAULT_BANDS, HEALTHY, dataset_report
+from diagnosis.speeds import SPEED_MODES
 from diagnosis.training import resolve_windows, window_text
 from diagnosis.transfer import (
     FINETUNE_SOURCE_WEIGHT,
@@ -194,6 +195,7 @@ def transfer_run(args, target: Target, method, source, out, seed, k=None) -> Run
         members=args.members,
         evidence_false_alarm=args.evidence_false_alarm,
         decision=args.decision,
+        speed=args.speed,
     )
     start = time.perf_counter()
     metrics = transfer(source, target.real, out, config, groups=target.groups)
@@ -364,6 +366,12 @@ def _parser() -> argparse.ArgumentParser:
         default=TransferConfig.decision,
         help="diagnosis transfer --decision; lines: each trained method's rows under both "
         "decisions, from the same runs",
+    )
+    add(
+        "--speed",
+        choices=SPEED_MODES,
+        default=TransferConfig.speed,
+        help="diagnosis transfer --speed: the target windows' shaft speed",
     )
     add("--seeds", default="0", help="comma-separated seeds of the simulated sets and training")
     add("--threads", type=int, default=1)

@@ -35,6 +35,7 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,6 +122,20 @@ def refine_speed(
     ValueError
         A speed, search or window that cannot hold two harmonics below fs / 2.
     """
+    height, step, candidates, orders = _comb(x, fs, nominal_rpm, search, harmonics)
+    bins = np.rint(np.outer(candidates, orders) / step).astype(np.int64)
+    score = np.clip(height[bins], -HEIGHT_CLIP, HEIGHT_CLIP).mean(axis=1)
+    tied = np.flatnonzero(score == score.max())  # clipped lines can tie over a plateau
+    best = int(tied[tied.size // 2])
+    found = bool(score[best] >= SHAFT_LINE_MIN)
+    rpm = 60 * candidates[best] if found else float(nominal_rpm)
+    return SpeedEstimate(float(rpm), float(score[best]), found)
+
+
+def _comb(x, fs: float, nominal_rpm: float, search: float, harmonics: int):
+    """`refine_speed`'s comb: the log10 height over the floor of the spectrum of `x` [..., W]
+    (channels summed), its bin width (Hz), the candidate shaft frequencies (Hz) and the
+    harmonics scored (1, 2, ...); the checks of `refine_speed`."""
     if not nominal_rpm > 0:
         raise ValueError(f"nominal speed must be > 0 rpm, got {nominal_rpm!r}")
     if not 0 < search < 0.5:
@@ -146,14 +161,72 @@ def refine_speed(
     step = fs / padded
     height = log_spectrum - block_median_floor(log_spectrum, max(3, int(FLOOR_WIDTH_HZ / step)))
     candidates = nominal_rpm / 60 * np.linspace(1 - search, 1 + search, SPEED_GRID)
-    orders = np.arange(1, usable + 1)
-    bins = np.rint(np.outer(candidates, orders) / step).astype(np.int64)
-    score = np.clip(height[bins], -HEIGHT_CLIP, HEIGHT_CLIP).mean(axis=1)
-    tied = np.flatnonzero(score == score.max())  # clipped lines can tie over a plateau
-    best = int(tied[tied.size // 2])
-    found = bool(score[best] >= SHAFT_LINE_MIN)
-    rpm = 60 * candidates[best] if found else float(nominal_rpm)
-    return SpeedEstimate(float(rpm), float(score[best]), found)
+    return height, step, candidates, np.arange(1, usable + 1)
+
+
+COINCIDENT_MULTIPLES = range(2, 7)
+"""The multiples m of a candidate shaft frequency f that `recording_speed` tests as a fault
+line: o f' = m f for a fault order o of the bearing and a speed f' in the search range."""
+
+
+def recording_speed(
+    x: np.ndarray,
+    fs: float,
+    nominal_rpm: float,
+    fault_orders: Sequence[float],
+    search: float = SPEED_SEARCH,
+    harmonics: int = SPEED_HARMONICS,
+) -> tuple[SpeedEstimate, str | None]:
+    """The shaft speed of a whole recording `x` [..., W] (channels summed; its samples joined
+    end to end: 4-10 s give 0.1-0.25 Hz), `refine_speed`'s comb with a test for a fault
+    family's coincidence.
+
+    A fault family at order o of a speed f' puts lines at o f', 2 o f', ...: where o f' = m f
+    for a candidate f and an integer m (a 6203's BPFO 3.05 x 25 Hz = 3 x 25.4 Hz, BPFI 4.95
+    x 25 Hz = 5 x 24.8 Hz), every m-th harmonic of f is a fault line, and a rig whose shaft
+    lines are weak (Paderborn) gives its comb to the false f. The winning f is therefore
+    scored again without its harmonics that are multiples of m, for every o in
+    `fault_orders` and m in COINCIDENT_MULTIPLES with f' = m f / o in the search range and
+    at least one resolution cell from f; where that leaves less than SHAFT_LINE_MIN, the comb
+    is the fault's, and the nominal speed is returned (``found`` False).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        The recording, [W] or [C, W] (any unit).
+    fs : float
+        Sampling rate, Hz.
+    nominal_rpm : float
+        The stated speed, rev/min (> 0).
+    fault_orders : sequence of float
+        The bearing's fault line orders (BPFO, BPFI, 2 x BSF), multiples of the shaft speed.
+    search, harmonics
+        As `refine_speed`.
+
+    Returns
+    -------
+    (SpeedEstimate, str or None)
+        The estimate, and where a coincidence rejected the comb, which one (e.g. "3 x 1530.8
+        rpm = order 3.05 at 1505.6 rpm"), else None.
+    """
+    estimate = refine_speed(x, fs, nominal_rpm, search, harmonics)
+    if not estimate.found:
+        return estimate, None
+    height, step, _, harmonic = _comb(x, fs, nominal_rpm, search, harmonics)
+    shaft = estimate.rpm / 60
+    resolution = SPEED_PADDING * step  # one cell of the unpadded spectrum
+    lines = np.rint(harmonic * shaft / step).astype(np.int64)
+    low, high = nominal_rpm / 60 * (1 - search), nominal_rpm / 60 * (1 + search)
+    for order in fault_orders:
+        for m in COINCIDENT_MULTIPLES:
+            other = m * shaft / order
+            if not low <= other <= high or abs(other - shaft) < resolution:
+                continue
+            kept = lines[harmonic % m != 0]
+            if np.clip(height[kept], -HEIGHT_CLIP, HEIGHT_CLIP).mean() < SHAFT_LINE_MIN:
+                reason = f"{m} x {estimate.rpm:.1f} rpm = order {order:.3f} at {60 * other:.1f} rpm"
+                return SpeedEstimate(float(nominal_rpm), estimate.score, False), reason
+    return estimate, None
 
 
 def edge_tapered(x: np.ndarray) -> np.ndarray:

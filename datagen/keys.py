@@ -240,8 +240,9 @@ KEYS: dict[str, dict[str, Key]] = {
     # The rig as its recordings show it (datagen/rigpath.py), written by `datagen generate
     # --match FILE` from the file's signals, without labels: the cepstrum of its spectral
     # envelope at the rate `fs` (empty: the drawn housing resonances of [randomize] instead)
-    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db, else set within randomize.kurtosis_snr_db) and
-    # of its samples' line share (empty: the background's tones as drawn);
+    # and quantiles of its windows' kurtosis (empty: the SNR drawn from randomize.snr_db;
+    # else each sample's set within randomize.kurtosis_snr_db) and of its samples' line share
+    # (empty: the background's tones as drawn);
     # `enabled = false` (a config's choice) leaves all three unused.
     "rig": {
         "enabled": Key(bool, True),

@@ -91,6 +91,7 @@ from .reports import (
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
 from .selftrain import line_evidence
+from .speeds import SPEED_MODES
 from .threads import set_threads
 from .training import (
     CURVE_FILE,
@@ -785,6 +786,13 @@ def _add_transfer(commands) -> None:
         default=TransferConfig.members,
         help="models trained and adapted at seeds --seed, --seed + 1, ..., averaged into one "
         f"(a seed ensemble; default {TransferConfig.members})",
+    )
+    parser.add_argument(
+        "--speed",
+        choices=SPEED_MODES,
+        default=TransferConfig.speed,
+        help="the target windows' shaft speed: stated (the file's rpm) or recording (each "
+        f"recording's, estimated once from its whole length; default {TransferConfig.speed})",
     )
     _other_bearing_option(parser)
     _training_options(parser)

@@ -107,7 +107,9 @@ def offset_windows(
     window is of its sample's class). Only the labelled windows' samples are read."""
     input_config = {**target_set.input_config, "hop": max(1, target_set.window // FINETUNE_OFFSETS)}
     samples = np.unique(target_set.samples[labelled])
-    shifted = WindowDataset(target_set.path, samples=samples, **input_config)
+    shifted = WindowDataset(
+        target_set.path, samples=samples, meta=target_set.metadata, **input_config
+    )
     return ConcatDataset(
         [
             Relabelled(target_set, labelled, to_model[target_set.labels[labelled]]),

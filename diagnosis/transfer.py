@@ -95,6 +95,7 @@ from .plots import plot_confusion, plot_embedding
 from .reports import is_scored, refuse_unlabelled_groups, share_text, window_report, write_json
 from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
+from .speeds import SPEED_MODES, recording_speeds
 from .training import (
     METRICS_FILE,
     check_memory,
@@ -180,6 +181,12 @@ class TransferConfig:
         probabilities and the lines present in more than half its windows: lines that repeat
         through a recording, not one window's chance crossing). Any method; the windows must
         resolve the fault lines (about 10 revolutions).
+    speed : str
+        The target windows' shaft speed (`diagnosis.speeds.SPEED_MODES`): ``stated`` (default:
+        the file's condition ``rpm``) or ``recording`` (each recording's, estimated once from
+        its whole length, `diagnosis.speeds.recording_speeds`; the stated speed where no shaft
+        comb is found, with a warning); it places the order input's bins and centres the line
+        evidence's speed search.
 
     Raises
     ------
@@ -211,6 +218,7 @@ class TransferConfig:
     members: int = 3
     evidence_false_alarm: float = EVIDENCE_FALSE_ALARM
     decision: str = NETWORK
+    speed: str = "stated"
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:
@@ -238,6 +246,8 @@ class TransferConfig:
             raise ValueError(f"members must be >= 1, got {self.members}")
         if self.decision not in DECISIONS:
             raise ValueError(f"unknown decision {self.decision!r}; allowed: {', '.join(DECISIONS)}")
+        if self.speed not in SPEED_MODES:
+            raise ValueError(f"unknown speed {self.speed!r}; allowed: {', '.join(SPEED_MODES)}")
         if self.label_recordings not in LABEL_RECORDINGS:
             raise ValueError(
                 f"label_recordings {self.label_recordings!r} is not one of "
@@ -650,6 +660,8 @@ def transfer(
     _check_inputs(source, target, out)
     method = config.transfer_method
     source_meta, target_meta = read_metadata(source), read_metadata(target)
+    if config.speed == "recording":
+        target_meta = recording_speeds(target, target_meta, log)
     target_groups = None if groups is None else recording_groups(groups, target, target_meta)
     channels = _common_channels(source_meta, target_meta, target, config.training)
     given = replace(config.training, channels=channels)
@@ -772,6 +784,8 @@ def transfer(
         "protocol": method.protocol,
         "target": data_fingerprint(target, target_meta),
     }
+    if config.speed != TransferConfig.speed:
+        record["speed"] = config.speed
     other = {}  # the network's decision beside another's: both of the same models
     if decision is not NETWORK_DECISION:
         record["decision"] = decision_record

@@ -82,8 +82,6 @@ def simulated(path, classes, samples, seed, *overrides):
         "randomize.rpm=[1500, 1800]",
         "randomize.resonance_frequency=[2000, 5000]",
         "background.enabled=true",
-        # impacts below the other components: faults that a textbook analysis must find
-        "background.impulses_db=[-20.0, 0.0]",
         "dataset.classes=" + json.dumps(classes),
         *overrides,
     ]

@@ -11,6 +11,7 @@ from datagen.frontend import (
     kurtogram_band,
     kurtogram_bands,
     prewhiten,
+    recording_speed,
     refine_speed,
     ses_orders,
     spectral_kurtosis,
@@ -122,6 +123,32 @@ def test_no_shaft_comb_in_gaussian_noise_gives_the_nominal_speed():
     assert not any(estimate.found for estimate in estimates)
     assert {estimate.rpm for estimate in estimates} == {1750.0}
     assert max(estimate.score for estimate in estimates) < SHAFT_LINE_MIN
+
+
+def lines(frequencies, amplitudes, seconds=4.0, seed=0):
+    """Sinusoids at `frequencies` (Hz) with `amplitudes` in unit Gaussian noise at FS."""
+    t = np.arange(int(FS * seconds)) / FS
+    rng = np.random.default_rng(seed)
+    pairs = zip(frequencies, amplitudes, strict=True)
+    tones = sum(a * np.sin(2 * np.pi * f * t + rng.uniform(0, 6.3)) for f, a in pairs)
+    return tones + rng.standard_normal(t.size)
+
+
+def test_a_recording_s_speed_rejects_a_fault_family_that_mimics_a_shaft_comb():
+    # a 6203's outer-race family at 1500 rpm (BPFO 3.053 x 25 Hz = 76.3 Hz, 20 harmonics),
+    # with no shaft lines: every third harmonic of 25.44 Hz is one of its lines
+    bpfo = 3.053
+    fault = lines(bpfo * 25.0 * np.arange(1, 21), np.full(20, 0.5))
+    assert refine_speed(fault, FS, 1500.0).found  # the plain comb takes the false speed
+    estimate, reason = recording_speed(fault, FS, 1500.0, [bpfo, 4.947, 4.0])
+    assert not estimate.found and estimate.rpm == 1500.0
+    assert reason.startswith("3 x ") and "order 3.053" in reason
+    # a shaft comb at 1488 rpm under the same family: its other harmonics carry it
+    shaft = 1488.0 / 60
+    both = fault + lines(shaft * np.arange(1, 41), np.full(40, 0.5), seed=1)
+    estimate, reason = recording_speed(both, FS, 1500.0, [bpfo, 4.947, 4.0])
+    assert reason is None and estimate.found
+    assert estimate.rpm == pytest.approx(1488.0, abs=0.5)
 
 
 def test_the_speed_search_refuses_what_cannot_hold_two_harmonics():

@@ -140,9 +140,8 @@ def rig_config(**path):
             "simulation.fs=12000.0",
             "simulation.duration=0.5",
             "randomize.resonance_frequency=[1000.0, 4800.0]",
-            # SNRs and impacts of a rig whose tones stand above its bearing's own lines
+            # SNRs of a rig whose tones stand above its bearing's own lines
             "randomize.kurtosis_snr_db=[10.0, 40.0]",
-            "background.impulses_db=[-20.0, 0.0]",
         ],
     )
     sections["rig"] = {
