@@ -91,7 +91,7 @@ from .reports import (
 from .representations import REPRESENTATIONS, OrderSpectrum
 from .resampling import missing_band
 from .selftrain import line_evidence
-from .speeds import SPEED_MODES
+from .speeds import SPEED_MODES, recording_speeds
 from .threads import set_threads
 from .training import (
     CURVE_FILE,
@@ -506,6 +506,17 @@ def _add_predict(commands) -> None:
     parser.set_defaults(run=_predict)
 
 
+def _speed_option(parser: argparse.ArgumentParser, whose: str) -> None:
+    """--speed (transfer, envelope): `whose` shaft speed it sets, e.g. "the target windows'"."""
+    parser.add_argument(
+        "--speed",
+        choices=SPEED_MODES,
+        default=SPEED_MODES[0],
+        help=f"{whose} shaft speed: stated (the file's rpm; the default) or recording (each "
+        "recording's, estimated once from its whole length)",
+    )
+
+
 def _decision_options(parser: argparse.ArgumentParser, default: str) -> None:
     """--decision and --evidence-false-alarm (predict, transfer)."""
     parser.add_argument(
@@ -787,13 +798,7 @@ def _add_transfer(commands) -> None:
         help="models trained and adapted at seeds --seed, --seed + 1, ..., averaged into one "
         f"(a seed ensemble; default {TransferConfig.members})",
     )
-    parser.add_argument(
-        "--speed",
-        choices=SPEED_MODES,
-        default=TransferConfig.speed,
-        help="the target windows' shaft speed: stated (the file's rpm) or recording (each "
-        f"recording's, estimated once from its whole length; default {TransferConfig.speed})",
-    )
+    _speed_option(parser, "the target windows'")
     _other_bearing_option(parser)
     _training_options(parser)
     parser.set_defaults(run=_transfer)
@@ -884,6 +889,7 @@ def _add_envelope(commands) -> None:
         help="half-width of the shaft-speed search, a fraction of the stated speed (default "
         f"{SPEED_SEARCH:g}; 0: every window at its stated speed)",
     )
+    _speed_option(parser, "the windows' (the centre of their search)")
     parser.add_argument(
         "--bands", type=int, default=DEFAULT_BANDS, help="bands per condition in by_condition"
     )
@@ -933,7 +939,10 @@ def _envelope(args: argparse.Namespace) -> int:
                 model = model.with_background(model.dataset(args.background, samples=used))
                 if same:
                     scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
-            dataset = model.dataset(args.data, samples=scored)
+            meta = read_metadata(args.data)
+            if args.speed == "recording":
+                meta = recording_speeds(args.data, meta, log_to_stderr)
+            dataset = model.dataset(args.data, samples=scored, meta=meta)
             proba = model.predict_proba(dataset)
             report = window_report(dataset, proba, model.label_names, args.bands, groups)
         metrics = {
@@ -945,6 +954,8 @@ def _envelope(args: argparse.Namespace) -> int:
             "test": {"samples": np.unique(dataset.samples).tolist(), "windows": len(dataset)},
             "report": report,
         }
+        if args.speed != SPEED_MODES[0]:
+            metrics["speed"] = args.speed
         write_json(folder / METRICS_FILE, metrics)
         if is_scored(report):
             plot_confusion(report, folder / CONFUSION_FILE, title=f"{ENVELOPE} on {args.data.name}")

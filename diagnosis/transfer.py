@@ -218,7 +218,7 @@ class TransferConfig:
     members: int = 3
     evidence_false_alarm: float = EVIDENCE_FALSE_ALARM
     decision: str = NETWORK
-    speed: str = "stated"
+    speed: str = SPEED_MODES[0]
 
     def __post_init__(self):
         if self.method not in TRANSFER_METHODS:

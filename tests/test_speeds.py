@@ -3,12 +3,14 @@ the stated speed comes back to a tenth of a hertz and reaches every window of it
 a recording without one keeps the stated speed with a warning, and the windows' order input
 follows the estimate."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from datagen.geometry import bearing
+from diagnosis.cli import main
 from diagnosis.data import WindowDataset, read_metadata
 from diagnosis.importers import Recording, write_recordings
 from diagnosis.speeds import recording_speeds
@@ -25,13 +27,19 @@ def shaft_machine(rng, rpm: float, seconds: float = 4.0) -> np.ndarray:
     return rng.standard_normal(t.size) + 0.3 * np.cos(2 * np.pi * k * rpm / 60 * t + phases).sum(0)
 
 
-def test_each_recording_gets_its_own_speed_and_a_comb_less_one_keeps_the_stated(tmp_path):
+def two_recordings(path):
+    """A file of a 6205: recording 1 with a shaft comb 1 % below its stated 1750 rpm, recording
+    2 without one; 4 s each."""
     rng = np.random.default_rng(3)
     recordings = [
-        Recording(shaft_machine(rng, 1733.0), FS, "healthy", 1750.0, 1),  # 1 % slower
+        Recording(shaft_machine(rng, 1733.0), FS, "healthy", 1750.0, 1),
         Recording(rng.standard_normal(int(4 * FS)), FS, "inner", 1750.0, 2),
     ]
-    path = write_recordings(tmp_path / "real.h5", recordings, bearing=bearing("6205"), source="t")
+    return write_recordings(path, recordings, bearing=bearing("6205"), source="t")
+
+
+def test_each_recording_gets_its_own_speed_and_a_comb_less_one_keeps_the_stated(tmp_path):
+    path = two_recordings(tmp_path / "real.h5")
     stated = read_metadata(path)
     lines = []
     meta = recording_speeds(path, stated, lines.append)
@@ -64,3 +72,15 @@ def test_the_speed_option_is_checked_and_needs_a_stated_speed(tmp_path):
     speedless = replace(meta, conditions={"recording": meta.conditions["recording"]})
     with pytest.raises(ValueError, match=r"real\.h5: --speed recording needs the condition 'rpm'"):
         recording_speeds(path, speedless)
+
+
+def test_the_envelope_command_reads_the_recordings_speeds(tmp_path, capsys):
+    path = two_recordings(tmp_path / "real.h5")
+    out = tmp_path / "run"
+    assert main(["envelope", "--data", str(path), "--out", str(out), "--speed", "recording"]) == 0
+    assert "real.h5: shaft speed per recording from its whole length: 1 estimated, -0.9" in (
+        capsys.readouterr().err
+    )
+    assert json.loads((out / "metrics.json").read_text())["speed"] == "recording"
+    assert main(["envelope", "--data", str(path), "--out", str(tmp_path / "stated")]) == 0
+    assert "speed" not in json.loads((tmp_path / "stated" / "metrics.json").read_text())
