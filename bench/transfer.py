@@ -10,6 +10,7 @@ every target.
         [--label-seed S] [--figures docs/figures | --no-figures] [--set KEY=VALUE ...]
         [--members 3] [--input-option KEY=JSON ...] [--sources DIR]
         [--evidence-false-alarm 0.01] [--decision network|lines] [--speed stated|recording]
+        [--sample-seconds S]
 
 `--members` (default: `diagnosis transfer`'s, 3) is each run's seed ensemble; the cross-seed
 "ensemble" rows below are made only for runs of one member (an ensemble of ensembles is
@@ -379,6 +380,12 @@ def _parser() -> argparse.ArgumentParser:
     add("--no-figures", action="store_true")
     add("--set", action="append", default=[], dest="overrides", help="generator override")
     add(
+        "--sample-seconds",
+        type=float,
+        help="the real samples' length, s (diagnosis import --length; default: the importers' "
+        "1 s); for windows longer than 1 s, with --set simulation.duration=S",
+    )
+    add(
         "--healthy-baseline",
         action="store_true",
         help="healthy-baseline mode: generate each source with --background REAL.h5 (the "
@@ -434,7 +441,11 @@ def _targets(args, work: Path, grades: GroupTable | None) -> list[Target]:
         if source is None:
             continue
         real = work / f"{prefix}.h5"
-        run([tool("diagnosis"), "import", importer, source, "--out", real, "--overwrite"])
+        length = [] if args.sample_seconds is None else ["--length", str(args.sample_seconds)]
+        if length:  # seconds -> points at the rig's rate, read from a first import
+            run([tool("diagnosis"), "import", importer, source, "--out", real, "--overwrite"])
+            length[1] = str(round(args.sample_seconds * read_metadata(real).fs))
+        run([tool("diagnosis"), "import", importer, source, "--out", real, "--overwrite", *length])
         if groups is not None:
             recording_groups(groups, real)  # an unknown recording stops here, not mid-run
         _, windows = resolve_windows(training_config(args, 0), real)
