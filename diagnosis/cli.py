@@ -62,7 +62,9 @@ from .decisions import DECISIONS, NETWORK, LineDecision
 from .distributed import World
 from .envelope import (
     ENVELOPE,
+    ENVELOPE_WINDOW,
     HARMONICS,
+    RIG_LINES,
     SPEED_SEARCH,
     EnvelopeClassifier,
     check_false_alarm,
@@ -872,10 +874,21 @@ def _add_envelope(commands) -> None:
         "half of them where it is --data)",
     )
     parser.add_argument(
-        "--window", default=DEFAULTS["window"], help=f"as in train (default {DEFAULTS['window']})"
+        "--window",
+        default=ENVELOPE_WINDOW,
+        help=f"as in train (default {ENVELOPE_WINDOW}: lines resolved from the shaft harmonics "
+        "and the rig's comb; docs/diagnosis.md)",
     )
     parser.add_argument("--hop", help="between window starts (default: the window)")
     parser.add_argument("--channels", type=_names, help="comma-separated channel names")
+    parser.add_argument(
+        "--rig-lines",
+        choices=RIG_LINES,
+        default=RIG_LINES[0],
+        help="drop (the default): clear the fault lines of the rig's own combs, the lines most "
+        "of --data's recordings show at an order no fault family explains (read without "
+        "labels); keep: search every fault line",
+    )
     parser.add_argument(
         "--harmonics",
         type=int,
@@ -916,6 +929,7 @@ def _envelope(args: argparse.Namespace) -> int:
                 "hop": args.hop,
                 "false_alarm": args.false_alarm,
                 "speed_search": args.speed_search,
+                "rig_lines": args.rig_lines,
             }
             model = envelope_model(
                 args.data,
@@ -931,6 +945,11 @@ def _envelope(args: argparse.Namespace) -> int:
                     "background": None if args.background is None else args.background.name,
                 },
             )
+            meta = read_metadata(args.data)
+            if args.speed == "recording":
+                meta = recording_speeds(args.data, meta, log_to_stderr)
+            if args.rig_lines == "drop":
+                model = model.without_rig_lines(model.dataset(args.data, meta=meta))
             scored = None
             if args.background is not None:
                 used, same = healthy_background(
@@ -939,9 +958,6 @@ def _envelope(args: argparse.Namespace) -> int:
                 model = model.with_background(model.dataset(args.background, samples=used))
                 if same:
                     scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
-            meta = read_metadata(args.data)
-            if args.speed == "recording":
-                meta = recording_speeds(args.data, meta, log_to_stderr)
             dataset = model.dataset(args.data, samples=scored, meta=meta)
             proba = model.predict_proba(dataset)
             report = window_report(dataset, proba, model.label_names, args.bands, groups)
@@ -951,6 +967,7 @@ def _envelope(args: argparse.Namespace) -> int:
             "false_alarm": args.false_alarm,
             "threshold": model.config["threshold"],
             "thresholds": model.model,
+            "rig_lines": model.config.get("rig_lines"),
             "test": {"samples": np.unique(dataset.samples).tolist(), "windows": len(dataset)},
             "report": report,
         }

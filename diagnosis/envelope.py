@@ -15,7 +15,11 @@ sidebands); k = 1 .. harmonics. Each line is searched within +/- (0.5 / R + slip
 half the resolution and the rolling elements' slip (1-2 %, Randall & Antoni 2011, sec. 2.2),
 which also covers the speed estimate's error (under 0.5 %, tests/test_frontend.py). A line
 whose search interval overlaps one of another family or a shaft harmonic's (+/- 1 / R) is
-excluded for both: its height cannot say which fault it is.
+excluded for both: its height cannot say which fault it is. The rig's own combs (a drive's,
+a supply's: lines most recordings of the file show at an order no fault family explains,
+`persistent_lines`, `rig_combs`) are cleared from the lines the same way
+(`EnvelopeClassifier.without_rig_lines`, `diagnosis envelope --rig-lines drop`), read from
+the unlabelled recordings.
 
 Statistic of a family: T = sum over its lines of ln 2 x h_max^2, h_max the largest height
 within the line's interval (the largest over the channels). Under Gaussian noise each term is
@@ -109,6 +113,26 @@ MIN_FALSE_ALARM = 1e-12
 one minus a sum of its law's bins, is exact to about 1e-14 (its floor in double precision),
 and the probability is split over up to 3 families x the channels."""
 THRESHOLD_METHODS = ("analytic", "empirical", "scaled")
+ENVELOPE_WINDOW = "1s"
+"""The default window of `diagnosis envelope`, the textbook's (Smith & Randall 2015): 25-30
+revolutions at 1500-1800 rpm, an order resolution of 0.03-0.04, which separates the fault lines
+from the shaft harmonics and a drive's comb at 2.1 orders from the shaft's 2x (chosen by the
+development-set rule over 10 and 20 revolutions: docs/experiments.md, 2026-12-27)."""
+RIG_LINES = ("drop", "keep")
+"""`diagnosis envelope --rig-lines`: clear the fault lines of the rig's own combs
+(`EnvelopeClassifier.without_rig_lines`), or search them all."""
+RIG_LEVEL = 2.5
+"""A recording shows a line at an order where the median over its windows of the height
+there exceeds this (units of the local floor): a bin of the noise model exceeds it with
+probability exp(-RIG_LEVEL^2 ln 2 / TAIL_SCALE) = 2 %, the median of several windows far
+more rarely."""
+RIG_SHARE = 0.5
+"""A line is the rig's own where at least this share of the file's recordings show it."""
+COMB_HARMONICS = 3
+"""Fewest harmonics of a rig comb present (and at least half of those below the top order)."""
+SIDEBAND_ORDERS = 0.5
+"""Largest offset of a rig comb's sidebands from its harmonics, orders; a comb's fundamental
+lies above it."""
 NOT_TRAINED = f"{ENVELOPE}: no weights to train; diagnosis envelope sets its thresholds"
 
 
@@ -150,7 +174,7 @@ def fault_lines(
     lines = []
     for family in FAMILIES:
         for name, order in wanted[family]:
-            tolerance = 0.5 * resolution + slip * order
+            tolerance = _tolerance(order, revolutions, slip)
             lines.append((family, name, order, order - tolerance, order + tolerance))
     guard = SHAFT_GUARD * resolution
     top = max(line[-1] for line in lines)
@@ -164,12 +188,11 @@ def fault_lines(
             if a < high and b > low:
                 segments = _subtract(segments, a, b)
                 near.append(other)
-        width = sum(b - a for a, b in segments)
-        if width < resolution / BINS_PER_RESOLUTION:
+        line = _line(name, order, segments, revolutions)
+        if line is None:
             excluded.append({"family": family, "name": name, "order": order, "near": near})
-            continue
-        cells = max(1.0, width * revolutions)
-        kept[family].append({"name": name, "order": order, "segments": segments, "cells": cells})
+        else:
+            kept[family].append(line)
     empty = [family for family in FAMILIES if not kept[family]]
     if empty:
         raise ValueError(
@@ -178,6 +201,135 @@ def fault_lines(
             "others' and the shaft harmonics'; use a longer window (e.g. 10rev)"
         )
     return kept, excluded
+
+
+def _tolerance(order: float, revolutions: float, slip: float) -> float:
+    """Half-width of a line's search interval, orders: half the resolution plus the slip."""
+    return 0.5 / revolutions + slip * order
+
+
+def _line(name: str, order: float, segments: list[list[float]], revolutions: float) -> dict | None:
+    """A line searched in `segments` with its resolution cells, or None where they are
+    narrower than a bin."""
+    width = sum(b - a for a, b in segments)
+    if width < 1.0 / revolutions / BINS_PER_RESOLUTION:
+        return None
+    cells = max(1.0, width * revolutions)
+    return {"name": name, "order": order, "segments": segments, "cells": cells}
+
+
+def persistent_lines(
+    heights: np.ndarray, recordings: np.ndarray, order_axis: np.ndarray
+) -> np.ndarray:
+    """The orders of the lines that at least RIG_SHARE of the recordings show: `heights`
+    [M, n_bins] the windows' `floor_heights` (largest over the channels) at `order_axis`,
+    `recordings` [M] their recording ids; a recording shows a line where the median over its
+    windows exceeds RIG_LEVEL. One order per run of adjacent bins, that of the largest mean
+    height over the recordings. No label is read."""
+    ids = np.unique(recordings)
+    medians = np.array([np.median(heights[recordings == value], axis=0) for value in ids])
+    (bins,) = np.nonzero((medians > RIG_LEVEL).mean(axis=0) >= RIG_SHARE)
+    if not bins.size:
+        return np.empty(0)
+    level = medians.mean(axis=0)
+    runs = np.split(bins, np.nonzero(np.diff(bins) > 1)[0] + 1)
+    return np.array([order_axis[run[np.argmax(level[run])]] for run in runs])
+
+
+def rig_combs(
+    peaks: np.ndarray,
+    line_orders: list[float],
+    revolutions: float,
+    top: float,
+    slip: float = SLIP,
+) -> list[dict]:
+    """The rig's own combs among the `persistent_lines` `peaks` (orders), read without labels:
+    a fundamental f0 is a peak above SIDEBAND_ORDERS, outside the search interval of every
+    fault line (`line_orders`: the orders of all the lines of `fault_lines`, kept and
+    excluded, so that a fault's own harmonics, persistent where half the recordings carry
+    it, are never the rig's) and more than half a resolution cell off a shaft harmonic (the
+    shaft's comb, whose lines are never searched), with at least
+    COMB_HARMONICS, and half, of its harmonics k f0 below `top` among the peaks (within
+    1 / R + slip f0, R = `revolutions`); f0 refined by least squares over them. Its sidebands:
+    offsets from the harmonics, from there to SIDEBAND_ORDERS, that recur at COMB_HARMONICS
+    harmonics or more (a modulation of the comb). A peak near a multiple of a comb already
+    found belongs to it. Returns [{"fundamental", "sidebands", "harmonics" (the k present),
+    "of" (the k below `top`)}]."""
+    resolution = 1.0 / revolutions
+    combs = []
+    for f0 in np.sort(peaks):
+        near = resolution + slip * f0
+        if (
+            f0 <= SIDEBAND_ORDERS
+            or abs(f0 - round(f0)) <= 0.5 * resolution
+            or any(abs(f0 - order) <= _tolerance(order, revolutions, slip) for order in line_orders)
+            or any(
+                abs(f0 - round(f0 / comb["fundamental"]) * comb["fundamental"]) <= near
+                for comb in combs
+            )
+        ):
+            continue
+        below = np.arange(1, math.floor(top / f0) + 1)
+        distance = np.abs(peaks[None, :] - below[:, None] * f0)
+        present = below[distance.min(axis=1) <= near]
+        if present.size < max(COMB_HARMONICS, below.size / 2):
+            continue
+        matched = peaks[distance[present - 1].argmin(axis=1)]
+        fundamental = float(matched @ present / (present @ present))
+        harmonic = np.round(peaks / fundamental)
+        offsets = np.abs(peaks - harmonic * fundamental)
+        side = (harmonic >= 1) & (offsets > near) & (offsets <= SIDEBAND_ORDERS)
+        sidebands = []
+        for offset in np.sort(offsets[side]):
+            recurring = np.unique(harmonic[side & (np.abs(offsets - offset) <= resolution)])
+            if recurring.size >= COMB_HARMONICS and all(
+                abs(offset - known) > resolution for known in sidebands
+            ):
+                sidebands.append(float(offset))
+        combs.append(
+            {
+                "fundamental": fundamental,
+                "sidebands": sidebands,
+                "harmonics": present.tolist(),
+                "of": int(below.size),
+            }
+        )
+    return combs
+
+
+def without_combs(
+    lines: dict[str, list[dict]], combs: list[dict], revolutions: float, top: float
+) -> tuple[dict[str, list[dict]], list[str], list[str]]:
+    """(`lines` of `fault_lines` less +/- SHAFT_GUARD / R around every harmonic of the
+    `combs` below `top` and its sidebands, cells recomputed; the names of the lines dropped
+    whole; the families left as they were because none of their lines would be left, a
+    family that cannot be told from the rig's comb at this resolution)."""
+    guard = SHAFT_GUARD / revolutions
+    rig = [
+        k * comb["fundamental"] + offset
+        for comb in combs
+        for k in range(1, math.floor(top / comb["fundamental"]) + 2)
+        for offset in (0.0, *comb["sidebands"], *(-side for side in comb["sidebands"]))
+    ]
+    kept, dropped, whole = {}, [], []
+    for family, group in lines.items():
+        cleared = []
+        for line in group:
+            segments = line["segments"]
+            for order in rig:
+                segments = _subtract(segments, order - guard, order + guard)
+            left = _line(line["name"], line["order"], segments, revolutions)
+            if left is None:
+                dropped.append(line["name"])
+            else:
+                cleared.append(left)
+        if cleared:
+            kept[family] = cleared
+        else:
+            kept[family] = group
+            whole.append(family)
+            dropped = [name for name in dropped if name not in {line["name"] for line in group}]
+    return kept, dropped, whole
 
 
 def null_survival(cells, grid: np.ndarray) -> np.ndarray:
@@ -392,6 +544,47 @@ class EnvelopeClassifier(Classifier):
                 f"recordings {_recordings_text(dataset, stated)}"
             )
         return heights, result
+
+    def without_rig_lines(self, dataset: WindowDataset) -> EnvelopeClassifier:
+        """This model with its lines cleared of the rig's own combs (`persistent_lines`,
+        `rig_combs`, `without_combs`) in the windows of `dataset`, read without labels, and
+        analytic thresholds for the lines left; its config's ``rig_lines`` records the combs
+        and the lines dropped, and `log` names them. Call it before `with_background` (which
+        sets thresholds for the lines it is given). Raises ValueError as `statistics`."""
+        if self.config["threshold"]["method"] != "analytic":
+            raise ValueError("without_rig_lines: the thresholds must still be the analytic ones")
+        heights, _ = self.evidence(dataset)
+        recordings = dataset.conditions.get("recording")
+        recordings = dataset.samples if recordings is None else recordings
+        config = self.config
+        revolutions, top = config["revolutions"], float(self.order_axis[-1])
+        line_orders = [line["order"] for group in config["lines"].values() for line in group]
+        line_orders += [line["order"] for line in config["excluded"]]
+        peaks = persistent_lines(heights, recordings, self.order_axis)
+        combs = rig_combs(peaks, line_orders, revolutions, top, config["slip"])
+        lines, dropped, whole = without_combs(config["lines"], combs, revolutions, top)
+        for comb in combs:
+            sidebands = "".join(f", sidebands +/- {side:.3g}" for side in comb["sidebands"])
+            self.log(
+                f"{dataset.path}: the rig's own comb at {comb['fundamental']:.4g} orders "
+                f"({len(comb['harmonics'])} of {comb['of']} harmonics{sidebands}, in at least "
+                f"{RIG_SHARE:.0%} of the recordings): fault lines cleared of it, "
+                f"{', '.join(dropped) or 'none'} dropped"
+            )
+        if whole:
+            self.log(
+                f"warning: {dataset.path}: every {'/'.join(whole)} line lies on the rig's comb at "
+                "this resolution: kept as it is (a longer --window separates them)"
+            )
+        per_test = config["threshold"]["per_test"]
+        thresholds = {
+            family: analytic_threshold([line["cells"] for line in lines[family]], per_test)
+            for family in FAMILIES
+        }
+        rig_lines = {"combs": combs, "dropped": dropped, "kept_whole": whole}
+        config = {**config, "lines": lines, "rig_lines": rig_lines}
+        meta = {**self.meta, "model": {"name": ENVELOPE, "config": config}}
+        return type(self)(meta, thresholds, self.path, log=self.log)
 
     def _check_dataset(self, dataset: WindowDataset) -> None:
         check_rpm(dataset)

@@ -303,7 +303,7 @@ def test_evaluate_leaves_out_the_background_windows_the_thresholds_came_from(tmp
     assert main(argv) == 0
     evaluated = json.loads(report.read_text())
     excluded = evaluated.pop("excluded")
-    assert excluded["samples"] == list(range(20)) and excluded["windows"] == 40  # 2 a sample
+    assert excluded["samples"] == list(range(20)) and excluded["windows"] == 20  # 1 s windows
     assert evaluated == json.loads((out / "metrics.json").read_text())["report"]
     assert f"warning: {noise_file}: samples 0, 1, 2, 3" in capsys.readouterr().err
 
@@ -390,14 +390,14 @@ def test_an_unlabelled_file_gets_a_verdict_per_recording_and_no_score(tmp_path, 
     assert lines[0].split()[:4] == ["recording", "windows", "label", "predicted"]
     assert [line.split()[2] for line in lines[1:]] == ["unknown", "unknown"]
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] == 40
+    assert metrics["report"]["scored"] is False and metrics["report"]["unlabelled_windows"] == 20
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "model.json"]
     # its model says the same per recording, and evaluate has nothing to score
     assert main(["predict", "--model", str(out), "--data", str(unlabelled), "--per-recording"]) == 0
     assert capsys.readouterr().out.splitlines() == lines
     assert main(["evaluate", "--model", str(out), "--data", str(unlabelled)]) == 2
     error = capsys.readouterr().err
-    assert "unknown.h5: 40 of 40 windows are unlabelled ('unknown'): there is nothing to score" in (
+    assert "unknown.h5: 20 of 20 windows are unlabelled ('unknown'): there is nothing to score" in (
         error
     )
     assert "`diagnosis predict --per-recording` gives" in error
