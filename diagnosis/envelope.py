@@ -540,7 +540,8 @@ class EnvelopeClassifier(Classifier):
         if stated:
             self.log(
                 f"warning: {dataset.path}: {len(stated)} of {len(dataset)} windows scored at the "
-                f"stated speed (no shaft comb within +/- {100 * search:g} %, or at its edge): "
+                f"speed given (condition rpm: the stated one, or the recording's with --speed "
+                f"recording; no shaft comb within +/- {100 * search:g} %, or at its edge): "
                 f"recordings {_recordings_text(dataset, stated)}"
             )
         return heights, result
