@@ -61,6 +61,7 @@ from .data import SPLIT_METHODS, read_metadata
 from .decisions import DECISIONS, NETWORK, LineDecision
 from .distributed import World
 from .envelope import (
+    DEMODULATION,
     ENVELOPE,
     ENVELOPE_WINDOW,
     HARMONICS,
@@ -882,6 +883,15 @@ def _add_envelope(commands) -> None:
     parser.add_argument("--hop", help="between window starts (default: the window)")
     parser.add_argument("--channels", type=_names, help="comma-separated channel names")
     parser.add_argument(
+        "--demodulation",
+        type=_names,
+        default=list(DEMODULATION[:1]),
+        help="comma-separated squared envelope spectra whose lines are searched, of "
+        f"{', '.join(DEMODULATION)} (both pre-whitened: the kurtogram's band, the whole band); "
+        "several: the largest statistic, the false-alarm probability split between them "
+        f"(default {DEMODULATION[0]})",
+    )
+    parser.add_argument(
         "--rig-lines",
         choices=RIG_LINES,
         default=RIG_LINES[0],
@@ -914,6 +924,12 @@ def _envelope(args: argparse.Namespace) -> int:
     inputs = [("--data", args.data), ("--background", args.background), ("--groups", args.groups)]
     if args.background_recordings is not None and args.background is None:
         raise UsageError("--background-recordings needs --background")
+    args.demodulation = list(dict.fromkeys(args.demodulation))
+    if not args.demodulation or not set(args.demodulation) <= set(DEMODULATION):
+        raise UsageError(
+            f"--demodulation {','.join(args.demodulation)!r}: one or more of "
+            f"{', '.join(DEMODULATION)} expected"
+        )
     with run_directory(args.out, ENVELOPE_FILES, inputs, args.overwrite, "envelope") as folder:
         with input_errors():
             groups = (
@@ -930,6 +946,7 @@ def _envelope(args: argparse.Namespace) -> int:
                 "false_alarm": args.false_alarm,
                 "speed_search": args.speed_search,
                 "rig_lines": args.rig_lines,
+                "demodulation": args.demodulation,
             }
             model = envelope_model(
                 args.data,
@@ -940,6 +957,7 @@ def _envelope(args: argparse.Namespace) -> int:
                 false_alarm=args.false_alarm,
                 harmonics=args.harmonics,
                 speed_search=args.speed_search or None,
+                demodulation=tuple(args.demodulation),
                 training={
                     **given,
                     "background": None if args.background is None else args.background.name,

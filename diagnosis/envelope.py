@@ -118,6 +118,9 @@ ENVELOPE_WINDOW = "1s"
 revolutions at 1500-1800 rpm, an order resolution of 0.03-0.04, which separates the fault lines
 from the shaft harmonics and a drive's comb at 2.1 orders from the shaft's 2x (chosen by the
 development-set rule over 10 and 20 revolutions: docs/experiments.md, 2026-12-27)."""
+DEMODULATION = ("kurtogram", "full")
+"""The squared envelope spectra a window's lines can be searched in, both pre-whitened: of the
+kurtogram's most impulsive band, of the whole band (Smith & Randall 2015 combine both)."""
 RIG_LINES = ("drop", "keep")
 """`diagnosis envelope --rig-lines`: clear the fault lines of the rig's own combs
 (`EnvelopeClassifier.without_rig_lines`), or search them all."""
@@ -216,6 +219,11 @@ def _line(name: str, order: float, segments: list[list[float]], revolutions: flo
         return None
     cells = max(1.0, width * revolutions)
     return {"name": name, "order": order, "segments": segments, "cells": cells}
+
+
+def _demodulation(front_end: dict) -> list[str]:
+    """The spectra a model's front end searches (a model written before: the kurtogram's)."""
+    return front_end.get("demodulation", list(DEMODULATION[:1]))
 
 
 def persistent_lines(
@@ -440,11 +448,14 @@ class EnvelopeClassifier(Classifier):
         harmonics: int = HARMONICS,
         slip: float = SLIP,
         speed_search: float | None = SPEED_SEARCH,
+        demodulation: tuple[str, ...] = DEMODULATION[:1],
     ) -> EnvelopeClassifier:
         """The model with analytic thresholds. `meta`: `diagnosis.checkpoint.checkpoint_dict`
         of it, whose ``input`` (raw windows) sets the window; `rpm`: the reference speed the
         window's revolutions are counted at; `speed_search`: the front end's (None: every window
-        at its stated speed). Raises ValueError for a false-alarm probability
+        at its stated speed); `demodulation`: the squared envelope spectra of each window, of
+        DEMODULATION, whose lines are searched (several: the largest of their statistics, the
+        false-alarm probability split between them). Raises ValueError for a false-alarm probability
         outside [MIN_FALSE_ALARM, 0.5), a window too short for the lines or lines too high for
         the sampling rate's band."""
         check_false_alarm(false_alarm, "false-alarm probability")
@@ -461,7 +472,11 @@ class EnvelopeClassifier(Classifier):
                 f"band {needed:.0f} Hz wide at {rpm:g} rpm, more than fs/2 = {fs / 2:g} Hz "
                 "holds; use fewer harmonics"
             )
-        per_test = false_alarm / (len(FAMILIES) * len(channels))
+        if not demodulation or not set(demodulation) <= set(DEMODULATION):
+            raise ValueError(
+                f"demodulation {demodulation!r}: one or more of {', '.join(DEMODULATION)} expected"
+            )
+        per_test = false_alarm / (len(FAMILIES) * len(channels) * len(demodulation))
         config = {
             "false_alarm": false_alarm,
             "harmonics": harmonics,
@@ -476,6 +491,7 @@ class EnvelopeClassifier(Classifier):
                 "max_order": max_order,
                 "n_bins": math.ceil(max_order * revolutions * BINS_PER_RESOLUTION) + 1,
                 "speed_search": speed_search,
+                "demodulation": list(demodulation),
             },
             "threshold": {"method": "analytic", "per_test": per_test, "background": None},
         }
@@ -515,6 +531,7 @@ class EnvelopeClassifier(Classifier):
         stated = []
         result = np.empty((len(dataset), len(FAMILIES)))
         heights = np.empty((len(dataset), order_axis.size))
+        bands = [None if name == "full" else name for name in _demodulation(front)]
         for i in range(len(dataset)):
             window = dataset[i][0].numpy().astype(np.float64)
             rpm = float(dataset.conditions["rpm"][i])
@@ -522,18 +539,21 @@ class EnvelopeClassifier(Classifier):
                 ses_orders,
                 window,
                 dataset.fs,
-                rpm,
                 max_order=front["max_order"],
                 n_bins=front["n_bins"],
             )
             try:
-                spectra, speed, _ = spectrum_at(speed_search=search)
+                spectra, speed, _ = spectrum_at(rpm, speed_search=search, band=bands[0])
+                trusted = search is None or (speed.found and abs(speed.rpm / rpm - 1) < edge)
+                if not trusted:
+                    if speed.found:  # the comb's best fit at the search's edge: not trusted
+                        spectra, _, _ = spectrum_at(rpm, speed_search=None, band=bands[0])
+                    stated.append(i)
+                at = speed.rpm if trusted else rpm
+                more = [spectrum_at(at, speed_search=None, band=band)[0] for band in bands[1:]]
             except ValueError as error:
                 raise ValueError(f"{dataset.path}: sample {dataset.samples[i]}: {error}") from None
-            if search is not None and (not speed.found or abs(speed.rpm / rpm - 1) >= edge):
-                if speed.found:  # the comb's best fit at the search's edge: not trusted
-                    spectra, _, _ = spectrum_at(speed_search=None)
-                stated.append(i)
+            spectra = np.concatenate([spectra, *more])
             window_heights = floor_heights(spectra, order_axis)
             heights[i] = window_heights.max(axis=0)
             result[i] = family_statistics(window_heights, order_axis, self.config["lines"])
@@ -708,6 +728,7 @@ def envelope_model(
     harmonics: int = HARMONICS,
     slip: float = SLIP,
     speed_search: float | None = SPEED_SEARCH,
+    demodulation: tuple[str, ...] = DEMODULATION[:1],
     training: dict | None = None,
     meta: Dataset | None = None,
 ) -> EnvelopeClassifier:
@@ -715,7 +736,8 @@ def envelope_model(
     windows of `window` points (hop `hop`) at `fs` Hz (None: the file's rate), revolutions
     counted at `rpm` (rev/min, the reference speed of `diagnosis.training.resolve_windows`;
     None: the median stated speed);
-    `false_alarm`, `harmonics`, `slip`, `speed_search` as in `EnvelopeClassifier.analytic`;
+    `false_alarm`, `harmonics`, `slip`, `speed_search`, `demodulation` as in
+    `EnvelopeClassifier.analytic`;
     `training`: the record kept as the checkpoint's ``training`` (the options as given);
     `meta`: the file's `read_metadata`, where the caller has read it (None: read here).
     Raises ValueError naming the file (DatasetError, no rpm, a window longer than its
@@ -733,7 +755,7 @@ def envelope_model(
     geometry = dataset.metadata.bearing
     try:
         return EnvelopeClassifier.analytic(
-            checkpoint, geometry, rpm, false_alarm, harmonics, slip, speed_search
+            checkpoint, geometry, rpm, false_alarm, harmonics, slip, speed_search, demodulation
         )
     except ValueError as error:
         raise ValueError(f"{data}: {error}") from None

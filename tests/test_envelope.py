@@ -103,6 +103,28 @@ def test_the_false_alarm_rate_on_gaussian_noise_is_the_stated_one(
 
 
 @pytest.mark.slow
+def test_both_spectra_together_keep_the_stated_false_alarm_rate(noise_file):
+    """The kurtogram band's and the whole band's spectra searched together (the largest
+    statistic, alpha split between them): no more false alarms than alpha on noise, and
+    higher thresholds than one spectrum's."""
+    one = quiet(envelope_model(noise_file, window=WINDOW, rpm=RPM, false_alarm=0.05))
+    both = quiet(
+        envelope_model(
+            noise_file,
+            window=WINDOW,
+            rpm=RPM,
+            false_alarm=0.05,
+            demodulation=("kurtogram", "full"),
+        )
+    )
+    assert all(both.model[family] > one.model[family] for family in one.model)
+    windows = both.dataset(noise_file, samples=np.arange(150))
+    decisions = both.predict_proba(windows).argmax(axis=1)
+    alarms = int(np.sum(decisions != CLASSES.index("healthy")))
+    assert alarms <= binom.interval(0.99, decisions.size, 0.05)[1], (alarms, decisions.size)
+
+
+@pytest.mark.slow
 def test_the_false_alarm_rate_holds_on_simulated_healthy_machines(tmp_path):
     path = simulated(tmp_path / "healthy.h5", ["healthy"], 60, 4)
     model = quiet(envelope_model(path, window=WINDOW, rpm=RPM, false_alarm=0.05))
@@ -210,6 +232,7 @@ def test_the_command_writes_a_run_directory_and_refuses_bad_input(tmp_path, caps
         (["--data", str(no_rpm)], "condition 'rpm'"),
         (["--data", str(noise_file), "--window", "2rev"], "longer window"),
         (["--data", str(noise_file), "--false-alarm", "0.7"], "false-alarm"),
+        (["--data", str(noise_file), "--demodulation", "kurtogram,hilbert"], "--demodulation"),
         (["--data", str(noise_file), "--background", str(no_rpm)], "condition 'rpm'"),
     ]:
         target = tmp_path / "bad"
