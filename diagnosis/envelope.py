@@ -113,11 +113,14 @@ MIN_FALSE_ALARM = 1e-12
 one minus a sum of its law's bins, is exact to about 1e-14 (its floor in double precision),
 and the probability is split over up to 3 families x the channels."""
 THRESHOLD_METHODS = ("analytic", "empirical", "scaled")
-ENVELOPE_WINDOW = "1s"
-"""The default window of `diagnosis envelope`, the textbook's (Smith & Randall 2015): 25-30
-revolutions at 1500-1800 rpm, an order resolution of 0.03-0.04, which separates the fault lines
-from the shaft harmonics and a drive's comb at 2.1 orders from the shaft's 2x (chosen by the
-development-set rule over 10 and 20 revolutions: docs/experiments.md, 2026-12-27)."""
+WINDOW_SECONDS = 1.0
+ENVELOPE_WINDOW = f"{WINDOW_SECONDS:g}s"
+"""The default window of `diagnosis envelope` and of the line check of `selftrain` and the
+``lines`` decision (`diagnosis.selftrain.line_evidence`), seconds: the textbook's (Smith &
+Randall 2015), 25-30 revolutions at 1500-1800 rpm, an order resolution of 0.03-0.04, which
+separates the fault lines from the shaft harmonics and a drive's comb at 2.1 orders from the
+shaft's 2x (chosen by the development-set rule over 10 and 20 revolutions, V23 for the line
+check: docs/experiments.md, 2026-12-27)."""
 DEMODULATION = ("kurtogram", "full")
 """The squared envelope spectra a window's lines can be searched in, both pre-whitened: of the
 kurtogram's most impulsive band, of the whole band (Smith & Randall 2015 combine both)."""

@@ -3,8 +3,9 @@
 The source-only model, its batch-norm statistics first adapted to the target (AdaBN,
 `diagnosis.adaptation.adapt_batch_norm`), labels the unlabelled target windows; a window keeps
 its pseudo-label only where the squared envelope spectrum agrees (`physics_pseudo_labels`): a
-fault class only where its family's line statistic passes the envelope method's threshold
-(`diagnosis.envelope`, a stated false-alarm probability), healthy only where no family's does.
+fault class only where `diagnosis envelope` calls its family in the window's sample (1 s, the
+rig's comb cleared, a stated false-alarm probability: `line_evidence`), healthy only where it
+calls no family.
 The model is then fine-tuned on the kept windows next to source windows (`diagnosis.finetune.
 finetune_network`: class-balanced batches, batch norm at the adapted statistics), as with
 labelled target windows, so the checks, not the network's confidence, decide what the target
@@ -26,22 +27,47 @@ from datagen.baseline import HEALTHY
 
 from .data import WindowDataset
 from .decisions import line_support
-from .envelope import FAMILIES, aligned_envelope
+from .envelope import CLASSES, FAMILIES, WINDOW_SECONDS, envelope_model
 from .finetune import Relabelled
 
 
 def line_evidence(
-    target_set: WindowDataset, rpm: float, false_alarm: float, log
+    target_set: WindowDataset, rpm: float | None, false_alarm: float, log
 ) -> tuple[np.ndarray, dict]:
-    """(present [M, len(FAMILIES)]: whether each family's lines pass the analytic threshold of
-    the envelope method in each window of `target_set`, the envelope model's threshold record).
-    The envelope method reads the same windows (samples, window, hop, rate, channels) raw."""
-    model, raw = aligned_envelope(target_set, rpm, false_alarm)
+    """(present [M, len(FAMILIES)]: the fault family `diagnosis envelope` calls in the sample
+    of each window of `target_set` (one-hot; none where it calls healthy), the envelope model's
+    record). The envelope reads each sample whole, up to WINDOW_SECONDS, at the file's own
+    rate and the model's channels, with its defaults: analytic thresholds at `false_alarm`,
+    the rig's own comb cleared (read from these samples, no label); `rpm`: the reference
+    speed its revolutions are counted at (None: the median stated one). A window of a sample
+    longer than two envelope windows takes every family called in any of them. Longer than
+    the network's window: on 1 s the envelope finds what 10 revolutions miss (docs/experiments.md,
+    V23)."""
+    meta = target_set.metadata
+    window = min(int(meta.shape[2]), round(WINDOW_SECONDS * meta.fs))
+    samples = np.unique(target_set.samples)
+    model = envelope_model(
+        target_set.path,
+        window=window,
+        rpm=rpm,
+        channels=target_set.channels,
+        false_alarm=false_alarm,
+        meta=meta,
+    )
     model.log = log
-    thresholds = np.array([model.model[family] for family in FAMILIES])
-    return model.statistics(raw) > thresholds, {
+    whole = model.dataset(target_set.path, samples=samples, meta=meta)
+    model = model.without_rig_lines(whole)
+    called = model.decide(model.statistics(whole))
+    by_sample = np.zeros((samples.size, len(FAMILIES)), dtype=bool)
+    for sample, decision in zip(whole.samples, called, strict=True):
+        if CLASSES[decision] in FAMILIES:
+            by_sample[np.searchsorted(samples, sample), FAMILIES.index(CLASSES[decision])] = True
+    present = by_sample[np.searchsorted(samples, target_set.samples)]
+    return present, {
         "false_alarm": false_alarm,
         "thresholds": dict(model.model),
+        "window": window,
+        "rig_lines": model.config["rig_lines"],
     }
 
 

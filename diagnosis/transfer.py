@@ -21,7 +21,8 @@ Methods (`TRANSFER_METHODS`):
   al., "Domain-Adversarial Training of Neural Networks", JMLR 17(59), 2016);
 - ``selftrain``: AdaBN, then fine-tuning on the target windows whose predicted class the
   squared envelope spectrum supports (`diagnosis.selftrain`: pseudo-labels checked by the
-  envelope method's line statistics at a false-alarm probability `evidence_false_alarm`),
+  envelope method's call on the window's sample at a false-alarm probability
+  `evidence_false_alarm`),
   next to source windows, as finetune does with labelled ones;
 - ``finetune``: the source-only model fine-tuned on `target_labels` labelled target windows
   per class, drawn from whole recordings held out of the test set (`finetune_split`), by
@@ -179,8 +180,9 @@ class TransferConfig:
         (the network's call where the envelope's lines support it, else its second choice
         where they do or it is healthy, else healthy; per recording the same rule on its mean
         probabilities and the lines present in more than half its windows: lines that repeat
-        through a recording, not one window's chance crossing). Any method; the windows must
-        resolve the fault lines (about 10 revolutions).
+        through a recording, not one window's chance crossing). Any method; the samples must
+        resolve the fault lines (the evidence reads 1 s of each, `diagnosis.selftrain.
+        line_evidence`).
     speed : str
         The target windows' shaft speed (`diagnosis.speeds.SPEED_MODES`): ``stated`` (default:
         the file's condition ``rpm``) or ``recording`` (each recording's, estimated once from
