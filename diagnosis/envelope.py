@@ -525,16 +525,27 @@ class EnvelopeClassifier(Classifier):
 
     def evidence(self, dataset: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
         """(heights [M, n_bins]: each window's `floor_heights` at `order_axis`, largest over
-        the channels; its family statistics [M, len(FAMILIES)]), as `statistics`."""
+        the channels and spectra; its family statistics [M, len(FAMILIES)]), as `statistics`."""
+        heights = self.channel_heights(dataset)
+        return heights.max(axis=1), self.statistics_of(heights)
+
+    def statistics_of(self, heights: np.ndarray) -> np.ndarray:
+        """[M, len(FAMILIES)] family statistics of the windows' `channel_heights`."""
+        order_axis, lines = self.order_axis, self.config["lines"]
+        return np.array([family_statistics(window, order_axis, lines) for window in heights])
+
+    def channel_heights(self, dataset: WindowDataset) -> np.ndarray:
+        """[M, channels x spectra, n_bins]: each window's `floor_heights` at `order_axis`, per
+        channel and demodulation (the front end: the costly part); warns (`log`) naming the
+        recordings scored at the speed given. Raises ValueError as `statistics`."""
         self._check_dataset(dataset)
         front = self.config["front_end"]
         order_axis = self.order_axis
         search = front["speed_search"]
         edge = math.inf if search is None else search * (1 - 1 / (SPEED_GRID - 1))
         stated = []
-        result = np.empty((len(dataset), len(FAMILIES)))
-        heights = np.empty((len(dataset), order_axis.size))
         bands = [None if name == "full" else name for name in _demodulation(front)]
+        heights = np.empty((len(dataset), len(dataset.channels) * len(bands), order_axis.size))
         for i in range(len(dataset)):
             window = dataset[i][0].numpy().astype(np.float64)
             rpm = float(dataset.conditions["rpm"][i])
@@ -556,10 +567,7 @@ class EnvelopeClassifier(Classifier):
                 more = [spectrum_at(at, speed_search=None, band=band)[0] for band in bands[1:]]
             except ValueError as error:
                 raise ValueError(f"{dataset.path}: sample {dataset.samples[i]}: {error}") from None
-            spectra = np.concatenate([spectra, *more])
-            window_heights = floor_heights(spectra, order_axis)
-            heights[i] = window_heights.max(axis=0)
-            result[i] = family_statistics(window_heights, order_axis, self.config["lines"])
+            heights[i] = floor_heights(np.concatenate([spectra, *more]), order_axis)
         if stated:
             self.log(
                 f"warning: {dataset.path}: {len(stated)} of {len(dataset)} windows scored at the "
@@ -567,17 +575,22 @@ class EnvelopeClassifier(Classifier):
                 f"recording; no shaft comb within +/- {100 * search:g} %, or at its edge): "
                 f"recordings {_recordings_text(dataset, stated)}"
             )
-        return heights, result
+        return heights
 
-    def without_rig_lines(self, dataset: WindowDataset) -> EnvelopeClassifier:
+    def without_rig_lines(
+        self, dataset: WindowDataset, heights: np.ndarray | None = None
+    ) -> EnvelopeClassifier:
         """This model with its lines cleared of the rig's own combs (`persistent_lines`,
         `rig_combs`, `without_combs`) in the windows of `dataset`, read without labels, and
         analytic thresholds for the lines left; its config's ``rig_lines`` records the combs
-        and the lines dropped, and `log` names them. Call it before `with_background` (which
-        sets thresholds for the lines it is given). Raises ValueError as `statistics`."""
+        and the lines dropped, and `log` names them. `heights`: the windows'
+        `channel_heights`, where the caller has them (None: computed here). Call it before
+        `with_background` (which sets thresholds for the lines it is given). Raises ValueError
+        as `statistics`."""
         if self.config["threshold"]["method"] != "analytic":
             raise ValueError("without_rig_lines: the thresholds must still be the analytic ones")
-        heights, _ = self.evidence(dataset)
+        heights = self.channel_heights(dataset) if heights is None else heights
+        heights = heights.max(axis=1)
         recordings = dataset.conditions.get("recording")
         recordings = dataset.samples if recordings is None else recordings
         config = self.config

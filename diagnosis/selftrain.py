@@ -56,8 +56,9 @@ def line_evidence(
     )
     model.log = log
     whole = model.dataset(target_set.path, samples=samples, meta=meta)
-    model = model.without_rig_lines(whole)
-    called = model.decide(model.statistics(whole))
+    heights = model.channel_heights(whole)  # once: the clearing and the call read the same
+    model = model.without_rig_lines(whole, heights)
+    called = model.decide(model.statistics_of(heights))
     by_sample = np.zeros((samples.size, len(FAMILIES)), dtype=bool)
     for sample, decision in zip(whole.samples, called, strict=True):
         if CLASSES[decision] in FAMILIES:
