@@ -122,7 +122,11 @@ def refine_speed(
     ValueError
         A speed, search or window that cannot hold two harmonics below fs / 2.
     """
-    height, step, candidates, orders = _comb(x, fs, nominal_rpm, search, harmonics)
+    return _best_speed(*_comb(x, fs, nominal_rpm, search, harmonics), nominal_rpm)
+
+
+def _best_speed(height, step: float, candidates, orders, nominal_rpm: float) -> SpeedEstimate:
+    """`refine_speed`'s choice among the `candidates` (Hz) of a `_comb`."""
     bins = np.rint(np.outer(candidates, orders) / step).astype(np.int64)
     score = np.clip(height[bins], -HEIGHT_CLIP, HEIGHT_CLIP).mean(axis=1)
     tied = np.flatnonzero(score == score.max())  # clipped lines can tie over a plateau
@@ -209,10 +213,10 @@ def recording_speed(
         The estimate, and where a coincidence rejected the comb, which one (e.g. "3 x 1530.8
         rpm = order 3.05 at 1505.6 rpm"), else None.
     """
-    estimate = refine_speed(x, fs, nominal_rpm, search, harmonics)
+    height, step, candidates, harmonic = _comb(x, fs, nominal_rpm, search, harmonics)
+    estimate = _best_speed(height, step, candidates, harmonic, nominal_rpm)
     if not estimate.found:
         return estimate, None
-    height, step, _, harmonic = _comb(x, fs, nominal_rpm, search, harmonics)
     shaft = estimate.rpm / 60
     resolution = SPEED_PADDING * step  # one cell of the unpadded spectrum
     lines = np.rint(harmonic * shaft / step).astype(np.int64)

@@ -932,13 +932,14 @@ def _envelope(args: argparse.Namespace) -> int:
         )
     with run_directory(args.out, ENVELOPE_FILES, inputs, args.overwrite, "envelope") as folder:
         with input_errors():
+            meta = read_metadata(args.data)  # once: every step below reads this file's
             groups = (
                 None
                 if args.groups is None
-                else recording_groups(read_groups(args.groups), args.data)
+                else recording_groups(read_groups(args.groups), args.data, meta)
             )
             config, windows = resolve_windows(
-                TrainConfig(window=args.window, hop=args.hop), args.data
+                TrainConfig(window=args.window, hop=args.hop), args.data, meta
             )
             given = {
                 "window": args.window,
@@ -962,12 +963,15 @@ def _envelope(args: argparse.Namespace) -> int:
                     **given,
                     "background": None if args.background is None else args.background.name,
                 },
+                meta=meta,
             )
-            meta = read_metadata(args.data)
             if args.speed == "recording":
                 meta = recording_speeds(args.data, meta, log_to_stderr)
+            # the front end once over every window: the rig's comb and the scores read it
+            whole = model.dataset(args.data, meta=meta)
+            heights = model.channel_heights(whole)
             if args.rig_lines == "drop":
-                model = model.without_rig_lines(model.dataset(args.data, meta=meta))
+                model = model.without_rig_lines(whole, heights)
             scored = None
             if args.background is not None:
                 used, same = healthy_background(
@@ -975,9 +979,10 @@ def _envelope(args: argparse.Namespace) -> int:
                 )
                 model = model.with_background(model.dataset(args.background, samples=used))
                 if same:
-                    scored = np.setdiff1d(np.arange(read_metadata(args.data).shape[0]), used)
+                    scored = np.setdiff1d(np.arange(meta.shape[0]), used)
             dataset = model.dataset(args.data, samples=scored, meta=meta)
-            proba = model.predict_proba(dataset)
+            rows = np.isin(whole.samples, dataset.samples)  # the same windows, in order
+            proba = model.proba_of(model.statistics_of(heights[rows]))
             report = window_report(dataset, proba, model.label_names, args.bands, groups)
         metrics = {
             "model": ENVELOPE,

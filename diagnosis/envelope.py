@@ -521,7 +521,7 @@ class EnvelopeClassifier(Classifier):
         `dataset()` gives them); warns (`log`) naming the recordings scored at the stated
         speed. Raises ValueError naming the file where it has no positive rpm, another
         bearing, or a window the front end cannot take."""
-        return self.evidence(dataset)[1]
+        return self.statistics_of(self.channel_heights(dataset))
 
     def evidence(self, dataset: WindowDataset) -> tuple[np.ndarray, np.ndarray]:
         """(heights [M, n_bins]: each window's `floor_heights` at `order_axis`, largest over
@@ -700,10 +700,13 @@ class EnvelopeClassifier(Classifier):
         families = np.array([CLASSES.index(family) for family in FAMILIES])
         return np.where(faulty, families[ratio.argmax(axis=1)], CLASSES.index(HEALTHY))
 
+    def proba_of(self, statistics: np.ndarray) -> np.ndarray:
+        """[M, len(CLASSES)]: the `decide` of family `statistics` [M, len(FAMILIES)], one-hot."""
+        return np.eye(len(CLASSES))[self.decide(statistics)]
+
     def predict_proba(self, dataset, *, batch_size=256, device="cpu"):
         # batch_size and device are a neural model's: the decision is computed window by window
-        decisions = self.decide(self.statistics(dataset))
-        return np.eye(len(CLASSES))[decisions]
+        return self.proba_of(self.statistics(dataset))
 
     def weights(self):
         return dict(self.model)
