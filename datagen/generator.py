@@ -327,9 +327,14 @@ def _at_rig(
         conditions["kurtosis_quantile"] = np.nan
     recorded = signal
     if rng is not None:
-        noise = measurement_noise(rng, signal.shape, draw["noise_colour"])
+        # Through the rig's path the noise is white before it: the path is its floor's shape,
+        # and a pink share on top would put a third of its power below 50 Hz, where real
+        # recordings (an accelerometer's high-pass) hold a thousandth of theirs.
+        colour = draw["noise_colour"] if path is None else 0.0
+        noise = measurement_noise(rng, signal.shape, colour)
         if path is not None:
             noise = filtered(noise, path_response(noise, spec.fs, path, whiten=False))
+            conditions["noise_colour"] = colour
         recorded = with_noise(signal, noise, snr_db)
     if rig.line_share is None:
         conditions["line_share_quantile"] = np.nan

@@ -133,7 +133,7 @@ def test_recordings_weigh_the_same_whatever_their_number_of_samples():
     assert by_sample[1] - by_sample[0] > 4.0
 
 
-def rig_config(**path):
+def rig_config(overrides=(), **path):
     sections = load_config(
         "configs/generic.toml",
         overrides=[
@@ -142,6 +142,7 @@ def rig_config(**path):
             "randomize.resonance_frequency=[1000.0, 4800.0]",
             # SNRs of a rig whose tones stand above its bearing's own lines
             "randomize.kurtosis_snr_db=[10.0, 40.0]",
+            *overrides,
         ],
     )
     sections["rig"] = {
@@ -170,6 +171,19 @@ def test_the_generator_passes_samples_through_the_rig_and_stores_its_draws():
     # the samples' long-term shape is the rig's
     signals = np.array([generate_sample(through, 0, i).signal for i in range(6)])
     assert rigpath.envelope_error_db(rigpath.rig_cepstrum(signals, FS), rig, FS) < 2.5
+
+
+def test_noise_through_the_rig_s_path_is_white_before_it():
+    rig = rigpath.rig_cepstrum(synthetic_rig(n_samples=4), FS).tolist()
+    for path, colour_counts in (({}, True), ({"path_cepstrum": rig, "fs": FS}, False)):
+        pink, white = (
+            dataset_spec(rig_config([f"randomize.noise_colour=[{c}, {c}]"], **path))
+            for c in (1.0, 0.0)
+        )
+        for index in range(2):
+            a, b = generate_sample(pink, 0, index), generate_sample(white, 0, index)
+            assert (not np.array_equal(a.signal, b.signal)) == colour_counts
+            assert a.conditions["noise_colour"] == (1.0 if colour_counts else 0.0)
 
 
 def test_a_disabled_rig_leaves_the_drawn_path_and_snr():
