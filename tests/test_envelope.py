@@ -82,6 +82,9 @@ def simulated(path, classes, samples, seed, *overrides):
         "randomize.rpm=[1500, 1800]",
         "randomize.resonance_frequency=[2000, 5000]",
         "background.enabled=true",
+        # every impact at its full drop: faults whose lines the analysis must find
+        "randomize.race_strike_share=[1, 1]",
+        "randomize.ball_strike_share=[1, 1]",
         "dataset.classes=" + json.dumps(classes),
         *overrides,
     ]
