@@ -38,7 +38,7 @@ from .classical import (
 from .config import TrainConfig
 from .data import WindowDataset
 from .distributed import World
-from .fitting import Log, fit_network
+from .fitting import Log, fit_network, fit_networks
 from .models import build_model
 
 
@@ -260,6 +260,27 @@ class NeuralClassifier(Classifier):
             self.objective,
         )
         return self
+
+    @classmethod
+    def fit_members(
+        cls, metas: list[dict], train, val, *, device="cpu", log: Log | None = None
+    ) -> list[NeuralClassifier]:
+        """The fitted models of checkpoint dicts `metas` (the members of a seed ensemble: the
+        same but for their ``training`` seed), trained at once on `train` with early stopping
+        on `val` (`diagnosis.fitting.fit_networks`), as `fit` trains each alone."""
+        members = [cls(meta, device=device, log=log) for meta in metas]
+        fitted = fit_networks(
+            metas[0],
+            train,
+            val,
+            [member.hyper_parameters for member in members],
+            members[0].world,
+            members[0].device,
+            members[0].log,
+        )
+        for member, (model, history, best_epoch) in zip(members, fitted, strict=True):
+            member.model, member.history_, member.best_epoch_ = model, history, best_epoch
+        return members
 
     @torch.no_grad()
     def predict_proba(self, dataset, *, batch_size=256, device="cpu"):

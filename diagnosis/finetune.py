@@ -2,7 +2,7 @@
 
 `finetune_split` draws the labelled windows, per class, from whole recordings that it holds
 out of the test set; `offset_windows` adds the windows of their samples at other offsets;
-`finetune_network` fine-tunes the whole network on them next to source windows.
+`finetune_networks` fine-tunes the whole network on them next to source windows.
 """
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ from datagen.io import Dataset
 
 from .config import TrainConfig
 from .data import WindowDataset
-from .fitting import Log
+from .fitting import Log, marked_log, member_logits
 from .groups import recording_ids
+from .stacking import Stacked
 
 FINETUNE_OFFSETS = 16
 """Fine-tuning augmentation: the labelled windows' samples are cut into windows every
@@ -118,19 +119,22 @@ def offset_windows(
     )
 
 
-def finetune_network(
-    model: nn.Module,
-    labelled: ConcatDataset,
+def finetune_networks(
+    models: list[nn.Module],
+    labelled: list[ConcatDataset],
     source_set,
-    config: TrainConfig,
+    configs: list[TrainConfig],
     lr: float,
     steps: int,
     device,
     log: Log,
     *,
     source_weight: float,
-) -> tuple[nn.Module, list[dict]]:
-    """Fine-tune the whole network on labelled target windows next to source windows.
+) -> list[tuple[nn.Module, list[dict]]]:
+    """Fine-tune the whole of each network of `models` on labelled target windows next to
+    source windows; two or more (the members of a seed ensemble) at once, as one stacked
+    network (`diagnosis.stacking`), each on its own batches, its progress lines marked
+    "member k:": what each gets is what it gets tuned alone, up to rounding.
 
     `steps` Adam steps at `lr`, each on the cross-entropy of `config.batch_size` windows of
     `labelled` (drawn with replacement, each class equally often) plus `source_weight` x that
@@ -142,19 +146,19 @@ def finetune_network(
 
     Parameters
     ----------
-    model
-        The source-only model, modified.
+    models
+        The source-only models, modified.
     labelled
-        The labelled target windows as `offset_windows` gives them (its parts' labels are
-        read without reading a signal).
+        Each model's labelled target windows as `offset_windows` gives them (their parts'
+        labels are read without reading a signal).
     source_set
         The source's training windows.
-    config
-        The source training's batch size, seed and workers.
+    configs
+        Each model's training config: its seed; the first's batch size and workers.
     lr, steps
         Adam's learning rate and number of steps.
     device
-        Where the model trains.
+        Where the models train.
     log
         Where the progress lines go.
     source_weight
@@ -162,43 +166,67 @@ def finetune_network(
 
     Returns
     -------
-    tuple
-        (`model`, on the CPU, in eval mode; the history: the mean losses of every tenth of
-        the steps).
+    list
+        Per model: (the model, on the CPU, in eval mode; the history: the mean losses of every
+        tenth of the steps).
     """
-    labels = torch.from_numpy(np.concatenate([part.labels for part in labelled.datasets]))
-    counts = torch.bincount(labels)
-    generator = torch.Generator().manual_seed(config.seed)
-    draws = steps * config.batch_size
-    target_batches = DataLoader(
-        labelled,
-        batch_size=config.batch_size,
-        sampler=WeightedRandomSampler(1.0 / counts[labels], draws, generator=generator),
-        num_workers=config.workers,
-    )
-    source_batches = DataLoader(
-        source_set,
-        batch_size=config.batch_size,
-        sampler=RandomSampler(source_set, replacement=True, num_samples=draws, generator=generator),
-        num_workers=config.workers,
-    )
-    model.to(device).eval()
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    history, sums, every = [], torch.zeros(2, dtype=torch.float64), max(1, steps // 10)
-    for step, ((x, y), (xs, ys)) in enumerate(zip(target_batches, source_batches, strict=True), 1):
-        target_loss = nn.functional.cross_entropy(model(x.to(device)), y.to(device))
-        source_loss = nn.functional.cross_entropy(model(xs.to(device)), ys.to(device))
+    count = len(models)
+    draws = steps * configs[0].batch_size
+    member_batches = []
+    for windows, config in zip(labelled, configs, strict=True):
+        labels = torch.from_numpy(np.concatenate([part.labels for part in windows.datasets]))
+        counts = torch.bincount(labels)
+        generator = torch.Generator().manual_seed(config.seed)
+        target_batches = DataLoader(
+            windows,
+            batch_size=config.batch_size,
+            sampler=WeightedRandomSampler(1.0 / counts[labels], draws, generator=generator),
+            num_workers=config.workers,
+        )
+        source_batches = DataLoader(
+            source_set,
+            batch_size=config.batch_size,
+            sampler=RandomSampler(
+                source_set, replacement=True, num_samples=draws, generator=generator
+            ),
+            num_workers=config.workers,
+        )
+        member_batches.append(zip(target_batches, source_batches, strict=True))
+    network = models[0] if count == 1 else Stacked(models)
+    network.to(device).eval()
+    optimizer = torch.optim.Adam(network.parameters(), lr=lr)
+    logs = [log] if count == 1 else [marked_log(log, k + 1) for k in range(count)]
+    histories = [[] for _ in range(count)]
+    sums, every = torch.zeros(count, 2, dtype=torch.float64), max(1, steps // 10)
+    for step, batches in enumerate(zip(*member_batches, strict=True), 1):
+        targets = member_logits(network, [x.to(device) for (x, _), _ in batches])
+        sources = member_logits(network, [x.to(device) for _, (x, _) in batches])
+        losses = torch.zeros(count, 2, dtype=torch.float64)
+        total = 0
+        for k, ((_, y), (_, ys)) in enumerate(batches):
+            target_loss = nn.functional.cross_entropy(targets[:, k], y.to(device))
+            source_loss = nn.functional.cross_entropy(sources[:, k], ys.to(device))
+            total = total + target_loss + source_weight * source_loss
+            losses[k] = torch.tensor([target_loss.item(), source_loss.item()])
         optimizer.zero_grad(set_to_none=True)
-        (target_loss + source_weight * source_loss).backward()
+        total.backward()
         optimizer.step()
-        sums += torch.tensor([target_loss.item(), source_loss.item()], dtype=torch.float64)
+        sums += losses
         if step % every == 0 or step == steps:
             n = (step - 1) % every + 1
-            target_mean, source_mean = (sums / n).tolist()
-            history.append({"step": step, "target_loss": target_mean, "source_loss": source_mean})
-            log(
-                f"fine-tune step {step}/{steps}: target loss {target_mean:.4f}, source loss "
-                f"{source_mean:.4f}"
-            )
+            for k, (history, member_log) in enumerate(zip(histories, logs, strict=True)):
+                target_mean, source_mean = (sums[k] / n).tolist()
+                history.append(
+                    {"step": step, "target_loss": target_mean, "source_loss": source_mean}
+                )
+                member_log(
+                    f"fine-tune step {step}/{steps}: target loss {target_mean:.4f}, source "
+                    f"loss {source_mean:.4f}"
+                )
             sums.zero_()
-    return model.cpu().eval(), history
+    tuned = []
+    for k, (model, history) in enumerate(zip(models, histories, strict=True)):
+        if count > 1:
+            model.load_state_dict(network.member_state(k))
+        tuned.append((model.cpu().eval(), history))
+    return tuned

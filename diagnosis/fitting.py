@@ -9,7 +9,8 @@ of the best epoch are kept. Under torchrun (`diagnosis.distributed`) every proce
 DistributedDataParallel copy of the model on its shard of each epoch's windows
 (DistributedSampler) and validates on its share of the validation windows; the losses and
 counts are summed over the processes, so every process takes the same early-stopping
-decision. Only rank 0 logs.
+decision. Only rank 0 logs. `fit_networks` trains the members of a seed ensemble at once, as
+one stacked network (`diagnosis.stacking`), each as `fit_network` trains it alone.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Subset
 from .config import TrainConfig
 from .distributed import World, share_rank0_buffers, sum_over_world
 from .models import build_model
+from .stacking import Stacked
 
 Log = Callable[[str], None]
 
@@ -81,102 +83,198 @@ def fit_network(
         With fewer than 2 training windows per process, or a NaN validation loss in every
         epoch.
     """
-    model = build_model(meta["model"]["name"], meta["model"]["config"], seed=config.seed)
-    model.to(device)
+    ((model, history, best_epoch),) = fit_networks(
+        meta, train_set, val_set, [config], world, device, log, objective
+    )
+    return model, history, best_epoch
+
+
+def fit_networks(
+    meta: dict,
+    train_set: Dataset,
+    val_set: Dataset,
+    configs: list[TrainConfig],
+    world: World,
+    device: torch.device,
+    log: Log,
+    objective: nn.Module | None = None,
+) -> list[tuple[nn.Module, list[dict], int]]:
+    """`fit_network` of one model per config of `configs` (the same but for the seed: the
+    members of a seed ensemble), trained at once: two or more as one stacked network
+    (`diagnosis.stacking`), each on its own seed's batches, its own early stopping and best
+    epoch, its progress lines marked "member k:"; what each gets is what it gets trained alone,
+    up to rounding. Several members train in one process, by the cross-entropy (ValueError
+    with `objective` or under torchrun). Returns `fit_network`'s tuple per config."""
+    count = len(configs)
+    if count > 1 and (objective is not None or world.size > 1):
+        raise ValueError("members train at once by the cross-entropy, in one process")
+    config = configs[0]
+    models = [
+        build_model(meta["model"]["name"], meta["model"]["config"], seed=member.seed)
+        for member in configs
+    ]
+    network = models[0] if count == 1 else Stacked(models)
+    network.to(device)
     wrapped = (
-        DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+        DistributedDataParallel(
+            network, device_ids=[device.index] if device.type == "cuda" else None
+        )
         if world.size > 1
-        else model
+        else network
     )
-    sampler = DistributedSampler(
-        train_set, num_replicas=world.size, rank=world.rank, shuffle=True, seed=config.seed
-    )
-    if len(sampler) < 2:
+    samplers = [
+        DistributedSampler(
+            train_set, num_replicas=world.size, rank=world.rank, shuffle=True, seed=member.seed
+        )
+        for member in configs
+    ]
+    if len(samplers[0]) < 2:
         raise ValueError(
             f"{len(train_set)} training window(s) for {world.size} process(es): batch "
             "normalisation needs at least 2 per process"
         )
     # drop the last short batch (it may hold a single window, which batch norm refuses); the
     # sampler reshuffles every epoch, so no window is left out for good
-    loader = DataLoader(
-        train_set,
-        batch_size=config.batch_size,
-        sampler=sampler,
-        drop_last=len(sampler) > config.batch_size,
-        num_workers=config.workers,
-        persistent_workers=config.workers > 0,
-    )
+    loaders = [
+        DataLoader(
+            train_set,
+            batch_size=config.batch_size,
+            sampler=sampler,
+            drop_last=len(sampler) > config.batch_size,
+            num_workers=config.workers,
+            persistent_workers=config.workers > 0,
+        )
+        for sampler in samplers
+    ]
     val_share = Subset(val_set, range(world.rank, len(val_set), world.size))
     val_loader = DataLoader(val_share, batch_size=config.batch_size, num_workers=config.workers)
-    parameters = list(model.parameters())
+    parameters = list(network.parameters())
     if objective is not None:
         parameters += list(objective.to(device).parameters())
     optimizer = torch.optim.Adam(parameters, lr=config.lr)
+    steps = len(loaders[0])
     schedule = (
-        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * len(loader))
+        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs * steps)
         if config.lr_schedule == "cosine"
         else None
     )
-    noise = torch.Generator(device=device).manual_seed(config.seed + world.rank)
-    history, best_loss, best_epoch, best_state = [], float("inf"), 0, None
+    noises = [
+        torch.Generator(device=device).manual_seed(member.seed + world.rank) for member in configs
+    ]
+    progress = [_Progress(log if count == 1 else marked_log(log, k + 1)) for k in range(count)]
     for epoch in range(1, config.epochs + 1):
         started = time.perf_counter()
-        sampler.set_epoch(epoch)
+        for sampler in samplers:
+            sampler.set_epoch(epoch)
         wrapped.train()
-        sums = torch.zeros(3, dtype=torch.float64, device=device)  # loss x n, correct, n
-        for step, (x, y) in enumerate(loader):
-            x, y = x.to(device), y.to(device)
+        sums = torch.zeros(count, 3, dtype=torch.float64, device=device)  # loss x n, correct, n
+        for step, batches in enumerate(zip(*loaders, strict=True)):
+            xs = [x.to(device) for x, _ in batches]
+            ys = [y.to(device) for _, y in batches]
             if config.augment_snr is not None:
-                x = with_noise(x, config.augment_snr, noise)
+                xs = [with_noise(x, config.augment_snr, g) for x, g in zip(xs, noises, strict=True)]
             optimizer.zero_grad(set_to_none=True)
             if objective is None:
-                logits = wrapped(x)
-                loss = torch.nn.functional.cross_entropy(logits, y)
+                logits = member_logits(wrapped, xs)
+                losses = [
+                    torch.nn.functional.cross_entropy(logits[:, k], y) for k, y in enumerate(ys)
+                ]
             else:
-                progress = (epoch - 1 + step / len(loader)) / config.epochs
-                logits, loss = objective(wrapped, x, y, progress)
-            loss.backward()
+                share = (epoch - 1 + step / steps) / config.epochs
+                logits, loss = objective(wrapped, xs[0], ys[0], share)
+                logits, losses = logits[:, None], [loss]
+            sum(losses[1:], losses[0]).backward()
             optimizer.step()
             if schedule is not None:
                 schedule.step()
-            sums += _batch_sums(logits.detach(), y, loss.detach() * len(y))
-        train_loss, train_accuracy = _means(sum_over_world(sums, world))
-        share_rank0_buffers(model, world)
-        val_loss, val_accuracy = _means(
-            sum_over_world(_validation_sums(model, val_loader, device), world)
-        )
+            for k, (y, loss) in enumerate(zip(ys, losses, strict=True)):
+                sums[k] += _batch_sums(logits[:, k].detach(), y, loss.detach() * len(y))
+        train_sums = sum_over_world(sums, world)
+        share_rank0_buffers(network, world)
+        val_sums = sum_over_world(_validation_sums(network, val_loader, device, count), world)
+        seconds = round(time.perf_counter() - started, 3)
+        for k, member in enumerate(progress):
+            if member.stopped:
+                continue
+            member.record(
+                epoch,
+                train_sums[k],
+                val_sums[k],
+                optimizer.param_groups[0]["lr"],
+                seconds,
+                network,
+                config,
+                world,
+            )
+        if all(member.stopped for member in progress):
+            break
+    fitted = []
+    for k, (model, member) in enumerate(zip(models, progress, strict=True)):
+        if member.best_state is None:
+            raise ValueError(
+                f"the validation loss was NaN in every epoch: lower the lr ({config.lr:g})"
+            )
+        state = member.best_state if count == 1 else network.member_state(k, member.best_state)
+        model.load_state_dict(state)
+        if world.rank == 0:
+            member.log(f"best epoch {member.best_epoch}: val loss {member.best_loss:.4f}")
+        fitted.append((model.cpu().eval(), member.history, member.best_epoch))
+    return fitted
+
+
+class _Progress:
+    """One member's history, best epoch and early stopping in `fit_networks`."""
+
+    def __init__(self, log: Log):
+        self.log = log
+        self.history: list[dict] = []
+        self.best_loss, self.best_epoch, self.best_state = float("inf"), 0, None
+        self.stopped = False
+
+    def record(self, epoch, train_sums, val_sums, lr, seconds, network, config, world) -> None:
+        """The epoch's entry from its (loss x n, correct, n) sums; the network's weights kept
+        when the validation loss is the lowest yet; stopped after `patience` epochs without."""
+        train_loss, train_accuracy = _means(train_sums)
+        val_loss, val_accuracy = _means(val_sums)
         entry = {
             "epoch": epoch,
             "train_loss": train_loss,
             "train_accuracy": train_accuracy,
             "val_loss": val_loss,
             "val_accuracy": val_accuracy,
-            "lr": optimizer.param_groups[0]["lr"],  # after the epoch's last step
-            "seconds": round(time.perf_counter() - started, 3),
+            "lr": lr,  # after the epoch's last step
+            "seconds": seconds,
         }
-        history.append(entry)
-        improved = val_loss < best_loss
+        self.history.append(entry)
+        improved = val_loss < self.best_loss
         if improved:
-            best_loss, best_epoch = val_loss, epoch
-            best_state = {key: value.detach().clone() for key, value in model.state_dict().items()}
+            self.best_loss, self.best_epoch = val_loss, epoch
+            self.best_state = {
+                key: value.detach().clone() for key, value in network.state_dict().items()
+            }
         if world.rank == 0:
-            log(
+            self.log(
                 f"epoch {epoch}/{config.epochs}: train loss {train_loss:.4f} acc "
                 f"{train_accuracy:.3f}, val loss {val_loss:.4f} acc {val_accuracy:.3f}"
-                f"{' (best)' if improved else ''}, {entry['seconds']:.1f} s"
+                f"{' (best)' if improved else ''}, {seconds:.1f} s"
             )
-        if epoch - best_epoch >= config.patience:
+        if epoch - self.best_epoch >= config.patience:
+            self.stopped = True
             if world.rank == 0:
-                log(f"early stop: no lower validation loss for {config.patience} epochs")
-            break
-    if best_state is None:
-        raise ValueError(
-            f"the validation loss was NaN in every epoch: lower the lr ({config.lr:g})"
-        )
-    model.load_state_dict(best_state)
-    if world.rank == 0:
-        log(f"best epoch {best_epoch}: val loss {best_loss:.4f}")
-    return model.cpu().eval(), history, best_epoch
+                self.log(f"early stop: no lower validation loss for {config.patience} epochs")
+
+
+def member_logits(network: nn.Module, windows: list[torch.Tensor]) -> torch.Tensor:
+    """Each member's logits of its windows, [N, members, n_classes]: one model's, or a
+    `Stacked` network's of the members' windows side by side."""
+    if len(windows) == 1:
+        return network(windows[0])[:, None]
+    return network(network.inputs(windows))
+
+
+def marked_log(log: Log, number: int) -> Log:
+    """`log` with every line starting "member `number`: "."""
+    return lambda line: log(f"member {number}: {line}")
 
 
 def with_noise(x: torch.Tensor, snr_range, generator: torch.Generator) -> torch.Tensor:
@@ -218,14 +316,15 @@ def _means(sums: torch.Tensor) -> tuple[float, float]:
 
 
 @torch.no_grad()
-def _validation_sums(model, loader, device) -> torch.Tensor:
-    """(loss x n, correct, n) of `model` in eval mode over `loader`."""
+def _validation_sums(model, loader, device, members: int = 1) -> torch.Tensor:
+    """(loss x n, correct, n) of each of the `members` of `model` (one model, or a `Stacked`
+    network, each member reading the same windows) in eval mode over `loader`: [members, 3]."""
     model.eval()
-    sums = torch.zeros(3, dtype=torch.float64, device=device)
+    sums = torch.zeros(members, 3, dtype=torch.float64, device=device)
     for x, y in loader:
         x, y = x.to(device), y.to(device)
-        logits = model(x)
-        sums += _batch_sums(
-            logits, y, torch.nn.functional.cross_entropy(logits, y, reduction="sum")
-        )
+        logits = member_logits(model, [x] * members)
+        for k in range(members):
+            loss = torch.nn.functional.cross_entropy(logits[:, k], y, reduction="sum")
+            sums[k] += _batch_sums(logits[:, k], y, loss)
     return sums

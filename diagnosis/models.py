@@ -35,6 +35,8 @@ import inspect
 import torch
 from torch import nn
 
+from .stacking import Stacked
+
 
 def _channels(base: int, width: float) -> int:
     """Channel count `base` scaled by the width multiplier, at least 1."""
@@ -286,6 +288,7 @@ class Ensemble(nn.Module):
         self.in_channels = self.members[0].in_channels
         self.min_length = max(m.min_length for m in self.members)
         self.feature_dim = sum(m.feature_dim for m in self.members)
+        self._alike = all(member == members[0] for member in members)
 
     @property
     def config(self) -> dict:
@@ -302,9 +305,14 @@ class Ensemble(nn.Module):
         return torch.cat([member.features(x) for member in self.members], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """log of the members' mean class probability [N, n_classes]."""
-        proba = torch.stack([torch.softmax(member(x), dim=1) for member in self.members])
-        return proba.mean(dim=0).log()
+        """log of the members' mean class probability [N, n_classes]. In eval mode, members
+        of one architecture run as one stacked network (`diagnosis.stacking`: one pass, the
+        same probabilities up to rounding)."""
+        if self._alike and not self.training:
+            proba = torch.softmax(Stacked(list(self.members))(x), dim=2).mean(dim=1)
+        else:
+            proba = torch.stack([torch.softmax(m(x), dim=1) for m in self.members]).mean(dim=0)
+        return proba.log()
 
 
 def build_model(

@@ -7,7 +7,7 @@ fault class only where `diagnosis envelope` calls its family in the window's sam
 rig's comb cleared, a stated false-alarm probability: `line_evidence`), healthy only where it
 calls no family.
 The model is then fine-tuned on the kept windows next to source windows (`diagnosis.finetune.
-finetune_network`: class-balanced batches, batch norm at the adapted statistics), as with
+finetune_networks`: class-balanced batches, batch norm at the adapted statistics), as with
 labelled target windows, so the checks, not the network's confidence, decide what the target
 teaches. Transductive, like the other unsupervised methods: the windows pseudo-labelled are the
 windows scored; their labels are never read.
@@ -86,5 +86,5 @@ def physics_pseudo_labels(
 
 
 def pseudo_labelled(target_set: WindowDataset, positions: np.ndarray, labels: np.ndarray):
-    """The kept windows with their pseudo-labels (model class indices), for `finetune_network`."""
+    """The kept windows with their pseudo-labels (model class indices), for `finetune_networks`."""
     return ConcatDataset([Relabelled(target_set, positions, labels)])

@@ -26,7 +26,7 @@ Methods (`TRANSFER_METHODS`):
   next to source windows, as finetune does with labelled ones;
 - ``finetune``: the source-only model fine-tuned on `target_labels` labelled target windows
   per class, drawn from whole recordings held out of the test set (`finetune_split`), by
-  `finetune_network`: the whole network, a fixed number of Adam steps, each on a class-balanced
+  `finetune_networks`: the whole network, a fixed number of Adam steps, each on a class-balanced
   batch of the labelled windows (at random offsets within their samples) plus a weighted
   source batch, batch-norm statistics kept at the source's.
 
@@ -81,12 +81,12 @@ from .envelope import check_false_alarm
 from .estimators import NeuralClassifier
 from .finetune import (
     FINETUNE_OFFSETS,
-    finetune_network,
+    finetune_networks,
     finetune_split,
     offset_windows,
     target_recordings,
 )
-from .fitting import Log, log_to_stderr
+from .fitting import Log, log_to_stderr, marked_log
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
@@ -97,6 +97,7 @@ from .reports import is_scored, refuse_unlabelled_groups, share_text, window_rep
 from .resampling import missing_band
 from .selftrain import line_evidence, physics_pseudo_labels, pseudo_labelled
 from .speeds import SPEED_MODES, recording_speeds
+from .stacking import Stacked, unstacked
 from .training import (
     METRICS_FILE,
     check_memory,
@@ -155,7 +156,7 @@ class TransferConfig:
     finetune_steps : int
         Its number of Adam steps.
     finetune_source_weight : float
-        The weight of the source batches' cross-entropy (`finetune_network`; 0: the labelled
+        The weight of the source batches' cross-entropy (`finetune_networks`; 0: the labelled
         target windows only).
     label_recordings : str
         Where a class's labelled windows come from (`finetune_split`): ``"fewest"``
@@ -313,14 +314,24 @@ class TransferRun:
         trained = NeuralClassifier(meta, device=self.device, log=self.log, objective=objective)
         return trained.fit(self.train_set, self.val_set)
 
-    def tune(self, model, windows, training: TrainConfig) -> tuple[torch.nn.Module, list[dict]]:
-        """`finetune_network` of `model` on labelled `windows` next to the source's training
-        windows, at the settings' `tuning_lr` and `finetune_steps`."""
-        return finetune_network(
-            model,
+    def fit_members(self, metas: list[dict]) -> list[NeuralClassifier]:
+        """The members' neural models of checkpoint dicts `metas` trained on the source at
+        once (`NeuralClassifier.fit_members`), each as `fit` trains it alone."""
+        return NeuralClassifier.fit_members(
+            metas, self.train_set, self.val_set, device=self.device, log=self.log
+        )
+
+    def tune_members(
+        self, models, windows, trainings: list[TrainConfig]
+    ) -> list[tuple[torch.nn.Module, list[dict]]]:
+        """`finetune_networks` of `models`, each on its labelled `windows` and seed
+        (`trainings`), next to the source's training windows, at the settings' `tuning_lr`
+        and `finetune_steps`."""
+        return finetune_networks(
+            models,
             windows,
             self.train_set,
-            training,
+            trainings,
             self.config.tuning_lr,
             self.config.finetune_steps,
             self.device,
@@ -377,6 +388,19 @@ class TransferMethod(ABC):
         """(the adapted model of checkpoint dict `meta`, its adaptation record) of the
         source-only model `source_only` of one member (`training`: its seed)."""
 
+    def adapt_members(
+        self,
+        run: TransferRun,
+        trainings: list[TrainConfig],
+        metas: list[dict],
+        source_onlys: list[NeuralClassifier],
+    ) -> list[tuple[NeuralClassifier, dict]]:
+        """`adapt` of every member, in order (a method that trains may train them at once)."""
+        return [
+            self.adapt(run, training, meta, source_only)
+            for training, meta, source_only in zip(trainings, metas, source_onlys, strict=True)
+        ]
+
 
 class SourceOnly(TransferMethod):
     """``none``: the source-only model, the plain sim-to-real number."""
@@ -395,10 +419,23 @@ class AdaBN(TransferMethod):
     source_statistics = True
 
     def adapt(self, run, training, meta, source_only):
-        model = adapt_batch_norm(
-            copy.deepcopy(source_only.model), run.target_set, training.batch_size, run.device
-        )
-        return NeuralClassifier(meta, model), {}
+        return self.with_target_statistics(run, [training], [meta], [source_only])[0]
+
+    def with_target_statistics(self, run, trainings, metas, source_onlys):
+        """(a copy of each source-only model with the target's batch-norm statistics, an
+        empty record) per member; two or more in one pass, stacked (`diagnosis.stacking`)."""
+        models = [source_only.model for source_only in source_onlys]
+        batch_size = trainings[0].batch_size
+        if len(models) == 1:
+            adapted = [
+                adapt_batch_norm(copy.deepcopy(models[0]), run.target_set, batch_size, run.device)
+            ]
+        else:
+            stacked = adapt_batch_norm(Stacked(models), run.target_set, batch_size, run.device)
+            adapted = unstacked(stacked, models)
+        return [
+            (NeuralClassifier(meta, model), {}) for meta, model in zip(metas, adapted, strict=True)
+        ]
 
 
 class FeatureAlignment(TransferMethod):
@@ -457,21 +494,37 @@ class SelfTraining(AdaBN):
         return {"evidence": record}
 
     def adapt(self, run, training, meta, source_only):
-        adapted, _ = super().adapt(run, training, meta, source_only)
-        predicted = adapted.predict_proba(run.target_set, device=run.device).argmax(axis=1)
-        kept = physics_pseudo_labels(predicted, self.evidence, adapted.label_names)
-        counts = {
-            name: int(np.count_nonzero(predicted[kept] == k))
-            for k, name in enumerate(adapted.label_names)
-        }
-        run.log(f"selftrain: {kept.size} of {len(run.target_set)} target windows kept, {counts}")
-        record = {"kept_windows": int(kept.size), "kept_per_class": counts}
-        if kept.size == 0:
-            run.log("selftrain: no window's prediction has the envelope's support: AdaBN alone")
-            return adapted, record
-        windows = pseudo_labelled(run.target_set, kept, predicted[kept])
-        tuned, history = run.tune(adapted.model, windows, training)
-        return NeuralClassifier(meta, tuned), {**record, "history": history}
+        return self.adapt_members(run, [training], [meta], [source_only])[0]
+
+    def adapt_members(self, run, trainings, metas, source_onlys):
+        results, tuning = [], []  # tuning: (member, its pseudo-labelled windows)
+        adapted_members = self.with_target_statistics(run, trainings, metas, source_onlys)
+        for k, (adapted, _) in enumerate(adapted_members):
+            marked = run.log if len(metas) == 1 else marked_log(run.log, k + 1)
+            predicted = adapted.predict_proba(run.target_set, device=run.device).argmax(axis=1)
+            kept = physics_pseudo_labels(predicted, self.evidence, adapted.label_names)
+            counts = {
+                name: int(np.count_nonzero(predicted[kept] == c))
+                for c, name in enumerate(adapted.label_names)
+            }
+            marked(f"selftrain: {kept.size} of {len(run.target_set)} target windows kept, {counts}")
+            results.append((adapted, {"kept_windows": int(kept.size), "kept_per_class": counts}))
+            if kept.size == 0:
+                marked("selftrain: no window's prediction has the envelope's support: AdaBN alone")
+            else:
+                tuning.append((k, pseudo_labelled(run.target_set, kept, predicted[kept])))
+        if tuning:
+            tuned = run.tune_members(
+                [results[k][0].model for k, _ in tuning],
+                [windows for _, windows in tuning],
+                [trainings[k] for k, _ in tuning],
+            )
+            for (k, _), (model, history) in zip(tuning, tuned, strict=True):
+                results[k] = (
+                    NeuralClassifier(metas[k], model),
+                    {**results[k][1], "history": history},
+                )
+        return results
 
 
 class FineTuning(TransferMethod):
@@ -524,20 +577,30 @@ class FineTuning(TransferMethod):
         return held_out, {"held_recordings": held_recordings, "held_samples": held_out.tolist()}
 
     def adapt(self, run, training, meta, source_only):
+        return self.adapt_members(run, [training], [meta], [source_only])[0]
+
+    def adapt_members(self, run, trainings, metas, source_onlys):
         windows = offset_windows(run.target_set, self.labelled, run.to_model)
         run.log(
             f"fine-tuning on {self.labelled.size} labelled target windows ({len(windows)} with "
             f"offsets), {self.config.finetune_steps} steps, lr {self.config.tuning_lr:g}"
         )
-        finetuned, history = run.tune(copy.deepcopy(source_only.model), windows, training)
-        return NeuralClassifier(meta, finetuned), {
-            "history": history,
+        tuned = run.tune_members(
+            [copy.deepcopy(source_only.model) for source_only in source_onlys],
+            [windows] * len(metas),
+            trainings,
+        )
+        record = {
             "training_windows": len(windows),
             "labelled_windows": [
                 {"sample": int(run.target_set.samples[i]), "start": int(run.target_set.starts[i])}
                 for i in self.labelled
             ],
         }
+        return [
+            (NeuralClassifier(meta, model), {"history": history, **record})
+            for meta, (model, history) in zip(metas, tuned, strict=True)
+        ]
 
 
 TRANSFER_METHODS: dict[str, type[TransferMethod]] = {
@@ -748,12 +811,11 @@ def transfer(
     )
 
     prepared_record = method.prepare(run)
-    runs = []
-    for k in range(config.members):
-        member = replace(training, seed=training.seed + k)
-        member_meta = {**meta, "training": {**meta["training"], "seed": member.seed}}
-        source_only = run.fit(member_meta)
-        runs.append((source_only, *method.adapt(run, member, member_meta, source_only)))
+    trainings = [replace(training, seed=training.seed + k) for k in range(config.members)]
+    metas = [{**meta, "training": {**meta["training"], "seed": t.seed}} for t in trainings]
+    source_onlys = run.fit_members(metas)  # at once (diagnosis.stacking)
+    adapted = method.adapt_members(run, trainings, metas, source_onlys)
+    runs = [(source_only, *rest) for source_only, rest in zip(source_onlys, adapted, strict=True)]
     if config.members == 1:
         ((source_only, adapted, adaptation),) = runs
     else:

@@ -177,7 +177,8 @@ def test_members_train_a_seed_ensemble_whose_first_member_is_the_single_run(
 ):
     """--members 2 --seed 4 trains and adapts (AdaBN) the models of training seeds 4 and 5 on
     one split of the source (the split's seed is --seed) and saves their average: its first
-    member is the model of the single run at seed 4, its second another model."""
+    member is the model of the single run at seed 4 (trained stacked with the second: up to
+    rounding), its second another model."""
     argv = ["transfer", "--source", train_file, "--target", shifted_target, "--method", "adabn"]
     outs = {name: tmp_path / name for name in ("both", "single")}
     for name, extra in (("both", ["--members", 2]), ("single", [])):
