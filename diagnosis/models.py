@@ -309,7 +309,8 @@ class Ensemble(nn.Module):
         of one architecture run as one stacked network (`diagnosis.stacking`: one pass, the
         same probabilities up to rounding)."""
         if self._alike and not self.training:
-            proba = torch.softmax(Stacked(list(self.members))(x), dim=2).mean(dim=1)
+            stacked = Stacked(list(self.members)).to(x.device)
+            proba = torch.softmax(stacked(x), dim=2).mean(dim=1)
         else:
             proba = torch.stack([torch.softmax(m(x), dim=1) for m in self.members]).mean(dim=0)
         return proba.log()

@@ -207,20 +207,29 @@ def forward_values(name: str, model_config: dict, item_shape: tuple[int, int]) -
 
 
 def check_memory(
-    classifier: type[Classifier], config: TrainConfig, datasets: Sequence[WindowDataset]
+    classifier: type[Classifier],
+    config: TrainConfig,
+    datasets: Sequence[WindowDataset],
+    members: int = 1,
 ) -> None:
     """Refuse, before any window is read, a training that the memory available cannot hold
     (BudgetError, a ValueError, naming the options that set its size). The estimate: the
-    windows handled at a time (a neural model: a batch, float32, and the values its layers
-    output for each, `forward_values`; a classical model: every window of a set, whose
-    features are computed at once) and the longest sample of `datasets` resampled to the
-    model's rate (`WindowDataset` reads a sample whole)."""
+    windows handled at a time (a neural model: a batch of each of the `members` trained at
+    once, `diagnosis.stacking`, float32, and the values its layers output for each,
+    `forward_values`; a classical model: every window of a set, whose features are computed
+    at once) and the longest sample of `datasets` resampled to the model's rate
+    (`WindowDataset` reads a sample whole)."""
     first = datasets[0]
     channels, length = first.item_shape
     at_once, options = max(map(len, datasets)), "--fs or --window"
+    windows = f"{at_once} windows"
     per_window = channels * length
     if classifier.kind == "torch":
-        at_once, options = config.batch_size, "--fs, --window or --batch-size"
+        at_once, options = members * config.batch_size, "--fs, --window or --batch-size"
+        windows = f"{config.batch_size} windows"
+        if members > 1:
+            windows = f"{members} members x {windows}"
+            options = "--fs, --window, --batch-size or --members"
         model_config = classifier.model_config(config, first)
         per_window += forward_values(config.model, model_config, first.item_shape)
     sample = max(resampled_length(d.metadata.shape[2], d.source_fs, d.fs) for d in datasets)
@@ -229,8 +238,8 @@ def check_memory(
     if available is not None and needed > available:
         raise BudgetError(
             f"{first.path}: training {config.model} needs about {size_text(needed)} of memory "
-            f"({at_once} windows of {channels} x {length} points at a time, samples of {sample} "
-            f"points at {first.fs:g} Hz), {size_text(available)} are available: lower {options}"
+            f"({windows} of {channels} x {length} points at a time, samples of {sample} points "
+            f"at {first.fs:g} Hz), {size_text(available)} are available: lower {options}"
         )
 
 

@@ -757,7 +757,7 @@ def transfer(
         meta=target_meta,
         **train_set.input_config,
     )
-    check_memory(NeuralClassifier, training, [train_set, val_set, target_set])
+    check_memory(NeuralClassifier, training, [train_set, val_set, target_set], config.members)
     for warning in warnings:
         if warning is not None:
             log(warning)

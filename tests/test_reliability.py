@@ -819,7 +819,8 @@ def test_a_training_the_memory_cannot_hold_is_refused_in_seconds(
     command, inputs, tmp_path, capsys, monkeypatch
 ):
     """--fs 1e8 makes a window of 0.05 s 5 million points: a batch of 64 raw windows and the
-    model's layers need about 170 GB (before: 9 GB in the first minute, and on)."""
+    model's layers need about 170 GB (before: 9 GB in the first minute, and on); transfer's
+    three members, trained at once, three batches."""
     monkeypatch.setattr("diagnosis.training.free_memory", lambda: 16 * 10**9, raising=False)
     source = ["--data"] if command == "train" else ["--target", inputs["data"], "--source"]
     argv = [command, *source, inputs["data"], "--out", tmp_path / "run", "--fs", "1e8"]
@@ -829,8 +830,10 @@ def test_a_training_the_memory_cannot_hold_is_refused_in_seconds(
         [*argv, "--window", "0.05s", "--input", "raw", "--model", "resnet1d"],
         capsys,
         f"{inputs['data']}: training resnet1d needs about ",
-        "64 windows of 2 x 5000000 points at a time",
-        "16 GB are available: lower --fs, --window or --batch-size",
+        ("3 members x " if command == "transfer" else "(")
+        + "64 windows of 2 x 5000000 points at a time",
+        "16 GB are available: lower --fs, --window"
+        + (", --batch-size or --members" if command == "transfer" else " or --batch-size"),
     )
     assert time.perf_counter() - started < 20 and not (tmp_path / "run").exists()
 
