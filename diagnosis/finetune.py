@@ -154,7 +154,8 @@ def finetune_networks(
     source_set
         The source's training windows.
     configs
-        Each model's training config: its seed; the first's batch size and workers.
+        Each model's training config, the same but for the seed (its batch size and
+        workers are every member's).
     lr, steps
         Adam's learning rate and number of steps.
     device

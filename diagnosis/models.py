@@ -31,6 +31,7 @@ with `build_model(name, config)`.
 from __future__ import annotations
 
 import inspect
+import itertools
 
 import torch
 from torch import nn
@@ -289,6 +290,7 @@ class Ensemble(nn.Module):
         self.min_length = max(m.min_length for m in self.members)
         self.feature_dim = sum(m.feature_dim for m in self.members)
         self._alike = all(member == members[0] for member in members)
+        self._stacked: tuple[tuple, Stacked] | None = None  # (the weights' key, the copy)
 
     @property
     def config(self) -> dict:
@@ -309,11 +311,21 @@ class Ensemble(nn.Module):
         of one architecture run as one stacked network (`diagnosis.stacking`: one pass, the
         same probabilities up to rounding)."""
         if self._alike and not self.training:
-            stacked = Stacked(list(self.members)).to(x.device)
-            proba = torch.softmax(stacked(x), dim=2).mean(dim=1)
+            proba = torch.softmax(self._stacked_members()(x), dim=2).mean(dim=1)
         else:
             proba = torch.stack([torch.softmax(m(x), dim=1) for m in self.members]).mean(dim=0)
         return proba.log()
+
+    def _stacked_members(self) -> Stacked:
+        """The members as one stacked network, in eval mode, built again only when a weight
+        or statistic of theirs changed since (in place: its version; or moved: its storage).
+        Building it costs about as much as a pass of a batch through it."""
+        tensors = itertools.chain(self.members.parameters(), self.members.buffers())
+        key = tuple((tensor.data_ptr(), tensor._version) for tensor in tensors)
+        if self._stacked is None or self._stacked[0] != key:
+            device = next(self.members.parameters()).device
+            self._stacked = (key, Stacked(list(self.members)).to(device).eval())
+        return self._stacked[1]
 
 
 def build_model(

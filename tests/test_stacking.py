@@ -186,9 +186,18 @@ def test_an_ensemble_of_one_architecture_predicts_stacked_as_its_members_do():
     for target, model in zip(ensemble.members, models, strict=True):
         target.load_state_dict(model.state_dict())
     x = torch.randn(5, 2, 512)
+
+    def mean_of(models):
+        return torch.stack([torch.softmax(m.eval()(x), dim=1) for m in models]).mean(dim=0)
+
     with torch.no_grad():
-        mean = torch.stack([torch.softmax(m.eval()(x), dim=1) for m in models]).mean(dim=0)
-        torch.testing.assert_close(torch.softmax(ensemble.eval()(x), dim=1), mean)
+        torch.testing.assert_close(torch.softmax(ensemble.eval()(x), dim=1), mean_of(models))
+        stacked = ensemble._stacked_members()
+        ensemble(x)
+        assert ensemble._stacked_members() is stacked  # built once, not per batch
+        other = members("resnet1d", 3)[2]  # new weights: the stacked copy follows them
+        ensemble.members[0].load_state_dict(other.state_dict())
+        torch.testing.assert_close(torch.softmax(ensemble(x), dim=1), mean_of([other, models[1]]))
     ensemble.train()  # in training mode the members' own layers run (their statistics move)
     before = ensemble.members[0].body[1].running_mean.clone()
     with torch.no_grad():
