@@ -34,8 +34,9 @@ from .geometry import BearingGeometry, characteristic_frequencies
 from .signals import kurtosis, rms
 
 WINDOW_REVOLUTIONS = 10
-"""Shaft revolutions of a signature's window (the diagnosis default, docs/diagnosis.md): the
-windows of `datagen compare` and of the rig's kurtosis that `--match` reads."""
+"""Shaft revolutions of a signature's window (the diagnosis default,
+docs/diagnosis/training.md): the windows of `datagen compare` and of the rig's kurtosis that
+`--match` reads."""
 ORDER_STEP = 0.025
 """Bin spacing of the squared envelope spectrum, orders (a quarter of the 0.1-order resolution
 of a 10-revolution window)."""

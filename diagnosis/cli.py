@@ -878,7 +878,7 @@ def _add_envelope(commands) -> None:
         "--window",
         default=ENVELOPE_WINDOW,
         help=f"as in train (default {ENVELOPE_WINDOW}: lines resolved from the shaft harmonics "
-        "and the rig's comb; docs/diagnosis.md)",
+        "and the rig's comb; docs/diagnosis/envelope.md)",
     )
     parser.add_argument("--hop", help="between window starts (default: the window)")
     parser.add_argument("--channels", type=_names, help="comma-separated channel names")

@@ -1200,7 +1200,7 @@ def import_manifest(
         The CSV file: one row per recording file, columns ``path``, ``label`` (empty where
         nobody knows), ``fs`` (Hz), ``rpm`` and optional ``variable``, ``column``,
         ``channel``, ``recording``, ``units`` (m/s^2 or g), ``sensitivity``, ``bearing``
-        (`read_manifest`, docs/diagnosis.md).
+        (`read_manifest`, docs/diagnosis/import.md).
     out : str or pathlib.Path
         The dataset file to write.
     bearing_name : str or None

@@ -121,7 +121,7 @@ FINETUNE_SOURCE_WEIGHT = 1.0
 """Default weight of the source batches' cross-entropy next to the labelled target windows'
 during fine-tuning. Lower weights let the real labels overrule the simulated classes where
 the two disagree, and overfit the labelled recordings sooner; on CWRU no weight in 0-1 was
-better at every K and label protocol (docs/diagnosis.md)."""
+better at every K and label protocol (docs/diagnosis/transfer.md)."""
 LABEL_RECORDINGS = ("fewest", "spread")
 """How `finetune_split` picks the recordings that give a class's labelled windows."""
 EVIDENCE_FALSE_ALARM = 0.01
