@@ -45,11 +45,11 @@ from scipy import signal as sps
 
 from .background import uniform_draw
 from .conditions import SENSOR_CONDITIONS, no_conditions
+from .faults import HEALTHY
 from .frontend import FLOOR_WIDTH_HZ, SPEED_HARMONICS, block_median_floor, refine_speed
 from .io import DatasetError, file_sha256, open_hdf5, read_dataset, read_signals
 from .signals import rms
 
-HEALTHY = "healthy"
 AR_ORDER = 24
 """Poles of the path estimate: room for about a dozen resonances in the band."""
 WELCH_SEGMENT = 512

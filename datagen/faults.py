@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import re
 
+HEALTHY = "healthy"
+"""The class of a bearing without a defect: the class whose windows called faulty are false
+alarms."""
 DEFECT_KINDS = ("inner", "outer", "ball")
 """The defect kinds: the names of the [defects.KIND] config sections and of the defects'
 conditions (`outer_width`, ...)."""
-FAULTS = ("healthy", "inner", "outer", "ball", "compound")
+FAULTS = (HEALTHY, "inner", "outer", "ball", "compound")
 """The named classes in label order: the classes of `datagen simulate` and the default classes
 of `datagen generate`."""
-CLASS_ALIASES = {"healthy": (), "compound": ("ball", "outer")}
+CLASS_ALIASES = {HEALTHY: (), "compound": ("ball", "outer")}
 """Classes that are not a '+'-joined list of their defect kinds."""
 UNKNOWN = "unknown"
 """The label of a sample whose class nobody knows (an unlabelled recording of a user's

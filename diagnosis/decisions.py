@@ -39,10 +39,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.faults import class_defects
+from datagen.faults import HEALTHY, class_defects
 
 from .envelope import FAMILIES
-from .metrics import HEALTHY, RecordingDecisions
+from .metrics import RecordingDecisions
 
 NETWORK = "network"
 LINES = "lines"

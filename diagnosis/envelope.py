@@ -69,7 +69,8 @@ import numpy as np
 from scipy.ndimage import median_filter
 from scipy.signal import fftconvolve
 
-from datagen.baseline import HEALTHY, choose_segments, recording_text
+from datagen.baseline import choose_segments, recording_text
+from datagen.faults import HEALTHY
 from datagen.frontend import SPEED_GRID, min_band_hz, ses_orders
 from datagen.geometry import BearingGeometry
 from datagen.io import Dataset, file_sha256

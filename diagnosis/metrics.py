@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.metrics import confusion_matrix, precision_recall_fscore_support, recall_score
 
-from datagen.faults import UNKNOWN, canonical_label
+from datagen.faults import HEALTHY, UNKNOWN, canonical_label
 
 from .data import WindowDataset, condition_groups
 from .groups import RECORDING_CONDITION, check_finite_ids, plain_id
@@ -61,8 +61,6 @@ from .groups import RECORDING_CONDITION, check_finite_ids, plain_id
 REPORT_CONDITIONS = ("rpm", "load_n", "snr_db")
 """Conditions of `by_condition`: speed, load and SNR."""
 DEFAULT_BANDS = 3
-HEALTHY = "healthy"
-"""The class whose windows predicted as another are false alarms (`false_alarm_rate`)."""
 SAMPLE = "sample"
 """`RecordingDecisions.key` of a file without the condition ``recording``: each sample is one."""
 

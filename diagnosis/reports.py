@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from datagen.faults import HEALTHY
 from datagen.io import atomic_output
 
 from .data import WindowDataset
 from .groups import RECORDING_CONDITION, UNGROUPED, plain_id
 from .metrics import (
-    HEALTHY,
     NETWORK_DECISION,
     RecordingDecisions,
     dataset_report,

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from torch.utils.data import ConcatDataset
 
-from datagen.baseline import HEALTHY
+from datagen.faults import HEALTHY
 
 from .data import WindowDataset
 from .decisions import line_support
