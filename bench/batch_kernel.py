@@ -1,8 +1,9 @@
 """Experiment: the batched lockstep RK4 kernel, B samples integrated together (not used by
 the generator, which runs `datagen.integrator.integrate_rk4` one sample per call).
 
-Measured 0.72-0.90x the one-sample kernel's rate on compound faults (docs/performance.md,
-"Batched lockstep kernel"; `generate.lockstep` of bench/generate.py times it), so it stays an
+Measured 0.72-0.90x the one-sample kernel's rate on compound faults
+(docs/results/kernel-history.md, "Batched lockstep kernel"; `generate.lockstep` of
+bench/generate.py times it), so it stays an
 experiment beside the benchmarks. Its check against the one-sample kernel is
 bench/test_batch_kernel.py (`python -m pytest bench/test_batch_kernel.py`, from the repository
 root). It is built from the one-sample kernel's own pieces (datagen.model's equations and
