@@ -18,7 +18,7 @@ from datagen.io import Dataset
 
 from .config import TrainConfig
 from .data import WindowDataset
-from .fitting import Log, marked_log, member_logits
+from .fitting import Log, member_logits, member_logs
 from .groups import recording_ids
 from .stacking import Stacked
 
@@ -196,7 +196,7 @@ def finetune_networks(
     network = models[0] if count == 1 else Stacked(models)
     network.to(device).eval()
     optimizer = torch.optim.Adam(network.parameters(), lr=lr)
-    logs = [log] if count == 1 else [marked_log(log, k + 1) for k in range(count)]
+    logs = member_logs(log, count)
     histories = [[] for _ in range(count)]
     sums, every = torch.zeros(count, 2, dtype=torch.float64), max(1, steps // 10)
     for step, batches in enumerate(zip(*member_batches, strict=True), 1):

@@ -161,7 +161,7 @@ def fit_networks(
     noises = [
         torch.Generator(device=device).manual_seed(member.seed + world.rank) for member in configs
     ]
-    progress = [_Progress(log if count == 1 else marked_log(log, k + 1)) for k in range(count)]
+    progress = [_Progress(member_log) for member_log in member_logs(log, count)]
     for epoch in range(1, config.epochs + 1):
         started = time.perf_counter()
         for sampler in samplers:
@@ -272,9 +272,12 @@ def member_logits(network: nn.Module, windows: list[torch.Tensor]) -> torch.Tens
     return network(network.inputs(windows))
 
 
-def marked_log(log: Log, number: int) -> Log:
-    """`log` with every line starting "member `number`: "."""
-    return lambda line: log(f"member {number}: {line}")
+def member_logs(log: Log, count: int) -> list[Log]:
+    """One log per member of `count`: `log` itself for a single model, else `log` with every
+    line of member k starting "member k: " (k from 1)."""
+    if count == 1:
+        return [log]
+    return [lambda line, k=k: log(f"member {k}: {line}") for k in range(1, count + 1)]
 
 
 def with_noise(x: torch.Tensor, snr_range, generator: torch.Generator) -> torch.Tensor:

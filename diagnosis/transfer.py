@@ -86,7 +86,7 @@ from .finetune import (
     offset_windows,
     target_recordings,
 )
-from .fitting import Log, log_to_stderr, marked_log
+from .fitting import Log, log_to_stderr, member_logs
 from .groups import GroupTable, recording_groups
 from .losses import DOMAIN_HIDDEN, MMD_BANDWIDTHS
 from .metadata import bearing_mismatch, bearing_record, bearing_warning, built_on, data_fingerprint
@@ -499,8 +499,8 @@ class SelfTraining(AdaBN):
     def adapt_members(self, run, trainings, metas, source_onlys):
         results, tuning = [], []  # tuning: (member, its pseudo-labelled windows)
         adapted_members = self.with_target_statistics(run, trainings, metas, source_onlys)
-        for k, (adapted, _) in enumerate(adapted_members):
-            marked = run.log if len(metas) == 1 else marked_log(run.log, k + 1)
+        logs = member_logs(run.log, len(metas))
+        for k, ((adapted, _), marked) in enumerate(zip(adapted_members, logs, strict=True)):
             predicted = adapted.predict_proba(run.target_set, device=run.device).argmax(axis=1)
             kept = physics_pseudo_labels(predicted, self.evidence, adapted.label_names)
             counts = {
