@@ -12,8 +12,8 @@ after a change with the same DIR (the outputs record their inputs' paths), on th
 and torch thread count (training is deterministic there), and compare the two lists.
 
 Content, not bytes, where a file records when it was written: an HDF5 file's datasets and
-attributes less ``created``; a JSON file less its wall times (the keys ``seconds``,
-``wall_s``); a checkpoint's tensors and its metadata less the same keys; a classical model
+attributes less ``created``; a JSON file less its wall times (the key ``seconds``); a
+checkpoint's tensors and its metadata less the same key; a classical model
 (``.skops``) its arrays and its schema, not the saving process's object ids; images are left out
 (matplotlib's encoder is not part of the project). Everything else by its bytes. A benchmark
 of the project's outputs, not a test.
@@ -36,7 +36,7 @@ from common import tool  # bench/common.py, beside this script
 
 ROOT = Path(__file__).resolve().parent.parent
 EXCERPT = ROOT / "data" / "cwru_excerpt.h5"
-TIMES = {"seconds", "wall_s"}
+TIMES = {"seconds"}
 """Keys whose values are wall times, dropped from JSON content."""
 IMAGES = {".png"}
 
