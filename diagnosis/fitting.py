@@ -161,7 +161,16 @@ def fit_networks(
     noises = [
         torch.Generator(device=device).manual_seed(member.seed + world.rank) for member in configs
     ]
-    progress = [_Progress(member_log) for member_log in member_logs(log, count)]
+    if count == 1:
+        states = [
+            lambda: {key: value.detach().clone() for key, value in network.state_dict().items()}
+        ]
+    else:  # each member's own weights, not the whole stacked network's
+        states = [lambda k=k: network.member_state(k) for k in range(count)]
+    progress = [
+        _Progress(member_log, state)
+        for member_log, state in zip(member_logs(log, count), states, strict=True)
+    ]
     for epoch in range(1, config.epochs + 1):
         started = time.perf_counter()
         for sampler in samplers:
@@ -202,20 +211,18 @@ def fit_networks(
                 val_sums[k],
                 optimizer.param_groups[0]["lr"],
                 seconds,
-                network,
                 config,
                 world,
             )
         if all(member.stopped for member in progress):
             break
     fitted = []
-    for k, (model, member) in enumerate(zip(models, progress, strict=True)):
+    for model, member in zip(models, progress, strict=True):
         if member.best_state is None:
             raise ValueError(
                 f"the validation loss was NaN in every epoch: lower the lr ({config.lr:g})"
             )
-        state = member.best_state if count == 1 else network.member_state(k, member.best_state)
-        model.load_state_dict(state)
+        model.load_state_dict(member.best_state)
         if world.rank == 0:
             member.log(f"best epoch {member.best_epoch}: val loss {member.best_loss:.4f}")
         fitted.append((model.cpu().eval(), member.history, member.best_epoch))
@@ -225,14 +232,14 @@ def fit_networks(
 class _Progress:
     """One member's history, best epoch and early stopping in `fit_networks`."""
 
-    def __init__(self, log: Log):
-        self.log = log
+    def __init__(self, log: Log, state: Callable[[], dict]):
+        self.log, self.state = log, state  # state: a copy of the member's weights now
         self.history: list[dict] = []
         self.best_loss, self.best_epoch, self.best_state = float("inf"), 0, None
         self.stopped = False
 
-    def record(self, epoch, train_sums, val_sums, lr, seconds, network, config, world) -> None:
-        """The epoch's entry from its (loss x n, correct, n) sums; the network's weights kept
+    def record(self, epoch, train_sums, val_sums, lr, seconds, config, world) -> None:
+        """The epoch's entry from its (loss x n, correct, n) sums; the member's weights kept
         when the validation loss is the lowest yet; stopped after `patience` epochs without."""
         train_loss, train_accuracy = _means(train_sums)
         val_loss, val_accuracy = _means(val_sums)
@@ -249,9 +256,7 @@ class _Progress:
         improved = val_loss < self.best_loss
         if improved:
             self.best_loss, self.best_epoch = val_loss, epoch
-            self.best_state = {
-                key: value.detach().clone() for key, value in network.state_dict().items()
-            }
+            self.best_state = self.state()
         if world.rank == 0:
             self.log(
                 f"epoch {epoch}/{config.epochs}: train loss {train_loss:.4f} acc "

@@ -142,10 +142,9 @@ class Stacked(nn.Module):
         """The stacked input of each member's windows [N, C, L] -> [N, K * C, L]."""
         return torch.cat(windows, dim=1)
 
-    def member_state(self, k: int, state: dict | None = None) -> dict[str, torch.Tensor]:
-        """Member k's state_dict (its own model's keys) from `state`, a state_dict of this
-        network (None: its present one)."""
-        state = self.state_dict() if state is None else state
+    def member_state(self, k: int) -> dict[str, torch.Tensor]:
+        """A copy of member k's present state_dict (its own model's keys)."""
+        state = self.state_dict()
         member = {}
         for prefix, layer in self.named_modules():
             if any(layer.children()):
